@@ -1,0 +1,63 @@
+"""``subscene <stage> …``: every stage of the workflow as a command.
+
+Each stage module exposes ``configure_parser(parser)`` and ``run_cli(args) -> int``; this
+module only wires them into one argparse tree, so a stage's options live beside its code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .errors import SubsceneError
+
+# command name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("subscene.synth.cli", "render a generated turntable/orbit scene with ground truth"),
+    "detect": ("subscene.detect", "detect objects frame by frame (MOT text + labels)"),
+    "track": ("subscene.track", "Deep SORT tracking of detections (MOT text)"),
+    "merge": ("subscene.merge", "merge re-identified and duplicate track IDs (paper's correction)"),
+    "gantt": ("subscene.profiles", "track-lifetime Gantt chart before/after merging and ID table"),
+    "metrics": ("subscene.metrics", "tracking metrics (IDF1, MOTA, ...) against ground truth"),
+    "objects": ("subscene.mask", "list the merged objects worth reconstructing"),
+    "mask": ("subscene.mask", "sample frames of one object and black out everything else"),
+    "reconstruct": ("subscene.reconstruct", "SfM of a subscene with pycolmap"),
+    "reference": ("subscene.reference", "clean a controlled cloud into a reference cloud"),
+    "scale": ("subscene.scale", "scale a cloud to millimetres from measured pairs"),
+    "evaluate": ("subscene.evaluate", "register a cloud to a reference and measure C2C distances"),
+    "tables": ("subscene.tables", "collect metrics into the paper's tables and figures"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="subscene", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(module_name)
+        configure = getattr(module, f"configure_{name}_parser", None) or module.configure_parser
+        runner = getattr(module, f"run_{name}_cli", None) or module.run_cli
+        configure(p)
+        p.set_defaults(_run=runner)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args._run(args) or 0)
+    except SubsceneError as exc:
+        print(f"subscene {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""MOTChallenge text files: the contract between detect, track, merge and evaluation.
+
+Rows are ``frame,id,left,top,width,height,conf,x,y,z`` with 1-based frames; detections
+carry ``id = -1``. Ground truth from the generator uses the MOTChallenge gt layout
+``frame,id,left,top,width,height,flag,class,visibility``. py-motmetrics
+(``motmetrics.io.loadtxt(path, fmt="mot15-2D")``) reads both unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .atomic import atomic_path
+from .errors import InputError
+
+MOT_COLUMNS = ["frame", "id", "left", "top", "width", "height", "conf", "x", "y", "z"]
+GT_COLUMNS = ["frame", "id", "left", "top", "width", "height", "flag", "class", "visibility"]
+
+
+@dataclass(frozen=True)
+class Box:
+    left: float
+    top: float
+    width: float
+    height: float
+
+    @property
+    def xyxy(self) -> tuple[float, float, float, float]:
+        return (self.left, self.top, self.left + self.width, self.top + self.height)
+
+
+def empty_tracks() -> pd.DataFrame:
+    return pd.DataFrame({c: pd.Series(dtype="int64" if c in ("frame", "id") else "float64")
+                         for c in MOT_COLUMNS})
+
+
+def read_mot(path: str | Path) -> pd.DataFrame:
+    """Read a MOT file (detections, tracks or gt) into a frame with at least MOT_COLUMNS[:7].
+
+    An empty file is a valid file with no rows. Malformed lines raise InputError naming the
+    file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"MOT file not found: {path}")
+    rows: list[list[float]] = []
+    with path.open() as fh:
+        for lineno, line in enumerate(fh, start=1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            parts = line.replace(" ", "").split(",")
+            if len(parts) < 6:
+                raise InputError(
+                    f"{path}:{lineno}: expected at least 6 comma-separated values "
+                    f"(frame,id,left,top,width,height[,conf,x,y,z]), got {len(parts)}"
+                )
+            try:
+                vals = [float(p) for p in parts[:10]]
+            except ValueError as exc:
+                raise InputError(f"{path}:{lineno}: not a number in {line!r}") from exc
+            vals += [-1.0] * (10 - len(vals))
+            if len(parts) < 7:
+                vals[6] = 1.0
+            if vals[0] < 1 or vals[0] != int(vals[0]):
+                raise InputError(f"{path}:{lineno}: frame must be a 1-based integer, got {parts[0]}")
+            if vals[4] < 0 or vals[5] < 0:
+                raise InputError(f"{path}:{lineno}: negative box width/height")
+            rows.append(vals)
+    if not rows:
+        return empty_tracks()
+    arr = np.asarray(rows, dtype=float)
+    df = pd.DataFrame(arr, columns=MOT_COLUMNS)
+    df["frame"] = df["frame"].astype("int64")
+    df["id"] = df["id"].astype("int64")
+    return df.sort_values(["frame", "id"], kind="stable").reset_index(drop=True)
+
+
+def format_mot(df: pd.DataFrame) -> str:
+    lines = []
+    for r in df.itertuples(index=False):
+        conf = getattr(r, "conf", 1.0)
+        x, y, z = (getattr(r, c, -1.0) for c in ("x", "y", "z"))
+        lines.append(
+            f"{int(r.frame)},{int(r.id)},{r.left:.2f},{r.top:.2f},{r.width:.2f},{r.height:.2f},"
+            f"{conf:.4f},{x:g},{y:g},{z:g}"
+        )
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def write_mot(df: pd.DataFrame, path: str | Path) -> Path:
+    """Write rows sorted by frame then id, atomically."""
+    path = Path(path)
+    df = df.sort_values(["frame", "id"], kind="stable")
+    with atomic_path(path) as tmp:
+        tmp.write_text(format_mot(df))
+    return path
+
+
+def read_gt(path: str | Path) -> pd.DataFrame:
+    """Read a MOTChallenge gt file (flag/class/visibility columns)."""
+    df = read_mot(path)
+    return df.rename(columns={"conf": "flag", "x": "class", "y": "visibility"}).drop(columns="z")
+
+
+def write_gt(df: pd.DataFrame, path: str | Path) -> Path:
+    path = Path(path)
+    df = df.sort_values(["frame", "id"], kind="stable")
+    lines = [
+        f"{int(r.frame)},{int(r.id)},{r.left:.2f},{r.top:.2f},{r.width:.2f},{r.height:.2f},"
+        f"{int(r.flag)},{int(getattr(r, 'class'))},{r.visibility:.4f}"
+        for r in df.itertuples(index=False)
+    ]
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + ("\n" if lines else ""))
+    return path
+
+
+def iou_xywh(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU between boxes ``a`` (N,4) and ``b`` (M,4) in left,top,width,height."""
+    a = np.asarray(a, dtype=float).reshape(-1, 4)
+    b = np.asarray(b, dtype=float).reshape(-1, 4)
+    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
+    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
+    iw = np.clip(np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, 0:1], b[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, 1:2], b[None, :, 1]), 0, None)
+    inter = iw * ih
+    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(union > 0, inter / union, 0.0)
+    return out
+
+
+def labels_path(mot_path: str | Path) -> Path:
+    """Sidecar table beside a MOT file: ``detections.txt`` -> ``detections.labels.csv``."""
+    p = Path(mot_path)
+    return p.with_name(p.stem + ".labels.csv")
