@@ -1,0 +1,409 @@
+"""The paper's track correction (§3): merge re-identified and duplicate track IDs.
+
+For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
+
+- ``g > 0`` (re-identification, lost detections). ID ``A`` disappears and ID ``B`` appears
+  roughly where ``A`` was. In the default ``"handoff"`` mode a candidate pair is ``A`` seen
+  at frame ``t`` and absent on ``(t, t+d]``, ``B`` seen at ``t+d`` and absent on ``[t, t+d)``,
+  for ``1 <= d <= g``; their score is the IoU of ``A``'s box at ``t`` with ``B``'s box at
+  ``t+d`` (the two closest views). For ``g = 1`` this is exactly the paper's
+  ``Γ = O_t − O_{t+1}``, ``Ω = O_{t+1} − O_t``. Taking every ``d`` up to ``g`` makes a gap
+  list such as ``1,2,5,10`` a sequence of ever more tolerant passes (the shortest gaps get
+  merged first) instead of a set of exact distances with holes between them. ``"paper"``
+  mode is the literal formula for every ``g``: ``Γ = O_t − O_{t+g}``, ``Ω = O_{t+g} − O_t``,
+  boxes compared at ``t`` and ``t+g``.
+  A gap inside one track (the ID itself comes back) is not a candidate: the ID is the same.
+- ``g = 0`` (duplicate detections of one object). Γ and Ω are empty at ``g = 0``, so gap 0
+  means: two IDs that coexist in at least ``min_coexist_fraction`` of the shorter one's
+  frames and whose boxes have mean IoU >= ``iou`` over their common frames are one object.
+
+Pairs are resolved as in the paper, by arg max: repeatedly merge the globally best pair
+(IoU >= ``iou``) of the *current* merged state until no pair is left (a fixed point per
+gap), so chains (A→B→C) merge transitively. A pair that coexists in some frame with IoU
+below ``iou`` is never merged at ``g > 0``: a merge must not put one ID on two different
+objects in the same frame. The surviving ID is the older one (earliest first frame; tie →
+smaller ID), and in frames where both merged IDs have a box the survivor's box is kept, so
+the output has at most one box per ID and frame. IDs are not renumbered.
+
+The merge log has one row per ID that disappeared: ``old_id,new_id,gap,frame,iou`` with
+``new_id`` the ID it finally carries, ``gap`` the pass that merged it, ``frame`` the frame
+where it appeared after the other ID (``g > 0``) or the first common frame (``g = 0``), and
+``iou`` the score of the merge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import logging
+from collections import defaultdict
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .atomic import atomic_path
+from .errors import ConfigError, InputError
+from .mot import MOT_COLUMNS, labels_path, read_mot, write_mot
+
+log = logging.getLogger(__name__)
+
+LOG_COLUMNS = ["old_id", "new_id", "gap", "frame", "iou"]
+MODES = ("handoff", "paper")
+
+
+@dataclass(frozen=True)
+class MergeOptions:
+    """Parameters of the correction (paper §3)."""
+
+    gaps: tuple[int, ...] = (0, 1, 2, 5, 10)
+    """Frame gaps, run in this order; 0 merges duplicate detections."""
+    iou: float = 0.5
+    """Overlap threshold in (0, 1]: pairs merge when their IoU is at least this."""
+    mode: str = "handoff"
+    """"handoff": gap g covers reappearances 1..g frames later, boxes compared at the last and
+    first frame; "paper": the literal Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t."""
+    min_coexist_fraction: float = 0.5
+    """Gap 0 only: the two IDs must coexist in at least this fraction of the shorter one's
+    frames (so two objects that merely cross each other are not merged)."""
+
+    def __post_init__(self) -> None:
+        gaps = tuple(self.gaps)
+        if not gaps:
+            raise ConfigError("merge gaps: give at least one gap, e.g. 0,1,2,5")
+        for g in gaps:
+            if isinstance(g, bool) or not isinstance(g, int | np.integer) or g < 0:
+                raise ConfigError(f"merge gaps: {g!r} is not a non-negative integer frame gap")
+        object.__setattr__(self, "gaps", tuple(int(g) for g in gaps))
+        if not 0.0 < float(self.iou) <= 1.0:
+            raise ConfigError(f"merge iou threshold must be in (0, 1], got {self.iou}")
+        if self.mode not in MODES:
+            raise ConfigError(f"merge mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if not 0.0 < float(self.min_coexist_fraction) <= 1.0:
+            raise ConfigError(
+                f"merge min_coexist_fraction must be in (0, 1], got {self.min_coexist_fraction}"
+            )
+
+
+@dataclass(frozen=True)
+class MergeResult:
+    tracks: Path
+    log: Path | None
+    labels: Path | None
+    n_ids_before: int
+    n_ids_after: int
+    n_merges: int
+
+
+def parse_gaps(text: str) -> tuple[int, ...]:
+    """``"0,1,2,5"`` -> ``(0, 1, 2, 5)``; ConfigError on anything else."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if not parts or any(p == "" for p in parts):
+        raise ConfigError(
+            f"--gaps {text!r}: expected comma-separated non-negative integers, e.g. 0,1,2,5"
+        )
+    gaps = []
+    for p in parts:
+        try:
+            g = int(p)
+        except ValueError as exc:
+            raise ConfigError(
+                f"--gaps {text!r}: {p!r} is not an integer; expected e.g. 0,1,2,5"
+            ) from exc
+        if g < 0:
+            raise ConfigError(f"--gaps {text!r}: gaps must be >= 0, got {g}")
+        gaps.append(g)
+    return tuple(gaps)
+
+
+def _iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise IoU of boxes ``a[i]`` and ``b[i]`` (left, top, width, height)."""
+    iw = np.minimum(a[:, 0] + a[:, 2], b[:, 0] + b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
+    ih = np.minimum(a[:, 1] + a[:, 3], b[:, 1] + b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
+
+
+class _State:
+    """Union-find over track IDs plus, per current root, the row kept in each frame."""
+
+    def __init__(self, df: pd.DataFrame) -> None:
+        self.boxes = df[["left", "top", "width", "height"]].to_numpy(dtype=float)
+        frames = df["frame"].to_numpy(dtype=np.int64)
+        ids = df["id"].to_numpy(dtype=np.int64)
+        self.rows: dict[int, dict[int, int]] = defaultdict(dict)
+        self.frame_ids: dict[int, list[int]] = defaultdict(list)
+        n_dup = 0
+        for row, (f, i) in enumerate(zip(frames.tolist(), ids.tolist(), strict=True)):
+            if f in self.rows[i]:
+                n_dup += 1
+                continue
+            self.rows[i][f] = row
+            self.frame_ids[f].append(i)
+        if n_dup:
+            log.warning("%d rows repeat an (frame, id) pair already seen; kept the first of each",
+                        n_dup)
+        self.rows = dict(self.rows)
+        # Older = earlier first frame, then smaller ID: the one that survives a merge.
+        self.rank = {i: (min(r), i) for i, r in self.rows.items()}
+        self.parent = {i: i for i in self.rows}
+        self.stamp = dict.fromkeys(self.rows, 0)
+
+    def find(self, i: int) -> int:
+        root = i
+        while self.parent[root] != root:
+            root = self.parent[root]
+        while self.parent[i] != root:
+            self.parent[i], i = root, self.parent[i]
+        return root
+
+    def roots(self) -> list[int]:
+        return sorted(self.rows)
+
+    def box(self, root: int, frame: int) -> np.ndarray:
+        return self.boxes[self.rows[root][frame]]
+
+    def common_ious(self, a: int, b: int) -> tuple[list[int], np.ndarray]:
+        ra, rb = self.rows[a], self.rows[b]
+        if len(rb) < len(ra):
+            ra, rb = rb, ra
+        common = sorted(f for f in ra if f in rb)
+        if not common:
+            return common, np.empty(0)
+        ia = [self.rows[a][f] for f in common]
+        ib = [self.rows[b][f] for f in common]
+        return common, _iou_pairs(self.boxes[ia], self.boxes[ib])
+
+    def union(self, a: int, b: int) -> tuple[int, int]:
+        """Merge roots ``a`` and ``b``; return (survivor, absorbed)."""
+        keep, drop = (a, b) if self.rank[a] <= self.rank[b] else (b, a)
+        merged = self.rows.pop(drop)
+        merged.update(self.rows[keep])  # the survivor's box wins where both have one
+        self.rows[keep] = merged
+        self.parent[drop] = keep
+        self.stamp[keep] += 1
+        return keep, drop
+
+
+def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
+                          ) -> Iterator[tuple[int, float, int]]:
+    others = {st.find(i) for f in st.rows[r] for i in st.frame_ids[f]} - {r}
+    for x in sorted(others):
+        common, ious = st.common_ious(r, x)
+        shorter = min(len(st.rows[r]), len(st.rows[x]))
+        if len(common) < opts.min_coexist_fraction * shorter:
+            continue
+        yield x, float(ious.mean()), common[0]
+
+
+def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
+    fr = st.rows[r]
+    for t in fr:
+        if t + 1 not in fr:  # r's run ends at t: who appears within g frames?
+            for d in range(1, g + 1):
+                s = t + d
+                if s in fr:  # r itself comes back: a gap inside one track
+                    break
+                for i in st.frame_ids.get(s, ()):
+                    x = st.find(i)
+                    fx = st.rows[x]
+                    if x == r or any(t + k in fx for k in range(d)):
+                        continue
+                    yield x, float(_iou_pairs(st.box(r, t)[None], st.box(x, s)[None])[0]), s
+        if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
+            for d in range(1, g + 1):
+                s = t - d
+                if s in fr:
+                    break
+                for i in st.frame_ids.get(s, ()):
+                    x = st.find(i)
+                    fx = st.rows[x]
+                    if x == r or any(s + k in fx for k in range(1, d + 1)):
+                        continue
+                    yield x, float(_iou_pairs(st.box(x, s)[None], st.box(r, t)[None])[0]), t
+
+
+def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
+    fr = st.rows[r]
+    for t in fr:
+        if t + g not in fr:  # r ∈ Γ_t = O_t − O_{t+g}; partners in Ω_t = O_{t+g} − O_t
+            for i in st.frame_ids.get(t + g, ()):
+                x = st.find(i)
+                if x != r and t not in st.rows[x]:
+                    yield x, float(_iou_pairs(st.box(r, t)[None], st.box(x, t + g)[None])[0]), t + g
+        if t - g not in fr:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
+            for i in st.frame_ids.get(t - g, ()):
+                x = st.find(i)
+                if x != r and t not in st.rows[x]:
+                    yield x, float(_iou_pairs(st.box(x, t - g)[None], st.box(r, t)[None])[0]), t
+
+
+def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
+                    ) -> Iterator[tuple[int, float, int]]:
+    events = _handoff_events if opts.mode == "handoff" else _paper_events
+    best: dict[int, tuple[float, int]] = {}
+    for x, iou, frame in events(st, r, g):
+        if x not in best or (iou, -frame) > (best[x][0], -best[x][1]):
+            best[x] = (iou, frame)
+    for x in sorted(best):
+        iou, frame = best[x]
+        if iou < opts.iou:
+            continue
+        _, ious = st.common_ious(r, x)
+        if ious.size and ious.min() < opts.iou:
+            continue  # they coexist on different objects somewhere: never one ID
+        yield x, iou, frame
+
+
+def _run_gap(st: _State, g: int, opts: MergeOptions, merges: list[tuple[int, int, int, int, float]]
+             ) -> None:
+    heap: list[tuple[float, int, int, int, int, int]] = []
+
+    def push(r: int) -> None:
+        cands = (_duplicate_candidates(st, r, opts) if g == 0
+                 else _gap_candidates(st, r, g, opts))
+        for x, score, frame in cands:
+            if score >= opts.iou:
+                a, b = min(r, x), max(r, x)
+                heapq.heappush(heap, (-score, frame, a, b, st.stamp[a], st.stamp[b]))
+
+    for r in st.roots():
+        push(r)
+    while heap:
+        neg, frame, a, b, sa, sb = heapq.heappop(heap)
+        # Entries made before either ID last changed are stale; fresh ones were pushed then.
+        if st.parent[a] != a or st.parent[b] != b or st.stamp[a] != sa or st.stamp[b] != sb:
+            continue
+        keep, drop = st.union(a, b)
+        merges.append((drop, keep, g, frame, -neg))
+        log.debug("gap %d: id %d merged into %d at frame %d (IoU %.3f)", g, drop, keep, frame, -neg)
+        push(keep)
+
+
+def _check_tracks(df: pd.DataFrame, source: str) -> None:
+    if (df["id"] < 0).any():
+        bad = df.loc[df["id"] < 0].iloc[0]
+        raise InputError(
+            f"{source}: frame {int(bad['frame'])} has id {int(bad['id'])}; merge needs tracks "
+            f"with IDs >= 0 (id -1 marks detections: run `subscene track` first)"
+        )
+
+
+def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
+                    source: str = "tracks") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Pure version of the correction: tracks (MOT columns) -> (merged tracks, merge log)."""
+    options = options or MergeOptions()
+    missing = [c for c in ("frame", "id", "left", "top", "width", "height") if c not in df]
+    if missing:
+        raise InputError(f"{source}: missing columns {missing}")
+    columns = [c for c in MOT_COLUMNS if c in df.columns] + [
+        c for c in df.columns if c not in MOT_COLUMNS]
+    empty_log = pd.DataFrame({c: pd.Series(dtype="float64" if c == "iou" else "int64")
+                              for c in LOG_COLUMNS})
+    if df.empty:
+        return df[columns].reset_index(drop=True), empty_log
+    _check_tracks(df, source)
+    df = df.reset_index(drop=True)
+    st = _State(df)
+    merges: list[tuple[int, int, int, int, float]] = []
+    for g in options.gaps:
+        before = len(st.rows)
+        _run_gap(st, g, options, merges)
+        log.info("gap %d: %d -> %d IDs", g, before, len(st.rows))
+
+    keep_rows = sorted(row for rows in st.rows.values() for row in rows.values())
+    new_id = {row: root for root, rows in st.rows.items() for row in rows.values()}
+    out = df.loc[keep_rows, columns].copy()
+    out["id"] = [new_id[r] for r in keep_rows]
+    out["id"] = out["id"].astype("int64")
+    out = out.sort_values(["frame", "id"], kind="stable").reset_index(drop=True)
+    if not merges:
+        return out, empty_log
+    log_df = pd.DataFrame(merges, columns=["old_id", "into", "gap", "frame", "iou"])
+    log_df["new_id"] = [st.find(int(i)) for i in log_df["old_id"]]
+    log_df = log_df[LOG_COLUMNS].astype(
+        {"old_id": "int64", "new_id": "int64", "gap": "int64", "frame": "int64", "iou": "float64"})
+    return out, log_df
+
+
+def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame, out: Path) -> Path | None:
+    """Carry the tracks' ``id,label,n_frames`` sidecar over to the merged IDs."""
+    if not src.is_file():
+        return None
+    try:
+        labels = pd.read_csv(src)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"{src}: unreadable labels table ({exc}); fix or delete it") from exc
+    if not {"id", "label"} <= set(labels.columns):
+        raise InputError(f"{src}: labels table needs columns id,label; has {list(labels.columns)}")
+    final = dict(zip(log_df["old_id"].astype(int), log_df["new_id"].astype(int), strict=True))
+    labels = labels.assign(
+        new_id=[final.get(int(i), int(i)) for i in labels["id"]],
+        weight=labels["n_frames"] if "n_frames" in labels else 1,
+    )
+    counts = merged.groupby("id").size()
+    rows = []
+    for nid, grp in labels.groupby("new_id", sort=True):
+        if nid not in counts.index:
+            continue
+        # The label seen on most frames among the merged IDs names the merged track.
+        label = grp.groupby("label")["weight"].sum().sort_values(ascending=False).index[0]
+        rows.append({"id": int(nid), "label": label, "n_frames": int(counts[nid])})
+    with atomic_path(out) as tmp:
+        pd.DataFrame(rows, columns=["id", "label", "n_frames"]).to_csv(tmp, index=False)
+    return out
+
+
+def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | None = None,
+                 log_path: str | Path | None = None) -> MergeResult:
+    """Read MOT tracks, apply the correction, write merged MOT tracks (and the merge log).
+
+    A ``<tracks>.labels.csv`` sidecar, when present, is carried over to ``<out>.labels.csv``.
+    """
+    options = options or MergeOptions()
+    tracks, out = Path(tracks), Path(out)
+    df = read_mot(tracks)
+    merged, log_df = merge_dataframe(df, options, source=str(tracks))
+    write_mot(merged, out)
+    written_log = None
+    if log_path is not None:
+        written_log = Path(log_path)
+        with atomic_path(written_log) as tmp:
+            log_df.to_csv(tmp, index=False, float_format="%.4f")
+    labels = _merge_labels(labels_path(tracks), merged, log_df, labels_path(out))
+    n_before, n_after = int(df["id"].nunique()), int(merged["id"].nunique())
+    log.info("%s: %d IDs -> %d IDs after %d merges (gaps %s, IoU >= %g)", tracks, n_before,
+             n_after, len(log_df), ",".join(map(str, options.gaps)), options.iou)
+    return MergeResult(out, written_log, labels, n_before, n_after, len(log_df))
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    d = MergeOptions()
+    p.add_argument("tracks", type=Path, help="tracks to correct (MOT text)")
+    p.add_argument("--out", type=Path, required=True, help="merged tracks (MOT text)")
+    p.add_argument("--gaps", default=",".join(map(str, d.gaps)),
+                   help="frame gaps, run in this order; 0 merges duplicate detections "
+                        "(default: %(default)s)")
+    p.add_argument("--iou", type=float, default=d.iou,
+                   help="overlap threshold in (0,1] (default: %(default)s)")
+    p.add_argument("--mode", choices=MODES, default=d.mode,
+                   help="handoff: gap g covers reappearances 1..g frames later; paper: literal "
+                        "Γ = O_t − O_{t+g} (default: %(default)s)")
+    p.add_argument("--min-coexist", type=float, default=d.min_coexist_fraction,
+                   dest="min_coexist_fraction",
+                   help="gap 0: fraction of the shorter ID's frames the two must share "
+                        "(default: %(default)s)")
+    p.add_argument("--log", type=Path, default=None, dest="log_path",
+                   help="merge log CSV: old_id,new_id,gap,frame,iou")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    options = MergeOptions(gaps=parse_gaps(args.gaps), iou=args.iou, mode=args.mode,
+                           min_coexist_fraction=args.min_coexist_fraction)
+    res = merge_tracks(args.tracks, args.out, options, args.log_path)
+    print(f"{res.n_ids_before} IDs -> {res.n_ids_after} IDs ({res.n_merges} merges): {res.tracks}")
+    return 0
