@@ -1,0 +1,148 @@
+"""C2C distances against a brute-force (loop, no KD-tree) implementation of the definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from subscene.c2c import C2COptions, c2c_distances, summarize
+from subscene.errors import ConfigError
+
+
+def _brute(comp: np.ndarray, ref: np.ndarray, model: str, k: int, frame: str = "axis") -> np.ndarray:
+    out = np.empty(len(comp))
+    for i, p in enumerate(comp):
+        dd = np.linalg.norm(ref - p, axis=1)
+        j = int(np.argmin(dd))
+        d_nn = dd[j]
+        if model == "none":
+            out[i] = d_nn
+            continue
+        dr = np.linalg.norm(ref - ref[j], axis=1)
+        nb = ref[np.argsort(dr)[:k]]
+        g = nb.mean(0)
+        _, _, vt = np.linalg.svd(nb - g)
+        n = vt[2]
+        if model == "ls":
+            d_m = abs(np.dot(p - g, n))
+        else:
+            if frame == "axis":
+                n2 = n**2
+                if n2[0] > n2[1]:
+                    ax = (1, 2, 0) if n2[0] > n2[2] else (0, 1, 2)
+                else:
+                    ax = (2, 0, 1) if n2[1] > n2[2] else (0, 1, 2)
+                loc = (nb - g)[:, ax]
+                pl = (p - g)[list(ax)]
+            else:
+                z = n / np.linalg.norm(n)
+                y = np.array([-z[1], z[0], 0.0])
+                if np.linalg.norm(y) < 0.1:
+                    y = np.array([0.0, z[2], -z[1]])
+                x = np.cross(y, z)
+                x /= np.linalg.norm(x)
+                y = np.cross(z, x)
+                r = np.stack([x, y, z])
+                loc = (nb - g) @ r.T
+                pl = r @ (p - g)
+            x, y = loc[:, 0], loc[:, 1]
+            a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], 1)
+            c, *_ = np.linalg.lstsq(a, loc[:, 2], rcond=None)
+            zx = c @ np.array([1, pl[0], pl[1], pl[0] ** 2, pl[0] * pl[1], pl[1] ** 2])
+            d_m = abs(pl[2] - zx)
+        out[i] = min(d_nn, d_m)
+    return out
+
+
+def _surface(n: int, rng: np.random.Generator, noise: float = 0.02) -> np.ndarray:
+    """Noisy curved patch, tilted so that no world axis is special."""
+    xy = rng.uniform(-5, 5, (n, 2))
+    z = 0.05 * xy[:, 0] ** 2 - 0.03 * xy[:, 0] * xy[:, 1] + 0.2 * np.sin(xy[:, 1])
+    pts = np.column_stack([xy, z + rng.normal(0, noise, n)])
+    a, b = 0.7, -0.4
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    return pts @ (ry @ rx).T
+
+
+@pytest.mark.parametrize("model", ["none", "ls", "quadric"])
+@pytest.mark.parametrize("k", [6, 12])
+def test_matches_brute_force(model: str, k: int) -> None:
+    rng = np.random.default_rng(1 + k)
+    ref = _surface(600, rng)
+    comp = _surface(300, rng, noise=0.1) + rng.normal(0, 0.05, (300, 3))
+    if model == "ls" and k == 6:
+        comp = comp[:150]
+    got = c2c_distances(comp, ref, C2COptions(model=model, k=k, chunk=97))
+    want = _brute(comp, ref, model, k)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_local_frame_quadric_matches_brute_force() -> None:
+    rng = np.random.default_rng(5)
+    ref = _surface(500, rng)
+    comp = _surface(200, rng, noise=0.1)
+    got = c2c_distances(comp, ref, C2COptions(model="quadric", k=12, quadric_frame="local"))
+    np.testing.assert_allclose(got, _brute(comp, ref, "quadric", 12, "local"), atol=1e-9)
+
+
+def test_plane_offsets_are_exact() -> None:
+    g = np.linspace(0, 10, 41)
+    ref = np.array([(x, y, 0.0) for x in g for y in g])
+    rng = np.random.default_rng(0)
+    h = rng.uniform(-1, 1, 500)
+    comp = np.column_stack([rng.uniform(2, 8, (500, 2)), h])
+    d_ls = c2c_distances(comp, ref, C2COptions(model="ls"))
+    np.testing.assert_allclose(d_ls, np.abs(h), atol=1e-12)
+    d_nn = c2c_distances(comp, ref, C2COptions(model="none"))
+    assert (d_nn >= np.abs(h) - 1e-12).all() and (d_nn > np.abs(h) + 1e-3).any()
+    s = summarize(d_ls)
+    assert s["mean"] == pytest.approx(np.abs(h).mean())
+    assert s["sd"] == pytest.approx(np.abs(h).std(ddof=0))  # population SD, as CloudCompare
+
+
+def test_sphere_quadric_beats_plane_and_nn() -> None:
+    n = 20000
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    theta = np.pi * (1 + 5**0.5) * i
+    unit = np.column_stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)])
+    ref = 10 * unit
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    def err(r: float, model: str, frame: str = "axis") -> float:
+        opt = C2COptions(model=model, k=12, quadric_frame=frame)
+        return float(np.abs(c2c_distances(r * dirs, ref, opt) - abs(r - 10)).mean())
+
+    # points on the surface: the quadric follows the curvature, the plane and NN do not
+    assert err(10, "quadric") < 1e-4 < err(10, "ls") < err(10, "none")
+    # off the surface, the 2.11 height function measures along a world axis (not the
+    # normal), so it overestimates; the plane-frame quadric measures (nearly) the normal
+    assert err(10.3, "quadric", "local") < 1e-4
+    d_axis = c2c_distances(10.3 * dirs, ref, C2COptions(model="quadric", k=12))
+    assert (d_axis > 0.3 - 1e-3).all()
+
+
+def test_max_dist_and_validation() -> None:
+    ref = np.zeros((10, 3)) + np.arange(10)[:, None] * [1, 0, 0]
+    comp = np.array([[0.0, 0.1, 0.0], [0.0, 50.0, 0.0]])
+    d = c2c_distances(comp, ref, C2COptions(model="none", max_dist=5.0))
+    assert d[0] == pytest.approx(0.1) and d[1] == 5.0
+    # collinear reference: the plane is undefined, so the nearest-neighbour distance stays
+    d = c2c_distances(comp, ref, C2COptions(model="ls", k=3))
+    assert d[0] == pytest.approx(0.1)
+    with pytest.raises(ConfigError):
+        C2COptions(model="quadric", k=5).validate()
+    with pytest.raises(ConfigError):
+        C2COptions(model="spline").validate()
+
+
+def test_radius_search_equals_knn_when_sets_agree() -> None:
+    g = np.linspace(0, 4, 9)
+    ref = np.array([(x, y, 0.01 * x * y) for x in g for y in g])
+    comp = ref[40:41] + [[0.1, 0.2, 0.3]]
+    # radius 0.75 around the centre grid point (spacing 0.5): the point, 4 edge and 4 diagonal neighbours
+    d_r = c2c_distances(comp, ref, C2COptions(model="ls", radius=0.75))
+    d_k = c2c_distances(comp, ref, C2COptions(model="ls", k=9))
+    np.testing.assert_allclose(d_r, d_k, atol=1e-12)
