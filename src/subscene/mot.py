@@ -110,10 +110,10 @@ def read_gt(path: str | Path) -> pd.DataFrame:
 def write_gt(df: pd.DataFrame, path: str | Path) -> Path:
     path = Path(path)
     df = df.sort_values(["frame", "id"], kind="stable")
+    cols = df[["frame", "id", "left", "top", "width", "height", "flag", "class", "visibility"]]
     lines = [
-        f"{int(r.frame)},{int(r.id)},{r.left:.2f},{r.top:.2f},{r.width:.2f},{r.height:.2f},"
-        f"{int(r.flag)},{int(getattr(r, 'class'))},{r.visibility:.4f}"
-        for r in df.itertuples(index=False)
+        f"{int(f)},{int(i)},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{int(fl)},{int(c)},{v:.4f}"
+        for f, i, x, y, w, h, fl, c, v in cols.to_numpy(dtype=float)
     ]
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + ("\n" if lines else ""))

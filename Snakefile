@@ -1,0 +1,23 @@
+# subscene: detect → track → merge → (checkpoint: objects) → mask → reconstruct → scale →
+# evaluate → tables. Run `make run` (or `snakemake --cores N`) from the repository root.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/synth.smk"
+include: "workflow/rules/tracking.smk"
+include: "workflow/rules/objects.smk"
+include: "workflow/rules/reconstruct.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/report.smk"
+
+
+rule all:
+    input:
+        tracking_outputs(),
+        "results/tables/reconstruction.csv",
+    default_target: True

@@ -1,0 +1,57 @@
+# subscene default configuration: the generated demo (every object in a controlled and an
+# uncontrolled turntable video, plus the two-object scene). Every key is validated against
+# workflow/schemas/config.schema.yaml; changing one reruns only the rules that use it.
+samples: config/samples.tsv
+
+# Scene generator, used for sample-sheet rows whose source is synth:<kind>:<objects>.
+synth:
+  seed: 0
+  frames: 120          # one turntable revolution
+  size: 640x480
+  multi_frames: 180
+  multi_size: 960x540
+  fps: 30
+
+detect:
+  backend: motion      # generated objects look like nothing COCO knows; use coco-ssd for real footage
+  model: ""            # tf-zoo / onnx: model file
+  config: ""           # tf-zoo: pbtxt
+  classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all
+  score: 0.3
+  nms: 0.5
+  stride: 1
+
+track:
+  max_age: 30
+  n_init: 3
+  max_iou_distance: 0.7
+  max_cosine_distance: 0.2
+  nn_budget: 100
+  appearance: true     # MobileNetV2 embeddings; false = SORT-like IoU/motion only
+
+merge:
+  gaps: [0, 1, 2, 5, 10]
+  iou: 0.5
+
+objects:
+  min_frames: 20
+
+mask:
+  samples: 40          # the paper used 200
+  pad: 0.1
+  refine: none         # none | grabcut
+
+reconstruct:
+  engines: [incremental, global]
+  matcher: sequential  # sequential | exhaustive
+  camera_model: SIMPLE_RADIAL
+  known_intrinsics: false
+  max_features: 16384
+  dense: auto          # auto | cuda | cpu | none
+
+scale:
+  holdout: height      # measurement pair held out to verify the scale
+
+evaluate:
+  model: ls            # ls | quadric | none
+  k: 12

@@ -1,0 +1,285 @@
+"""Sampling and masking (paper §3): one static subscene per merged object.
+
+Two commands live here because they share the track bookkeeping:
+
+- ``subscene objects`` lists the merged IDs, says which are worth reconstructing (and why the
+  rest are skipped) and, where ground truth exists, which true object each one is.
+- ``subscene mask`` samples N frames uniformly over one object's lifetime and writes them
+  three ways, all with the same names (``{frame:06d}.jpg``): ``images/`` black outside the
+  padded box (the paper's subscene), ``masks/`` COLMAP masks (0 = ignore) and ``raw/`` the
+  untouched frames, so the raw, blackened and COLMAP-mask variants see exactly the same views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from .atomic import atomic_path
+from .errors import ConfigError, InputError
+from .mot import iou_xywh, read_gt, read_mot
+from .video import probe, read_frames
+
+log = logging.getLogger(__name__)
+
+OBJECT_COLUMNS = [
+    "object", "track_id", "first", "last", "n_frames", "status", "reason", "gt_id", "subject",
+    "gt_iou",
+]
+REFINE_METHODS = ("none", "grabcut")
+
+
+@dataclass(frozen=True)
+class ObjectOptions:
+    min_frames: int = 20
+    """IDs seen in fewer frames than this are skipped: too few views for SfM."""
+    min_gt_iou: float = 0.3
+    """Mean IoU with a ground-truth object needed to name the merged ID after it."""
+    subject: str = ""
+    """Name given to the longest-lived object when there is no ground truth."""
+
+
+@dataclass(frozen=True)
+class MaskOptions:
+    n_samples: int = 40
+    """Frames sampled uniformly over the object's lifetime (the paper used 200)."""
+    pad: float = 0.1
+    """Box padding as a fraction of the box size, so that the object's silhouette survives."""
+    refine: str = "none"
+    """'grabcut' refines the mask inside the padded box, seeded by the tracked box."""
+    jpeg_quality: int = 95
+
+    def __post_init__(self) -> None:
+        if self.n_samples < 2:
+            raise ConfigError(f"mask n_samples must be >= 2, got {self.n_samples}")
+        if not 0 <= self.pad <= 2:
+            raise ConfigError(f"mask pad must be in [0, 2], got {self.pad}")
+        if self.refine not in REFINE_METHODS:
+            raise ConfigError(f"mask refine must be one of {REFINE_METHODS}, got {self.refine!r}")
+
+
+@dataclass(frozen=True)
+class MaskResult:
+    images: Path
+    masks: Path
+    raw: Path
+    frames_csv: Path
+    n_images: int
+
+
+def object_name(track_id: int) -> str:
+    return f"id{int(track_id)}"
+
+
+def _gt_names(gt_dir: Path | None) -> dict[int, str]:
+    if gt_dir is None:
+        return {}
+    objects_json = gt_dir / "objects.json"
+    if not objects_json.is_file():
+        return {}
+    data = json.loads(objects_json.read_text())
+    return {int(k): str(v.get("name", f"gt{k}")) for k, v in data.items()}
+
+
+def _match_gt(tracks: pd.DataFrame, gt: pd.DataFrame) -> dict[int, tuple[int, float]]:
+    """For each track ID, the gt ID it overlaps most (mean IoU over the track's frames)."""
+    scores: dict[tuple[int, int], float] = {}
+    gt_by_frame = {f: g for f, g in gt.groupby("frame")}
+    n_frames = tracks.groupby("id").size().to_dict()
+    for frame, rows in tracks.groupby("frame"):
+        g = gt_by_frame.get(frame)
+        if g is None:
+            continue
+        ious = iou_xywh(rows[["left", "top", "width", "height"]].to_numpy(),
+                        g[["left", "top", "width", "height"]].to_numpy())
+        for i, tid in enumerate(rows["id"].to_numpy()):
+            for j, gid in enumerate(g["id"].to_numpy()):
+                if ious[i, j] > 0:
+                    key = (int(tid), int(gid))
+                    scores[key] = scores.get(key, 0.0) + float(ious[i, j])
+    best: dict[int, tuple[int, float]] = {}
+    for (tid, gid), total in scores.items():
+        mean = total / n_frames[tid]
+        if tid not in best or mean > best[tid][1]:
+            best[tid] = (gid, mean)
+    return best
+
+
+def select_objects(merged: str | Path, out: str | Path, options: ObjectOptions,
+                   gt_dir: str | Path | None = None) -> pd.DataFrame:
+    """Write ``objects.csv``: every merged ID, whether it is reconstructed, and why not."""
+    merged, out = Path(merged), Path(out)
+    tracks = read_mot(merged)
+    gt_path = Path(gt_dir) if gt_dir else None
+    names = _gt_names(gt_path)
+    matches: dict[int, tuple[int, float]] = {}
+    if gt_path is not None and (gt_path / "gt.txt").is_file():
+        matches = _match_gt(tracks, read_gt(gt_path / "gt.txt"))
+    rows = []
+    for tid, g in tracks.groupby("id"):
+        n = int(g["frame"].nunique())
+        ok = n >= options.min_frames
+        gid, giou = matches.get(int(tid), (-1, 0.0))
+        if giou < options.min_gt_iou:
+            gid = -1
+        rows.append({
+            "object": object_name(int(tid)), "track_id": int(tid),
+            "first": int(g["frame"].min()), "last": int(g["frame"].max()), "n_frames": n,
+            "status": "ok" if ok else "skipped",
+            "reason": "" if ok else f"only {n} frames (< min_frames {options.min_frames})",
+            "gt_id": gid, "subject": names.get(gid, "") if gid > 0 else "",
+            "gt_iou": round(giou, 4),
+        })
+    df = pd.DataFrame(rows, columns=OBJECT_COLUMNS)
+    if not names and options.subject and (df["status"] == "ok").any():
+        # Without ground truth the subject named in the sample sheet is the object seen longest.
+        longest = df[df["status"] == "ok"]["n_frames"].idxmax()
+        df.loc[longest, "subject"] = options.subject
+    elif names:
+        # Several merged IDs may overlap one true object; only the one covering it longest
+        # stands for it in the evaluation, the others keep their own (empty) subject.
+        named = df[(df["subject"] != "") & (df["status"] == "ok")]
+        keep = named.groupby("subject")["n_frames"].idxmax()
+        df.loc[~df.index.isin(keep.to_numpy()), "subject"] = ""
+    if df.empty:
+        log.warning("%s holds no tracks: no object to reconstruct", merged)
+    for r in df[df["status"] != "ok"].itertuples():
+        log.info("skipping %s: %s", r.object, r.reason)
+    with atomic_path(out) as tmp:
+        df.to_csv(tmp, index=False)
+    return df
+
+
+def read_objects(path: str | Path) -> pd.DataFrame:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"objects table not found: {path} (run `subscene objects` first)")
+    return pd.read_csv(path, keep_default_na=False,
+                       dtype={"object": str, "subject": str, "reason": str, "status": str})
+
+
+def sample_frames(frames: np.ndarray, n: int) -> np.ndarray:
+    """``n`` frames spread uniformly over the sorted ``frames`` (all of them when fewer)."""
+    frames = np.unique(np.asarray(frames, dtype=int))
+    if len(frames) <= n:
+        return frames
+    idx = np.round(np.linspace(0, len(frames) - 1, n)).astype(int)
+    return frames[np.unique(idx)]
+
+
+def padded_box(box: np.ndarray, pad: float, width: int, height: int) -> tuple[int, int, int, int]:
+    left, top, w, h = (float(v) for v in box)
+    x0 = int(np.floor(max(0.0, left - pad * w)))
+    y0 = int(np.floor(max(0.0, top - pad * h)))
+    x1 = int(np.ceil(min(float(width), left + w + pad * w)))
+    y1 = int(np.ceil(min(float(height), top + h + pad * h)))
+    return x0, y0, x1, y1
+
+
+def box_mask(image: np.ndarray, box: tuple[int, int, int, int], refine: str,
+             inner: np.ndarray) -> np.ndarray:
+    """255 inside the kept region, 0 elsewhere."""
+    h, w = image.shape[:2]
+    mask = np.zeros((h, w), np.uint8)
+    x0, y0, x1, y1 = box
+    mask[y0:y1, x0:x1] = 255
+    if refine == "grabcut" and (x1 - x0) > 8 and (y1 - y0) > 8:
+        # GrabCut seeded by the tracked box: outside the padded box is sure background, the
+        # tracked box is probable foreground; keeps the silhouette and drops background corners.
+        gc = np.full((h, w), cv2.GC_BGD, np.uint8)
+        gc[y0:y1, x0:x1] = cv2.GC_PR_BGD
+        il, it, iw, ih = (int(round(v)) for v in inner)
+        gc[max(it, 0):max(it + ih, 0), max(il, 0):max(il + iw, 0)] = cv2.GC_PR_FGD
+        bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+        try:
+            cv2.grabCut(image, gc, None, bgd, fgd, 3, cv2.GC_INIT_WITH_MASK)
+        except cv2.error as exc:
+            log.warning("GrabCut failed (%s); keeping the box mask", exc)
+            return mask
+        fg = np.isin(gc, (cv2.GC_FGD, cv2.GC_PR_FGD))
+        if fg.sum() > 0.05 * (x1 - x0) * (y1 - y0):
+            refined = np.where(fg, 255, 0).astype(np.uint8)
+            # Dilate slightly: SIFT needs the silhouette edge and a little context.
+            mask = cv2.dilate(refined, np.ones((7, 7), np.uint8))
+    return mask
+
+
+def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: str | Path,
+                    options: MaskOptions) -> MaskResult:
+    """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track."""
+    out = Path(out)
+    tracks = read_mot(merged)
+    rows = tracks[tracks["id"] == int(track_id)].drop_duplicates("frame")
+    if rows.empty:
+        known = sorted(tracks["id"].unique().tolist())
+        raise InputError(f"{merged}: no track with id {track_id} (ids present: {known[:20]})")
+    info = probe(video)
+    frames = sample_frames(rows["frame"].to_numpy(), options.n_samples)
+    log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
+    images = read_frames(video, frames.tolist())
+    by_frame = rows.set_index("frame")
+    records = []
+    with atomic_path(out) as tmp:
+        for sub in ("images", "masks", "raw"):
+            (tmp / sub).mkdir(parents=True)
+        params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
+        for i, frame in enumerate(frames, start=1):
+            img = images[int(frame)]
+            tracked = by_frame.loc[int(frame), ["left", "top", "width", "height"]].to_numpy(float)
+            box = padded_box(tracked, options.pad, info.width, info.height)
+            mask = box_mask(img, box, options.refine, tracked)
+            name = f"{int(frame):06d}.jpg"
+            masked = np.where(mask[..., None] > 0, img, 0).astype(np.uint8)
+            for sub, data in (("images", masked), ("raw", img)):
+                if not cv2.imwrite(str(tmp / sub / name), data, params):
+                    raise InputError(f"could not write {out / sub / name}")
+            cv2.imwrite(str(tmp / "masks" / f"{name}.png"), mask)
+            records.append({"frame": int(frame), "image": name, "left": box[0], "top": box[1],
+                            "width": box[2] - box[0], "height": box[3] - box[1]})
+            if i % 50 == 0:
+                log.info("  %d/%d frames written", i, len(frames))
+        pd.DataFrame(records).to_csv(tmp / "frames.csv", index=False)
+    return MaskResult(images=out / "images", masks=out / "masks", raw=out / "raw",
+                      frames_csv=out / "frames.csv", n_images=len(records))
+
+
+# --- CLI -------------------------------------------------------------------------------------
+
+def configure_objects_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("merged", type=Path, help="merged tracks (MOT text)")
+    p.add_argument("--out", type=Path, required=True, help="objects.csv to write")
+    p.add_argument("--min-frames", type=int, default=ObjectOptions.min_frames)
+    p.add_argument("--gt", type=Path, default=None,
+                   help="ground-truth folder (gt.txt, objects.json) to name the objects")
+    p.add_argument("--subject", default="", help="name of the main object when there is no gt")
+
+
+def run_objects_cli(args: argparse.Namespace) -> int:
+    df = select_objects(args.merged, args.out,
+                        ObjectOptions(min_frames=args.min_frames, subject=args.subject), args.gt)
+    print(df.to_string(index=False))
+    return 0
+
+
+def configure_mask_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("video", type=Path)
+    p.add_argument("--tracks", type=Path, required=True, help="merged tracks (MOT text)")
+    p.add_argument("--id", type=int, required=True, dest="track_id", help="merged track id")
+    p.add_argument("--out", type=Path, required=True, help="object folder to write")
+    p.add_argument("--samples", type=int, default=MaskOptions.n_samples)
+    p.add_argument("--pad", type=float, default=MaskOptions.pad)
+    p.add_argument("--refine", choices=REFINE_METHODS, default=MaskOptions.refine)
+
+
+def run_mask_cli(args: argparse.Namespace) -> int:
+    res = sample_and_mask(args.video, args.tracks, args.track_id, args.out,
+                          MaskOptions(n_samples=args.samples, pad=args.pad, refine=args.refine))
+    print(f"wrote {res.n_images} images to {res.images}, masks to {res.masks}")
+    return 0

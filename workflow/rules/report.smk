@@ -1,0 +1,119 @@
+# One record per cloud, then the paper's tables and figures over all of them.
+
+
+def true_dimensions(video, subject):
+    g = gt_dir(video)
+    path = Path(g) / "objects.json" if g else None
+    if path is None or not path.is_file():
+        return None
+    for obj in json.loads(path.read_text()).values():
+        if obj.get("name") == subject and obj.get("size_mm"):
+            length, width, height = obj["size_mm"]
+            return {"length": length, "width": width, "height": height}
+    return None
+
+
+def record_inputs(wildcards):
+    subject = subject_of(wildcards.video, wildcards.object)
+    e = EVAL.format(**wildcards)
+    r = RECON.format(**wildcards)
+    return {"status": f"{r}/status.json", "cameras": f"{r}/cameras.csv",
+            "scale": f"{e}/scale.json", "eval": f"{e}/eval.json",
+            "gt": gt_input(wildcards)}
+
+
+rule record:
+    input:
+        unpack(record_inputs),
+    output:
+        EVAL + "/record.json",
+    run:
+        from subscene.tables import make_record
+
+        subject = subject_of(wildcards.video, wildcards.object)
+        make_record(
+            Path(output[0]), video=wildcards.video, object=wildcards.object, subject=subject,
+            scene_kind=samples.loc[wildcards.video, "role"], variant=wildcards.variant,
+            engine=wildcards.engine, recon_status=Path(input.status),
+            cameras=Path(input.cameras), scale=Path(input.scale), eval_ref=Path(input.eval),
+            eval_gt=Path(input.eval), clean=None, dimensions=None,
+            true_dimensions=true_dimensions(wildcards.video, subject),
+        )
+
+
+def reference_record_inputs(wildcards):
+    src = reference_source(wildcards)
+    return {"cloud": f"results/reference/{wildcards.subject}/{wildcards.engine}/reference.ply",
+            "clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
+            "scale": src["scale"], "cameras": src["cameras"],
+            "status": str(Path(src["cameras"]).with_name("status.json"))}
+
+
+rule reference_record:
+    input:
+        unpack(reference_record_inputs),
+    output:
+        "results/reference/{subject}/{engine}/record.json",
+    run:
+        from subscene.dimensions import dimensions
+        from subscene.plyio import read_ply
+        from subscene.tables import make_record
+
+        video = controlled_video(wildcards.subject)
+        xyz, _ = read_ply(input.cloud)
+        dims = dimensions(xyz, None) if len(xyz) >= 10 else None
+        make_record(
+            Path(output[0]), video=video, object="reference", subject=wildcards.subject,
+            scene_kind="controlled", variant="reference", engine=wildcards.engine,
+            recon_status=Path(input.status), cameras=Path(input.cameras),
+            scale=Path(input.scale), eval_ref=None, eval_gt=None, clean=Path(input.clean),
+            dimensions=dims, true_dimensions=true_dimensions(video, wildcards.subject),
+        )
+
+
+def all_records(wildcards):
+    records = []
+    subjects = set()
+    for video in VIDEOS:
+        for row in ok_objects(video).itertuples():
+            if not row.subject or controlled_video(row.subject) is None:
+                continue
+            subjects.add(row.subject)
+            for variant in variants(video):
+                for engine in ENGINES:
+                    records.append(f"results/{video}/eval/{row.object}/{variant}/{engine}/record.json")
+    for subject in sorted(subjects):
+        for engine in ENGINES:
+            records.append(f"results/reference/{subject}/{engine}/record.json")
+    return records
+
+
+def all_reconstructions(wildcards):
+    """Objects without a subject are still reconstructed, only not evaluated."""
+    out = []
+    for video in VIDEOS:
+        for row in ok_objects(video).itertuples():
+            for variant in variants(video):
+                for engine in ENGINES:
+                    out.append(f"results/{video}/recon/{row.object}/{variant}/{engine}/status.json")
+    return out
+
+
+rule tables:
+    input:
+        records=all_records,
+        recons=all_reconstructions,
+        ids=expand("results/{video}/ids.csv", video=VIDEOS),
+    output:
+        csv=report("results/tables/reconstruction.csv", category="Reconstruction",
+                   caption="../report/reconstruction.rst"),
+        summary=report("results/tables/summary.md", category="Reconstruction",
+                       caption="../report/summary.rst"),
+        figures=directory("results/figures"),
+    conda:
+        CONDA_ENV
+    log:
+        "logs/tables.log",
+    shell:
+        "subscene tables {input.records} --out-tables results/tables --out-figures {output.figures}"
+        " $(for f in {input.ids}; do echo --id-table $f; done) > {log} 2>&1"

@@ -1,0 +1,86 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: subscene workflow configuration
+type: object
+additionalProperties: false
+properties:
+  samples: {type: string, description: "sample sheet (TSV, one row per video)"}
+  synth:
+    type: object
+    additionalProperties: false
+    properties:
+      seed: {type: integer, minimum: 0}
+      frames: {type: integer, minimum: 2}
+      size: {type: string, pattern: "^[0-9]+x[0-9]+$"}
+      multi_frames: {type: integer, minimum: 2}
+      multi_size: {type: string, pattern: "^[0-9]+x[0-9]+$"}
+      fps: {type: number, exclusiveMinimum: 0}
+    required: [seed, frames, size, multi_frames, multi_size, fps]
+  detect:
+    type: object
+    additionalProperties: false
+    properties:
+      backend: {enum: [coco-ssd, tf-zoo, onnx, motion, file]}
+      model: {type: string}
+      config: {type: string}
+      classes: {type: array, items: {type: [string, integer]}}
+      score: {type: number, minimum: 0, maximum: 1}
+      nms: {type: number, minimum: 0, maximum: 1}
+      stride: {type: integer, minimum: 1}
+    required: [backend, score, nms, stride]
+  track:
+    type: object
+    additionalProperties: false
+    properties:
+      max_age: {type: integer, minimum: 1}
+      n_init: {type: integer, minimum: 1}
+      max_iou_distance: {type: number, minimum: 0, maximum: 1}
+      max_cosine_distance: {type: number, minimum: 0, maximum: 2}
+      nn_budget: {type: integer, minimum: 1}
+      appearance: {type: boolean}
+    required: [max_age, n_init, max_iou_distance, max_cosine_distance, nn_budget, appearance]
+  merge:
+    type: object
+    additionalProperties: false
+    properties:
+      gaps: {type: array, items: {type: integer, minimum: 0}, minItems: 1}
+      iou: {type: number, exclusiveMinimum: 0, maximum: 1}
+    required: [gaps, iou]
+  objects:
+    type: object
+    additionalProperties: false
+    properties:
+      min_frames: {type: integer, minimum: 2}
+    required: [min_frames]
+  mask:
+    type: object
+    additionalProperties: false
+    properties:
+      samples: {type: integer, minimum: 2}
+      pad: {type: number, minimum: 0, maximum: 2}
+      refine: {enum: [none, grabcut]}
+    required: [samples, pad, refine]
+  reconstruct:
+    type: object
+    additionalProperties: false
+    properties:
+      engines: {type: array, items: {enum: [incremental, global]}, minItems: 1}
+      matcher: {enum: [sequential, exhaustive]}
+      camera_model: {type: string}
+      known_intrinsics: {type: boolean}
+      max_features: {type: integer, minimum: 512}
+      dense: {enum: [auto, cuda, cpu, none]}
+    required: [engines, matcher, camera_model, known_intrinsics, max_features, dense]
+  scale:
+    type: object
+    additionalProperties: false
+    properties:
+      holdout: {type: string}
+    required: [holdout]
+  evaluate:
+    type: object
+    additionalProperties: false
+    properties:
+      model: {enum: [ls, quadric, none]}
+      k: {type: integer, minimum: 3}
+    required: [model, k]
+required: [samples, synth, detect, track, merge, objects, mask, reconstruct, scale, evaluate]

@@ -1,0 +1,25 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: one row per video of the sample sheet
+type: object
+properties:
+  video:
+    type: string
+    pattern: "^[A-Za-z0-9_.-]+$"
+    description: name of the video; results go to results/{video}/
+  source:
+    type: string
+    minLength: 1
+    description: "path to a video file, or synth:<controlled|uncontrolled|multi|orbit>:<object[,object]> to generate one"
+  role:
+    enum: [controlled, uncontrolled, multi, other]
+    description: "controlled videos give the reference clouds; the others give raw and masked clouds"
+  subject:
+    type: string
+    description: "object filmed (pairs controlled and uncontrolled videos); empty for multi-object videos with ground truth"
+  gt:
+    type: string
+    description: "folder with gt.txt (+ objects.json, meshes/) for real footage; empty = none (generated scenes bring their own)"
+  measurements:
+    type: string
+    description: "measurements.json with measured pairs in this video; empty = generator's or none"
+required: [video, source, role]
