@@ -350,8 +350,11 @@ def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame, out: Pa
     for nid, grp in labels.groupby("new_id", sort=True):
         if nid not in counts.index:
             continue
-        # The label seen on most frames among the merged IDs names the merged track.
-        label = grp.groupby("label")["weight"].sum().sort_values(ascending=False).index[0]
+        # The label seen on most frames among the merged IDs names the merged track; on a
+        # tie the survivor's own label wins.
+        grp = grp.assign(own=grp["id"] != nid).sort_values("own", kind="stable")
+        weights = grp.groupby("label", sort=False)["weight"].sum()
+        label = weights.sort_values(ascending=False, kind="stable").index[0]
         rows.append({"id": int(nid), "label": label, "n_frames": int(counts[nid])})
     with atomic_path(out) as tmp:
         pd.DataFrame(rows, columns=["id", "label", "n_frames"]).to_csv(tmp, index=False)

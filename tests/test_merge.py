@@ -1,0 +1,275 @@
+"""The paper's correction: which IDs merge, which stay apart, and what the files say."""
+
+from __future__ import annotations
+
+import argparse
+
+import pandas as pd
+import pytest
+
+from subscene import merge
+from subscene.errors import ConfigError, InputError
+from subscene.merge import MergeOptions, merge_dataframe, merge_tracks, parse_gaps
+from subscene.mot import read_mot
+
+
+def track(tid: int, frames, x0: float = 0.0, y: float = 0.0, vx: float = 2.0,
+          w: float = 40.0, h: float = 30.0) -> list[dict]:
+    """A box moving right by ``vx`` px per frame: ``left = x0 + vx * frame``."""
+    return [dict(frame=f, id=tid, left=x0 + vx * f, top=y, width=w, height=h, conf=0.9,
+                 x=-1.0, y=-1.0, z=-1.0) for f in frames]
+
+
+def frame_of(*tracks_rows: list[dict]) -> pd.DataFrame:
+    return pd.DataFrame([r for rows in tracks_rows for r in rows])
+
+
+def ids_by_frame(df: pd.DataFrame) -> dict[int, list[int]]:
+    return {f: sorted(g["id"]) for f, g in df.groupby("frame")}
+
+
+def final_ids(df: pd.DataFrame) -> set[int]:
+    return set(df["id"].unique().tolist())
+
+
+GAPS = MergeOptions(gaps=(0, 1, 2, 5))
+
+
+@pytest.mark.parametrize("mode", ["handoff", "paper"])
+@pytest.mark.parametrize("gap", [1, 2, 5])
+def test_reidentification_within_a_gap_merges_into_the_old_id(gap: int, mode: str) -> None:
+    # 4 ends at frame 50; 9 starts `gap` frames later where 4 would be.
+    df = frame_of(track(4, range(1, 51)), track(9, range(50 + gap, 101)),
+                  track(2, range(1, 101), y=300))
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(0, 1, 2, 5), mode=mode))
+    assert final_ids(merged) == {2, 4}
+    assert sorted(merged.loc[merged["id"] == 4, "frame"]) == [
+        *range(1, 51), *range(50 + gap, 101)]
+    assert log[["old_id", "new_id"]].values.tolist() == [[9, 4]]
+    assert int(log["gap"].iloc[0]) >= gap  # found by the pass that allows this gap
+    assert len(merged) == len(df)
+
+
+@pytest.mark.parametrize("mode", ["handoff", "paper"])
+def test_reappearance_beyond_every_gap_stays_apart(mode: str) -> None:
+    df = frame_of(track(4, range(1, 51)), track(9, range(57, 101)))  # 6 frames later
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(0, 1, 2, 5), mode=mode))
+    assert final_ids(merged) == {4, 9}
+    assert log.empty
+    assert list(log.columns) == ["old_id", "new_id", "gap", "frame", "iou"]
+
+
+def test_reappearance_far_away_is_not_merged() -> None:
+    # 9 appears right after 4 vanished, but 200 px away: not the same object.
+    df = frame_of(track(4, range(1, 51)), track(9, range(51, 101), x0=200))
+    merged, _ = merge_dataframe(df, GAPS)
+    assert final_ids(merged) == {4, 9}
+
+
+def test_hole_inside_one_track_is_kept_and_not_merged_with_a_neighbour() -> None:
+    # 4 misses frames 51-52 but comes back itself; 8 runs beside it all along.
+    df = frame_of(track(4, [*range(1, 51), *range(53, 101)]), track(8, range(1, 101), y=60))
+    merged, log = merge_dataframe(df, GAPS)
+    assert log.empty
+    assert sorted(merged.loc[merged["id"] == 4, "frame"]) == [*range(1, 51), *range(53, 101)]
+
+
+def test_duplicates_at_gap_zero_become_one_id_with_one_box_per_frame() -> None:
+    # 5 is a second, slightly shifted detection of 3's object during frames 20-40.
+    df = frame_of(track(3, range(1, 61)), track(5, range(20, 41), x0=1.0))
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(0,)))
+    assert final_ids(merged) == {3}
+    assert merged.groupby("frame").size().max() == 1
+    # the survivor's own box is kept where both existed
+    row = merged.loc[merged["frame"] == 30].iloc[0]
+    assert row["left"] == pytest.approx(60.0)
+    assert log[["old_id", "new_id", "gap", "frame"]].values.tolist() == [[5, 3, 0, 20]]
+    assert float(log["iou"].iloc[0]) > 0.9
+
+
+def test_duplicates_need_gap_zero() -> None:
+    df = frame_of(track(3, range(1, 61)), track(5, range(20, 41), x0=1.0))
+    merged, _ = merge_dataframe(df, MergeOptions(gaps=(1, 2, 5)))
+    assert final_ids(merged) == {3, 5}
+
+
+def test_neighbouring_objects_stay_apart() -> None:
+    # Two objects side by side (boxes touch, IoU 0); 1 ends, and 7 starts between 1 and 2:
+    # IoU(1 at its end, 7 at its start) is low, and 7 coexists with 2 on another place.
+    a = track(1, range(1, 51), x0=0, vx=0)
+    b = track(2, range(1, 101), x0=45, vx=0)
+    c = track(7, range(51, 101), x0=30, vx=0)
+    merged, log = merge_dataframe(frame_of(a, b, c), MergeOptions(gaps=(0, 1, 2, 5, 10)))
+    assert final_ids(merged) == {1, 2, 7}
+    assert log.empty
+
+
+def test_crossing_objects_are_not_duplicates() -> None:
+    # 1 moves right, 2 moves left: their boxes overlap strongly for a few frames only.
+    a = track(1, range(1, 101), x0=0, vx=4)
+    b = track(2, range(1, 101), x0=400, vx=-4)
+    merged, _ = merge_dataframe(frame_of(a, b), GAPS)
+    assert final_ids(merged) == {1, 2}
+
+
+def test_merge_never_puts_one_id_on_two_objects_in_a_frame() -> None:
+    # 9 starts where 4 ended, but 9 also has a stray early box far from 4 while 4 is alive.
+    stray = track(9, [10], x0=500)
+    df = frame_of(track(4, range(1, 51)), track(9, range(51, 101)), stray)
+    merged, log = merge_dataframe(df, GAPS)
+    assert final_ids(merged) == {4, 9}
+    assert log.empty
+
+
+def test_chains_merge_transitively() -> None:
+    a = track(10, range(1, 31))
+    b = track(11, range(32, 61))  # 1 missing frame after a
+    c = track(12, range(65, 91))  # 3 missing frames after b
+    merged, log = merge_dataframe(frame_of(a, b, c), GAPS)
+    assert final_ids(merged) == {10}
+    assert sorted(log["old_id"]) == [11, 12]
+    assert set(log["new_id"]) == {10}
+
+
+def test_the_older_id_survives_even_with_the_larger_number() -> None:
+    old = track(42, range(1, 51))
+    young = track(3, range(51, 101))
+    dup_of_old = track(1, range(10, 30), x0=0.5)  # younger than 42 although numbered 1
+    merged, log = merge_dataframe(frame_of(old, young, dup_of_old), GAPS)
+    assert final_ids(merged) == {42}
+    assert dict(zip(log["old_id"], log["new_id"], strict=True)) == {1: 42, 3: 42}
+
+
+def test_first_frame_tie_keeps_the_smaller_id() -> None:
+    merged, log = merge_dataframe(frame_of(track(8, range(1, 41)),
+                                           track(6, range(1, 41), x0=1)), GAPS)
+    assert final_ids(merged) == {6}
+    assert log[["old_id", "new_id"]].values.tolist() == [[8, 6]]
+
+
+def test_best_candidate_wins_when_two_ids_appear() -> None:
+    # 4 vanishes; 5 appears exactly there, 6 appears 15 px off: 5 takes 4's ID, 6 stays.
+    df = frame_of(track(4, range(1, 51)), track(5, range(51, 101)),
+                  track(6, range(51, 101), x0=15, y=200))
+    merged, log = merge_dataframe(df, GAPS)
+    assert final_ids(merged) == {4, 6}
+    assert log[["old_id", "new_id"]].values.tolist() == [[5, 4]]
+
+
+def test_threshold_controls_merging() -> None:
+    df = frame_of(track(4, range(1, 51)), track(9, range(51, 101), x0=8))  # IoU 0.6
+    assert final_ids(merge_dataframe(df, MergeOptions(gaps=(1,), iou=0.5))[0]) == {4}
+    assert final_ids(merge_dataframe(df, MergeOptions(gaps=(1,), iou=0.8))[0]) == {4, 9}
+
+
+def test_edge_cases_empty_single_and_one_frame_ids() -> None:
+    empty = pd.DataFrame(columns=["frame", "id", "left", "top", "width", "height", "conf",
+                                  "x", "y", "z"])
+    merged, log = merge_dataframe(empty, GAPS)
+    assert merged.empty and log.empty
+    one = frame_of(track(1, [5]))
+    assert merge_dataframe(one, GAPS)[0]["id"].tolist() == [1]
+    # three one-frame IDs in a row at the same place: one ID
+    flicker = frame_of(track(1, [5], vx=0), track(2, [6], vx=0), track(3, [8], vx=0))
+    merged, log = merge_dataframe(flicker, GAPS)
+    assert final_ids(merged) == {1}
+    assert sorted(merged["frame"]) == [5, 6, 8]
+
+
+def test_detections_are_rejected() -> None:
+    dets = frame_of(track(-1, [1, 2]))
+    with pytest.raises(InputError, match="id -1"):
+        merge_dataframe(dets, GAPS)
+
+
+@pytest.mark.parametrize("text", ["", "1,,2", "a", "1;2", "-1", "1.5"])
+def test_bad_gaps_are_config_errors(text: str) -> None:
+    with pytest.raises(ConfigError, match="gaps"):
+        parse_gaps(text)
+
+
+def test_options_are_validated() -> None:
+    assert parse_gaps(" 0, 1,2 ,5 ") == (0, 1, 2, 5)
+    for bad in (0.0, -0.1, 1.5):
+        with pytest.raises(ConfigError, match="iou"):
+            MergeOptions(iou=bad)
+    with pytest.raises(ConfigError, match="mode"):
+        MergeOptions(mode="hungarian")
+    with pytest.raises(ConfigError):
+        MergeOptions(gaps=())
+
+
+def run(argv: list[str]) -> int:
+    p = argparse.ArgumentParser()
+    merge.configure_parser(p)
+    return merge.run_cli(p.parse_args(argv))
+
+
+def test_cli_round_trip_on_an_oddly_formatted_file(tmp_path) -> None:
+    src = tmp_path / "tracks.txt"
+    # spaces, comments, blank lines, 7-column and 6-column rows, float frames, unsorted rows
+    src.write_text(
+        "# tracker output\n"
+        "3, 9, 104.5, 10, 40, 30, 0.8, -1, -1, -1\n"
+        "1,4,100,10,40,30,0.9,-1,-1,-1\n"
+        "\n"
+        "2.0,4,101.25,10,40,30,0.95\n"
+        "4,9,105,10,40,30\n"
+        "1,7,400,300,20,20,1,-1,-1,-1\n"
+    )
+    # truck and car tie on frames: the surviving ID keeps its own label
+    (tmp_path / "tracks.labels.csv").write_text("id,label,n_frames\n4,truck,2\n9,car,2\n7,car,1\n")
+    out, log_path = tmp_path / "merged.txt", tmp_path / "merges.csv"
+    assert run([str(src), "--out", str(out), "--gaps", "0,1,2", "--iou", "0.5",
+                "--log", str(log_path)]) == 0
+    merged = read_mot(out)
+    assert merged[["frame", "id"]].values.tolist() == [[1, 4], [1, 7], [2, 4], [3, 4], [4, 4]]
+    assert merged.loc[merged["frame"] == 2, "left"].item() == pytest.approx(101.25)
+    assert merged.loc[merged["frame"] == 3, "conf"].item() == pytest.approx(0.8)
+    logged = pd.read_csv(log_path)
+    assert logged.columns.tolist() == ["old_id", "new_id", "gap", "frame", "iou"]
+    assert logged[["old_id", "new_id", "gap", "frame"]].values.tolist() == [[9, 4, 1, 3]]
+    labels = pd.read_csv(tmp_path / "merged.labels.csv")
+    assert labels.values.tolist() == [[4, "truck", 4], [7, "car", 1]]
+
+
+def test_cli_errors_leave_nothing_behind(tmp_path) -> None:
+    src = tmp_path / "tracks.txt"
+    src.write_text("1,1,0,0,10,10\n")
+    with pytest.raises(ConfigError):
+        run([str(src), "--out", str(tmp_path / "m.txt"), "--gaps", "1,x"])
+    with pytest.raises(ConfigError):
+        run([str(src), "--out", str(tmp_path / "m.txt"), "--iou", "0"])
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1,1,0,0,10\n")
+    with pytest.raises(InputError, match="bad.txt:1"):
+        run([str(bad), "--out", str(tmp_path / "m.txt")])
+    assert not (tmp_path / "m.txt").exists()
+
+
+def test_merge_tracks_on_an_empty_file(tmp_path) -> None:
+    src = tmp_path / "tracks.txt"
+    src.write_text("")
+    res = merge_tracks(src, tmp_path / "m.txt", GAPS, tmp_path / "log.csv")
+    assert (res.n_ids_before, res.n_ids_after, res.n_merges) == (0, 0, 0)
+    assert (tmp_path / "m.txt").read_text() == ""
+    assert pd.read_csv(tmp_path / "log.csv").columns.tolist() == [
+        "old_id", "new_id", "gap", "frame", "iou"]
+
+
+def test_many_ids_stay_fast_and_consistent() -> None:
+    # 40 objects on a grid, each broken into 4 pieces with 1-3 frame holes: 160 -> 40 IDs.
+    rows, nid = [], 1
+    for k in range(40):
+        x0, y = (k % 8) * 100.0, (k // 8) * 100.0
+        start = 1
+        for piece in range(4):
+            end = start + 25
+            rows += track(nid, range(start, end), x0=x0, y=y, vx=0.5)
+            nid += 1
+            start = end + 1 + piece % 3
+    df = frame_of(rows)
+    merged, log = merge_dataframe(df, GAPS)
+    assert merged["id"].nunique() == 40
+    assert len(log) == 120
+    assert not merged.duplicated(["frame", "id"]).any()
