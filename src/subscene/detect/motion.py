@@ -1,0 +1,116 @@
+"""``motion``: class-agnostic boxes around what moves in front of a static camera (no weights).
+
+Meant for turntable footage: the camera and the wall/table are still, the object on the disc
+turns. A median background model would absorb an object that never leaves its place, so we
+use a symmetric frame difference instead: a pixel of frame t moves when it differs from both
+frame t-g and frame t+g (the AND localises the object at t rather than its trail). Morphology
+closes the moving pixels into blobs, holes are filled, and each large enough blob (after
+merging blobs whose boxes touch) is one box labelled ``object``. The score is the blob's fill
+of its box. A textured turntable disc also moves and ends up inside the object's box; a
+moving camera (orbit footage) makes everything move, so use a network backend there.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..video import iter_frames, probe
+from .common import Backend, DetectOptions, FrameDetections
+
+WORK_SIDE = 640  # pixels: long side the difference images are computed at (speed, noise)
+
+
+def merge_touching(boxes: list[list[float]], margin: float) -> list[list[float]]:
+    """Union boxes (x1,y1,x2,y2) whose margin-grown extents overlap, until none do."""
+    boxes = [list(b) for b in boxes]
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if (a[0] - margin < b[2] and b[0] - margin < a[2]
+                        and a[1] - margin < b[3] and b[1] - margin < a[3]):
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]
+                    boxes.pop(j)
+                    merged = True
+                    break
+            if merged:
+                break
+    return boxes
+
+
+class MotionBackend(Backend):
+    name = "motion"
+    default_threshold = 0.0
+
+    def __init__(self, opts: DetectOptions) -> None:
+        super().__init__(opts)
+
+    def _prep(self, bgr: np.ndarray, scale: float) -> np.ndarray:
+        g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        if scale != 1.0:
+            g = cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        # Blurring first keeps codec noise and sensor grain below the threshold.
+        return cv2.GaussianBlur(g, (5, 5), 0).astype(np.int16)
+
+    def foreground(self, cur: np.ndarray, prev: np.ndarray | None,
+                   nxt: np.ndarray | None) -> np.ndarray:
+        diffs = [np.abs(cur - o) for o in (prev, nxt) if o is not None]
+        if not diffs:
+            return np.zeros(cur.shape, dtype=np.uint8)
+        d = np.minimum(diffs[0], diffs[1]) if len(diffs) == 2 else diffs[0]
+        return (d > self.opts.motion_threshold).astype(np.uint8) * 255
+
+    def boxes(self, fg: np.ndarray, scale: float) -> FrameDetections:
+        h, w = fg.shape
+        diag = float(np.hypot(h, w))
+        k = max(5, int(round(0.03 * diag)) | 1)
+        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        contours, _ = cv2.findContours(fg, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        filled = np.zeros_like(fg)
+        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(filled, connectivity=8)
+        min_area = 0.001 * h * w
+        raw = [[s[0], s[1], s[0] + s[2], s[1] + s[3]] for s in stats[1:n] if s[4] >= min_area]
+        merged = merge_touching(raw, margin=k / 2)
+        out_boxes, scores = [], []
+        for x1, y1, x2, y2 in merged:
+            area = max(1.0, (x2 - x1) * (y2 - y1))
+            fill = float(np.count_nonzero(filled[int(y1):int(y2), int(x1):int(x2)])) / area
+            out_boxes.append([x1 / scale, y1 / scale, (x2 - x1) / scale, (y2 - y1) / scale])
+            scores.append(min(1.0, fill))
+        if not out_boxes:
+            return FrameDetections.empty()
+        return FrameDetections(np.asarray(out_boxes, float), np.asarray(scores, float),
+                               np.zeros(len(scores), dtype=int), ["object"] * len(scores))
+
+    def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
+        info = probe(video)
+        scale = min(1.0, WORK_SIDE / max(info.width, info.height))
+        gap, stride = self.opts.motion_gap, self.opts.stride
+        # Window of frames t-gap .. t+gap; frame t is decided once t+gap has been read.
+        window: deque[tuple[int, np.ndarray]] = deque(maxlen=2 * gap + 1)
+
+        def decide(center: int) -> tuple[int, FrameDetections]:
+            frames = dict(window)
+            fg = self.foreground(frames[center], frames.get(center - gap), frames.get(center + gap))
+            return center, self.boxes(fg, scale)
+
+        last = 0
+        for frame, bgr in iter_frames(video):
+            window.append((frame, self._prep(bgr, scale)))
+            last = frame
+            center = frame - gap
+            if center >= 1 and (center - 1) % stride == 0:
+                yield decide(center)
+        # The last frames have no successor gap frames ahead: use the one before only.
+        for center in range(max(1, last - gap + 1), last + 1):
+            if (center - 1) % stride == 0:
+                yield decide(center)
