@@ -1,0 +1,240 @@
+"""Figures for the report: camera positions (paper Figure 11), masked vs raw, scale errors.
+
+Called by :func:`subscene.tables.build_tables`; every function writes a PNG even when all
+inputs are NA (a figure saying so), so workflow outputs always exist.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .atomic import atomic_path  # noqa: E402
+
+logger = logging.getLogger(__name__)
+
+_SUBJECT_ORDER = ("truck", "car", "airplane", "broccoli", "banana")
+_VARIANT_LABELS = {
+    "masked": "masked",
+    "masked_colmap": "masked (COLMAP mask)",
+    "raw": "raw",
+    "controlled": "controlled",
+    "reference": "reference",
+}
+
+
+# --------------------------------------------------------------------------- camera orbits
+
+
+def camera_positions(rec: dict[str, Any]) -> tuple[np.ndarray, str] | None:
+    """Camera centres of a record in mm (× scale factor), or SfM units if it was not scaled."""
+    cams = rec.get("cameras") or {}
+    centres = np.asarray(cams.get("centres") or [], float).reshape(-1, 3)
+    if len(centres) == 0:
+        return None
+    factor = (rec.get("metrics") or {}).get("scale_factor")
+    if factor is None or not math.isfinite(float(factor)):
+        return centres, "SfM units"
+    return centres * float(factor), "mm"
+
+
+def orbit_fit(points: np.ndarray) -> dict[str, Any]:
+    """Best plane + circle through camera centres.
+
+    Returns the in-plane/height coordinates (u, v, h) with the plane normal oriented so the
+    cameras, taken in image order, turn counter-clockwise about it; the circle radius and
+    its SD; the in-plane axis ratio (minor/major spread, 1 for a full uniform circle) and
+    the height SD.
+    """
+    centre = points.mean(axis=0)
+    q = points - centre
+    _, sing, vt = np.linalg.svd(q, full_matrices=False)
+    u_ax, v_ax, n_ax = vt[0], vt[1], np.cross(vt[0], vt[1])
+    u, v = q @ u_ax, q @ v_ax
+    turn = np.sum(np.diff(np.unwrap(np.arctan2(v, u))))
+    if turn < 0:  # flip so the normal follows the right-hand rule of the camera sequence
+        v_ax, n_ax = -v_ax, -n_ax
+        v = -v
+    h = q @ n_ax
+    design = np.column_stack([2 * u, 2 * v, np.ones_like(u)])
+    (a, b, c), *_ = np.linalg.lstsq(design, u * u + v * v, rcond=None)
+    radius = math.sqrt(max(c + a * a + b * b, 0.0))
+    radii = np.hypot(u - a, v - b)
+    return {
+        "uvh": np.column_stack([u, v, h]),
+        "normal": n_ax,
+        "radius": radius,
+        "radius_sd": float(radii.std()),
+        "axis_ratio": float(sing[1] / sing[0]) if sing[0] > 0 else float("nan"),
+        "height_sd": float(h.std()),
+    }
+
+
+def camera_orbits(recs: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    cols = ["video", "subject", "variant", "engine", "n_cameras", "radius", "radius_sd",
+            "axis_ratio", "height_sd", "units"]
+    rows = []
+    for rec in recs:
+        got = camera_positions(rec)
+        if got is None:
+            continue
+        pts, units = got
+        row = {"video": rec.get("video"), "subject": rec.get("subject"),
+               "variant": rec.get("variant"), "engine": rec.get("engine"),
+               "n_cameras": len(pts), "units": units}
+        if len(pts) >= 3:
+            fit = orbit_fit(pts)
+            row.update({k: fit[k] for k in ("radius", "radius_sd", "axis_ratio", "height_sd")})
+        rows.append(row)
+    return pd.DataFrame(rows, columns=cols)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return path
+
+
+def _empty(path: Path, title: str, message: str) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 3))
+    ax.axis("off")
+    ax.set_title(title)
+    ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True)
+    return _save(fig, path)
+
+
+def figure_cameras(recs: Sequence[dict[str, Any]], engines: Sequence[str], path: Path,
+                   subject: str = "truck",
+                   variants: Sequence[str] = ("controlled", "reference")) -> Path:
+    """Paper Figure 11: 3D camera positions and heights per engine for one subject."""
+    chosen: dict[str, dict[str, Any]] = {}
+    for variant in variants:
+        for rec in recs:
+            if (rec.get("subject") == subject and rec.get("variant") == variant
+                    and rec.get("scene_kind") != "multi" and camera_positions(rec) is not None):
+                chosen.setdefault(rec.get("engine"), rec)
+    title = f"Camera positions — {subject} ({'/'.join(variants)})"
+    if not chosen:
+        return _empty(path, title, f"NA: no registered cameras for {subject}")
+    n = len(engines)
+    fig = plt.figure(figsize=(4.6 * n, 12))
+    for col, engine in enumerate(engines):
+        rec = chosen.get(engine)
+        ax3 = fig.add_subplot(3, n, col + 1, projection="3d")
+        axp = fig.add_subplot(3, n, n + col + 1)
+        axh = fig.add_subplot(3, n, 2 * n + col + 1)
+        label = chr(ord("a") + col)
+        if rec is None:
+            ax3.set_title(f"({label}) {engine}: NA")
+            for ax in (axp, axh):
+                ax.text(0.5, 0.5, "NA", ha="center", va="center", transform=ax.transAxes)
+            continue
+        pts, units = camera_positions(rec)  # type: ignore[misc]
+        idx = np.arange(len(pts))
+        ax3.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=idx, cmap="viridis", s=10)
+        ax3.scatter([0], [0], [0], marker="*", c="red", s=60)  # the reconstruction's origin
+        ax3.set_title(f"({label}) {engine} camera 3D positions [{units}]")
+        ax3.set_xlabel("x")
+        ax3.set_ylabel("y")
+        ax3.set_zlabel("z")
+        if len(pts) >= 3:
+            fit = orbit_fit(pts)
+            uvh = fit["uvh"]
+            # seen along the fitted turntable axis a circle stays a circle: equal axes
+            axp.scatter(uvh[:, 0], uvh[:, 1], c=idx, cmap="viridis", s=10)
+            axp.set_aspect("equal", adjustable="datalim")
+            axp.set_xlabel(f"in-plane u [{units}]")
+            axp.set_ylabel(f"in-plane v [{units}]")
+            axp.set_title(f"r = {fit['radius']:.1f} ± {fit['radius_sd']:.1f}, "
+                          f"axis ratio {fit['axis_ratio']:.2f}")
+            axp.grid(alpha=0.3)
+            axh.plot(idx, uvh[:, 2], ".-", lw=0.8)
+            # at least ±1 % of the radius, so round-off on a flat orbit does not look like a wobble
+            half = max(np.ptp(uvh[:, 2]) / 2, 0.01 * fit["radius"], 1e-9) * 1.1
+            mid = (uvh[:, 2].max() + uvh[:, 2].min()) / 2
+            axh.set_ylim(mid - half, mid + half)
+            axh.set_ylabel(f"height along turntable axis [{units}]")
+            axh.set_title(f"height SD {fit['height_sd']:.2f} {units}")
+        axh.set_xlabel("camera (image order)")
+        axh.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _ordered(values: Sequence[Any], preferred: Sequence[str]) -> list[str]:
+    uniq = {str(v) for v in values if isinstance(v, str)}
+    return [p for p in preferred if p in uniq] + sorted(uniq - set(preferred))
+
+
+def _grouped_bars(df: pd.DataFrame, value: str, err: str | None, engines: Sequence[str],
+                  variants: Sequence[str], ylabel: str, title: str, path: Path) -> Path:
+    subjects = _ordered(list(df["subject"]), _SUBJECT_ORDER)
+    if df.empty or not subjects or df[value].notna().sum() == 0:
+        return _empty(path, title, "NA: no values to plot")
+    fig, axes = plt.subplots(1, len(engines), figsize=(1.2 + 1.6 * len(subjects) * len(engines), 4),
+                             sharey=True, squeeze=False)
+    width = 0.8 / max(len(variants), 1)
+    x = np.arange(len(subjects))
+    for ax, engine in zip(axes[0], engines, strict=True):
+        for j, variant in enumerate(variants):
+            vals, errs = [], []
+            for subject in subjects:
+                sel = df[(df["engine"] == engine) & (df["variant"] == variant)
+                         & (df["subject"] == subject)]
+                v = sel[value].dropna()
+                vals.append(float(v.iloc[0]) if len(v) else np.nan)
+                e = sel[err].dropna() if err else pd.Series(dtype=float)
+                errs.append(float(e.iloc[0]) if len(e) else 0.0)
+            pos = x - 0.4 + width * (j + 0.5)
+            ax.bar(pos, np.nan_to_num(vals), width, yerr=errs if err else None, capsize=2,
+                   label=_VARIANT_LABELS.get(variant, variant))
+            for p, v in zip(pos, vals, strict=True):
+                if np.isnan(v):
+                    ax.text(p, 0, "NA", ha="center", va="bottom", fontsize=7, rotation=90)
+        ax.set_xticks(x, [s.capitalize() for s in subjects])
+        ax.set_title(engine)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel(ylabel)
+    axes[0][-1].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_figures(recs: Sequence[dict[str, Any]], df: pd.DataFrame, table3: pd.DataFrame,
+                  figures_dir: Path, engines: Sequence[str], subject: str = "truck",
+                  variants: Sequence[str] = ("controlled", "reference")) -> list[Path]:
+    """All report figures; returns the PNG paths."""
+    figures_dir = Path(figures_dir)
+    out = [figure_cameras(recs, engines, figures_dir / "figure11_cameras.png", subject, variants)]
+    single = df[df["scene_kind"] != "multi"]
+    mr_variants = [v for v in ("masked", "masked_colmap", "raw") if v in set(single["variant"])]
+    out.append(_grouped_bars(single[single["variant"].isin(mr_variants)], "mean", "sd", engines,
+                             mr_variants, "mean C2C distance to reference [mm] (± SD)",
+                             "Masked vs raw: distance to the reference cloud",
+                             figures_dir / "masked_vs_raw.png"))
+    scale_variants = _ordered(list(df["variant"]), list(_VARIANT_LABELS))
+    out.append(_grouped_bars(single, "scale_error_pct", None, engines, scale_variants,
+                             "held-out pair error [%]", "Scale check on the held-out pair",
+                             figures_dir / "scale_errors.png"))
+    t3 = table3.drop(columns=["variant"], errors="ignore").rename(columns={"dimension": "variant"})
+    out.append(_grouped_bars(t3, "error_mm", None, engines, ["length", "width", "height"],
+                             "|measured − true| [mm]", "Dimension errors (Table 3)",
+                             figures_dir / "dimension_errors.png"))
+    logger.info("wrote %d figures to %s", len(out), figures_dir)
+    return out

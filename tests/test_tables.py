@@ -1,0 +1,358 @@
+"""Records → tables/figures: NA propagation, cell placement, error arithmetic, outputs written."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from subscene.errors import ConfigError, InputError, SubsceneError
+from subscene.figures import orbit_fit
+from subscene.tables import (
+    build_tables,
+    configure_parser,
+    fmt_np,
+    load_record,
+    make_record,
+    run_cli,
+)
+
+TRUE_DIMS = {"truck": [71.0, 31.0, 26.0], "car": [73.0, 29.0, 31.0]}
+MEASURED = {  # (subject, engine) -> L, W, H measured on the reference cloud
+    ("truck", "incremental"): [71.04, 28.0, 25.4],
+    ("truck", "global"): [73.5, 31.4, 27.5],
+    ("car", "incremental"): [70.27, 28.78, 29.15],
+    ("car", "global"): [72.1, 29.24, 31.18],
+}
+SCALE = {"incremental": 25.0, "global": 40.0}
+RADIUS_SFM = 4.0
+
+
+def _write(path: Path, data: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _recon(d: Path, engine: str, n_points: int, status: str = "ok", reason: str | None = None) -> Path:
+    intr = ({"f": 1500.0, "cx": 640.0, "cy": 360.0, "k": -0.012} if engine == "incremental"
+            else {"fx": 1490.0, "fy": 1510.0, "cx": 642.0, "cy": 358.0, "k1": -0.02, "k2": 0.01,
+                  "p1": 3e-4, "p2": -2e-4})
+    return _write(d / "status.json", {
+        "status": status, "reason": reason, "engine": engine, "matcher": "exhaustive",
+        "n_images": 40, "n_registered": 0 if status != "ok" else 38, "n_points": n_points,
+        "n_points_sparse": n_points // 10, "dense": "cpu-stereo",
+        "camera_model": "SIMPLE_RADIAL" if engine == "incremental" else "OPENCV",
+        "intrinsics": intr if status == "ok" else {}, "mean_reprojection_error": 0.7})
+
+
+def _cameras(d: Path, n: int = 24) -> Path:
+    # a tilted circle: what a still camera looking at a turntable becomes in SfM
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.column_stack([RADIUS_SFM * np.cos(t), RADIUS_SFM * np.sin(t), np.zeros(n)])
+    tilt = np.deg2rad(20)
+    rot = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    pts = pts @ rot.T + [1.0, 2.0, 3.0]
+    df = pd.DataFrame({"image": [f"{i + 1:06d}.jpg" for i in range(n)], "camera_id": 1,
+                       "cx_world": pts[:, 0], "cy_world": pts[:, 1], "cz_world": pts[:, 2]})
+    d.mkdir(parents=True, exist_ok=True)
+    df.to_csv(d / "cameras.csv", index=False)
+    return d / "cameras.csv"
+
+
+def _scale(d: Path, engine: str) -> Path:
+    return _write(d / "scale.json", {"status": "ok", "units": "mm", "scale_factor": SCALE[engine],
+                                     "pairs": [], "holdout_error_mm": 0.4, "holdout_error_pct": 1.3})
+
+
+def _eval(d: Path, name: str, mean: float, sd: float, n_points: int, n_ref: int) -> Path:
+    return _write(d / name, {"status": "ok", "n_points": n_points, "n_reference": n_ref,
+                             "o2s": n_ref / n_points, "mean": mean, "sd": sd, "units": "mm",
+                             "registration": {"fitness": 0.9, "rmse": 0.5}})
+
+
+# (subject, engine, variant) -> (Np, mean, sd); NA cases handled below
+CLOUDS = {
+    ("truck", "incremental", "masked"): (215_000, 2.36, 3.79),
+    ("truck", "incremental", "masked_colmap"): (198_000, 2.10, 3.00),
+    ("truck", "incremental", "raw"): (2_300_000, 24.94, 15.57),
+    ("truck", "global", "masked"): (233_300, 0.62, 2.63),
+    ("truck", "global", "masked_colmap"): (240_000, 0.70, 2.70),  # eval_ref missing → NA
+    ("truck", "global", "raw"): (279_200, 34.05, 23.35),
+    ("car", "incremental", "masked"): (205_300, 2.21, 3.57),
+    ("car", "incremental", "masked_colmap"): (190_000, 2.00, 3.10),
+    ("car", "incremental", "raw"): (1_300_000, 17.59, 12.55),
+    ("car", "global", "masked"): (246_500, 0.97, 2.01),
+    ("car", "global", "masked_colmap"): (250_000, 1.01, 2.11),
+    ("car", "global", "raw"): (0, 0, 0),  # reconstruction failed
+}
+N_REF = 133_100
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[Path], list[Path]]:
+    root = tmp_path_factory.mktemp("tables")
+    records: list[Path] = []
+    for subject in ("truck", "car"):
+        for engine in ("incremental", "global"):
+            base = root / subject / engine
+            # controlled + reference (the reference record carries cleaning and dimensions)
+            d = base / "controlled"
+            status, cams, scl = _recon(d, engine, 455_800), _cameras(d), _scale(d, engine)
+            records.append(make_record(
+                d / "record.json", video=f"{subject}_controlled", object="id1", subject=subject,
+                scene_kind="controlled", variant="controlled", engine=engine,
+                recon_status=status, cameras=cams, scale=scl, eval_ref=None, eval_gt=None,
+                clean=None, dimensions=None, true_dimensions=None,
+                true_intrinsics={"model": "PINHOLE", "fx": 1480.0, "fy": 1480.0, "cx": 640.0,
+                                 "cy": 360.0}))
+            clean = _write(base / "reference" / "clean.json", {
+                "status": "ok", "n_input": 455_800, "n_after_plane": 300_000,
+                "n_after_outliers": 200_000, "n_after_cluster": N_REF, "n_output": N_REF})
+            if (subject, engine) == ("car", "global"):
+                dims: object = _write(base / "reference" / "dims.json",
+                                      {"status": "NA", "reason": "cloud too sparse for a box"})
+            else:
+                dims = dict(zip(("length", "width", "height"), MEASURED[(subject, engine)],
+                                strict=True))
+            records.append(make_record(
+                base / "reference" / "record.json", video=f"{subject}_controlled", object="id1",
+                subject=subject, scene_kind="controlled", variant="reference", engine=engine,
+                recon_status=status, cameras=cams, scale=scl, eval_ref=None, eval_gt=None,
+                clean=clean, dimensions=dims, true_dimensions=TRUE_DIMS[subject]))
+            for variant in ("masked", "masked_colmap", "raw"):
+                d = base / variant
+                n, mean, sd = CLOUDS[(subject, engine, variant)]
+                failed = (subject, engine, variant) == ("car", "global", "raw")
+                st = _recon(d, engine, n, status="NA" if failed else "ok",
+                            reason="no image pair could be registered" if failed else None)
+                if failed:
+                    ev = _write(d / "eval_ref.json", {"status": "NA", "reason": "no cloud"})
+                    gt = _write(d / "eval_gt.json", {"status": "NA", "reason": "no cloud"})
+                else:
+                    gt = _eval(d, "eval_gt.json", mean / 2, sd / 2, n, 10_000)
+                    ev = _eval(d, "eval_ref.json", mean, sd, n, N_REF)
+                if (subject, engine, variant) == ("truck", "global", "masked_colmap"):
+                    ev.unlink()  # the evaluate stage left nothing behind
+                records.append(make_record(
+                    d / "record.json", video=f"{subject}_uncontrolled", object="id1",
+                    subject=subject, scene_kind="uncontrolled", variant=variant, engine=engine,
+                    recon_status=st, cameras=None, scale=_scale(d, engine), eval_ref=ev,
+                    eval_gt=gt, clean=None, dimensions=None, true_dimensions=None))
+        for engine in ("incremental", "global"):
+            d = root / "multi" / subject / engine
+            records.append(make_record(
+                d / "record.json", video="multi", object="id1" if subject == "truck" else "id2",
+                subject=subject, scene_kind="multi", variant="masked", engine=engine,
+                recon_status=_recon(d, engine, 12_500), cameras=None, scale=_scale(d, engine),
+                eval_ref=_eval(d, "e.json", 2.2, 3.78, 12_500, 1_125), eval_gt=None, clean=None,
+                dimensions=None, true_dimensions=None))
+    id_table = root / "profiles" / "table9.csv"
+    id_table.parent.mkdir()
+    id_table.write_text("object,ids_before,ids_after\ntruck,\"1, 12, 22\",\"1, 12, 22\"\n"
+                        "car,\"2, 3\",2\n")
+    tables, figures = root / "out" / "tables", root / "out" / "figures"
+    written = build_tables(records, tables, figures, [id_table])
+    return tables, figures, records, written
+
+
+def _md_cell(md_path: Path, row_label: str, column: str) -> str:
+    lines = [ln for ln in md_path.read_text().splitlines() if ln.startswith("|")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    for ln in lines[2:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if cells[0] == row_label:
+            return cells[header.index(column)]
+    raise AssertionError(f"no row {row_label!r} in {md_path}")
+
+
+def test_reconstruction_csv_has_every_cloud_with_na_reasons(built) -> None:
+    tables, _, records, _ = built
+    df = pd.read_csv(tables / "reconstruction.csv")
+    assert len(df) == len(records) == 2 * 2 * 5 + 4
+    for col in ("video", "object", "subject", "variant", "engine", "n_points", "o2s", "mean",
+                "sd", "mean_gt", "sd_gt", "scale_factor", "scale_error_mm", "scale_error_pct",
+                "dense", "n_registered", "n_images", "status", "reason"):
+        assert col in df.columns
+    # "NA" means missing to pandas; read the status column as text
+    df["status"] = pd.read_csv(tables / "reconstruction.csv", usecols=["status"], dtype=str,
+                               keep_default_na=False)["status"]
+    key = df.set_index(["subject", "engine", "variant", "scene_kind"])
+    failed = key.loc[("car", "global", "raw", "uncontrolled")]
+    assert failed["status"] == "NA"
+    assert failed["reason"] == "reconstruct: no image pair could be registered"
+    assert math.isnan(failed["mean"]) and math.isnan(failed["n_points"])
+    assert failed["n_registered"] == 0 and failed["n_images"] == 40
+    no_eval = key.loc[("truck", "global", "masked_colmap", "uncontrolled")]
+    assert no_eval["status"] == "NA" and no_eval["reason"].startswith("evaluate_ref:")
+    assert no_eval["n_points"] == 240_000 and math.isnan(no_eval["mean"])  # Np survives
+    ok = key.loc[("truck", "incremental", "masked", "uncontrolled")]
+    assert ok["status"] == "ok" and ok["mean"] == pytest.approx(2.36)
+    assert ok["mean_gt"] == pytest.approx(1.18) and ok["scale_factor"] == 25.0
+    assert ok["o2s"] == pytest.approx(N_REF / 215_000)
+    ref = key.loc[("truck", "incremental", "reference", "controlled")]
+    assert ref["n_points"] == N_REF  # the reference cloud is the cleaned one
+    # NA is written literally so a spreadsheet reader sees it
+    assert "NA" in (tables / "reconstruction.csv").read_text()
+
+
+def test_table5_places_masked_and_raw_values(built) -> None:
+    tables, *_ = built
+    t5 = tables / "table5_incremental.md"
+    assert _md_cell(t5, "Truck", "Masked Np") == "215.0 K"
+    assert _md_cell(t5, "Truck", "Masked Mean") == "2.36"
+    assert _md_cell(t5, "Truck", "Masked SD") == "3.79"
+    assert _md_cell(t5, "Truck", "Masked O2S") == f"{N_REF / 215_000:.2f}"
+    assert _md_cell(t5, "Truck", "Masked (COLMAP mask) Mean") == "2.10"
+    assert _md_cell(t5, "Truck", "Raw Np") == "2.30 M"
+    assert _md_cell(t5, "Car", "Raw Mean") == "17.59"
+    t6 = tables / "table6_global.md"
+    assert _md_cell(t6, "Car", "Raw Np") == "NA"
+    assert _md_cell(t6, "Car", "Raw Mean") == "NA"
+    assert _md_cell(t6, "Truck", "Masked (COLMAP mask) Np") == "240.0 K"
+    assert _md_cell(t6, "Truck", "Masked (COLMAP mask) Mean") == "NA"
+    assert _md_cell(t6, "Truck", "Raw SD") == "23.35"
+    # rows follow the paper's object order
+    body = t5.read_text()
+    assert body.index("| Truck") < body.index("| Car")
+
+
+def test_table3_errors_and_table4_statistics(built) -> None:
+    tables, *_ = built
+    t3 = pd.read_csv(tables / "table3.csv")
+    assert len(t3) == 2 * 3 * 2
+    for r in t3.itertuples():
+        if (r.subject, r.engine) == ("car", "global"):
+            assert math.isnan(r.measured_mm) and math.isnan(r.error_mm)
+            continue
+        i = ("length", "width", "height").index(r.dimension)
+        assert r.true_mm == TRUE_DIMS[r.subject][i]
+        assert r.measured_mm == pytest.approx(MEASURED[(r.subject, r.engine)][i])
+        assert r.error_mm == pytest.approx(abs(r.measured_mm - r.true_mm))
+    t4 = pd.read_csv(tables / "table4.csv").set_index("engine")
+    for engine in ("incremental", "global"):
+        errs = t3.loc[t3.engine == engine, "error_mm"].dropna().to_numpy()
+        assert t4.loc[engine, "n"] == len(errs)
+        assert t4.loc[engine, "mean_err_mm"] == pytest.approx(errs.mean())
+        assert t4.loc[engine, "sd_err_mm"] == pytest.approx(errs.std(ddof=0))
+    assert _md_cell(tables / "table3.md", "Truck", "incremental Err") == "0.04"
+    assert _md_cell(tables / "table3.md", "Truck", "MM") == "71.00"
+    assert _md_cell(tables / "table3.md", "Car", "global") == "NA"
+
+
+def test_tables_2_8_9_10(built) -> None:
+    tables, *_ = built
+    assert _md_cell(tables / "table2.md", "Truck", "incremental Noisy") == "455.8 K"
+    assert _md_cell(tables / "table2.md", "Car", "global Clean") == "133.1 K"
+    t8 = pd.read_csv(tables / "table8.csv")
+    assert len(t8) == 4 and set(t8.subject) == {"truck", "car"}
+    assert (t8["mean"] == 2.2).all()
+    assert (tables / "table9.csv").read_text().startswith("object,ids_before,ids_after")
+    assert "1, 12, 22" in (tables / "table9.md").read_text()
+    t10 = tables / "table10.md"
+    assert _md_cell(t10, "incremental", "F [pix]") == "1500"
+    assert _md_cell(t10, "incremental", "K1") == "-0.012"
+    assert _md_cell(t10, "incremental", "K2") == "NA"  # SIMPLE_RADIAL has one radial term
+    assert _md_cell(t10, "global", "F [pix]") == "1500"  # (fx + fy) / 2
+    assert _md_cell(t10, "global", "P1") == "0.0003"
+    assert _md_cell(t10, "true (generator)", "F [pix]") == "1480"
+
+
+def test_figures_and_summary_written(built) -> None:
+    tables, figures, _, written = built
+    for name in ("figure11_cameras", "masked_vs_raw", "scale_errors", "dimension_errors"):
+        png = figures / f"{name}.png"
+        assert png in written
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = (tables / "summary.md").read_text()
+    for title in ("Table 2", "Table 3", "Table 4", "Table 5 (incremental)", "Table 6 (global)",
+                  "Table 8", "Table 9", "Table 10", "millimetres"):
+        assert title in summary
+    assert "../figures/figure11_cameras.png" in summary
+    assert all(p.exists() for p in written)
+    # nothing half-written left behind by the atomic writer
+    assert not [p for p in tables.iterdir() if p.name.startswith(".")]
+
+
+def test_camera_orbits_are_in_mm(built) -> None:
+    tables, *_ = built
+    orbits = pd.read_csv(tables / "camera_orbits.csv")
+    ctrl = orbits[(orbits.subject == "truck") & (orbits.variant == "controlled")]
+    for r in ctrl.itertuples():
+        assert r.units == "mm"
+        assert r.radius == pytest.approx(RADIUS_SFM * SCALE[r.engine], rel=1e-6)
+        assert r.axis_ratio == pytest.approx(1.0, abs=1e-6)
+        assert r.height_sd == pytest.approx(0.0, abs=1e-6)
+
+
+def test_orbit_fit_recovers_tilted_circle_and_turn_direction() -> None:
+    t = np.linspace(0, 1.5 * np.pi, 30)  # a partial arc
+    pts = np.column_stack([3 * np.cos(t), np.full_like(t, 5.0), 3 * np.sin(t)]) + [10, 0, 0]
+    fit = orbit_fit(pts)
+    assert fit["radius"] == pytest.approx(3.0, rel=1e-6)
+    assert fit["height_sd"] == pytest.approx(0.0, abs=1e-9)
+    # cameras turn from +x towards +z about the y axis: right-hand normal is -y
+    assert np.allclose(fit["normal"], [0, -1, 0], atol=1e-9)
+
+
+def test_fmt_np_matches_paper_style() -> None:
+    assert [fmt_np(v) for v in (812, 133_100, 2_300_000, None, float("nan"))] == [
+        "812", "133.1 K", "2.30 M", "NA", "NA"]
+
+
+def test_make_record_rejects_bad_variant_and_load_rejects_foreign_json(tmp_path: Path) -> None:
+    status = _recon(tmp_path, "incremental", 10)
+    with pytest.raises(ConfigError, match="variant"):
+        make_record(tmp_path / "r.json", video="v", object="id1", subject="truck",
+                    scene_kind="controlled", variant="cleaned", engine="incremental",
+                    recon_status=status, cameras=None, scale=None, eval_ref=None, eval_gt=None,
+                    clean=None, dimensions=None, true_dimensions=None)
+    with pytest.raises(InputError, match="not a subscene record"):
+        load_record(status)
+
+
+def test_missing_status_file_gives_na_record(tmp_path: Path) -> None:
+    out = make_record(tmp_path / "r.json", video="v", object="id3", subject="car",
+                      scene_kind="uncontrolled", variant="raw", engine="global",
+                      recon_status=tmp_path / "nope" / "status.json", cameras=None,
+                      scale=tmp_path / "nope" / "scale.json", eval_ref=None, eval_gt=None,
+                      clean=None, dimensions=None, true_dimensions=None)
+    rec = load_record(out)
+    assert rec["status"] == "NA" and rec["failed_stage"] == "reconstruct"
+    assert "status.json was not written" in rec["reason"]
+    assert len(rec["failures"]) == 2
+
+
+def _cli(argv: list[str]) -> int:
+    # the tables command alone: cli.main imports every stage module, some of them not ours
+    parser = argparse.ArgumentParser(prog="subscene tables")
+    configure_parser(parser)
+    try:
+        return run_cli(parser.parse_args(argv))
+    except SubsceneError:
+        return 2
+
+
+def test_cli_make_record_and_build(tmp_path: Path) -> None:
+    d = tmp_path / "c"
+    status, cams, scl = _recon(d, "global", 5000), _cameras(d), _scale(d, "global")
+    objects = _write(tmp_path / "gt" / "objects.json",
+                     {"1": {"name": "truck", "mesh": "meshes/truck.ply", "size_mm": [71, 31, 26]}})
+    rec = tmp_path / "rec.json"
+    assert _cli(["--make-record", str(rec), "--video", "v", "--object", "id1",
+                     "--subject", "truck", "--scene-kind", "controlled", "--variant", "controlled",
+                     "--engine", "global", "--recon-status", str(status), "--cameras", str(cams),
+                     "--scale", str(scl), "--true-dimensions", str(objects)]) == 0
+    assert load_record(rec)["true_dimensions"] == {"length": 71.0, "width": 31.0, "height": 26.0}
+    out_t, out_f = tmp_path / "t", tmp_path / "f"
+    assert _cli([str(rec), "--out-tables", str(out_t), "--out-figures",
+                     str(out_f)]) == 0
+    assert (out_t / "summary.md").exists() and (out_f / "figure11_cameras.png").exists()
+    # a table with no cloud of its kind still exists, with an NA-only body
+    assert (out_t / "table5_global.md").exists()
+    assert _cli(["--out-tables", str(out_t)]) == 2  # no records: user error
