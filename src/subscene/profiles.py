@@ -1,0 +1,321 @@
+"""Track profiles (paper Figure 10 and Table 9): lifetimes of the IDs before and after merging.
+
+- ``gantt``: two panels (before / after the correction), one row per ID, a bar over each run
+  of consecutive frames where the ID has a box (so holes show), coloured by the true object
+  the ID mostly overlaps when ground truth is given, else by ID.
+- ID table: per true object, the IDs that track it before and after merging (paper Table 9:
+  Object | Correct IDs | Merged IDs; IDs matching no object are "Other"), plus coverage: the
+  fraction of the object's visible gt frames covered (IoU >= ``iou``) by one single merged
+  ID, the best one.
+
+A track ID belongs to the gt object that it overlaps with IoU >= ``iou`` (best gt box of
+each frame) in more than ``min_fraction`` of its own frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .atomic import atomic_path
+from .errors import ConfigError, InputError
+from .mot import read_gt, read_mot
+
+log = logging.getLogger(__name__)
+
+OTHER = "Other"
+TABLE_COLUMNS = ["object", "gt_id", "ids_before", "ids_after", "n_ids_before", "n_ids_after",
+                 "frames_visible", "best_id_before", "best_id_coverage_before", "best_id",
+                 "best_id_coverage"]
+
+
+@dataclass(frozen=True)
+class ProfileOptions:
+    iou: float = 0.5
+    """IoU with a gt box for a track box to count as that object."""
+    min_fraction: float = 0.5
+    """An ID belongs to an object when it matches it in more than this fraction of its frames."""
+    dpi: int = 120
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.iou <= 1.0:
+            raise ConfigError(f"gantt --iou must be in (0, 1], got {self.iou}")
+        if not 0.0 <= self.min_fraction < 1.0:
+            raise ConfigError(f"gantt min_fraction must be in [0, 1), got {self.min_fraction}")
+
+
+@dataclass(frozen=True)
+class ProfileResult:
+    gantt: Path
+    table: Path | None
+    markdown: Path | None
+
+
+def frame_runs(frames) -> list[tuple[int, int]]:
+    """Runs of consecutive frames as ``(first, length)``: ``[1,2,3,7] -> [(1,3),(7,1)]``."""
+    f = np.unique(np.asarray(frames, dtype=np.int64))
+    if f.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(f) != 1)
+    starts = np.r_[f[0], f[breaks + 1]]
+    ends = np.r_[f[breaks], f[-1]]
+    return [(int(s), int(e - s + 1)) for s, e in zip(starts, ends, strict=True)]
+
+
+def _matches(tracks: pd.DataFrame, gt: pd.DataFrame, iou: float) -> pd.DataFrame:
+    """Every (track row, gt row) pair of one frame with IoU >= ``iou``: frame, id, gt_id, iou."""
+    cols = ["frame", "id", "left", "top", "width", "height"]
+    t = tracks[cols].reset_index(drop=True).reset_index(names="row")
+    m = t.merge(gt[cols], on="frame", suffixes=("", "_gt"))
+    if m.empty:
+        return pd.DataFrame({"row": [], "frame": [], "id": [], "gt_id": [], "iou": []})
+    a = m[["left", "top", "width", "height"]].to_numpy(float)
+    b = m[["left_gt", "top_gt", "width_gt", "height_gt"]].to_numpy(float)
+    iw = np.minimum(a[:, 0] + a[:, 2], b[:, 0] + b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
+    ih = np.minimum(a[:, 1] + a[:, 3], b[:, 1] + b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m["iou"] = np.where(union > 0, inter / union, 0.0)
+    m = m.rename(columns={"id_gt": "gt_id"})
+    return m.loc[m["iou"] >= iou, ["row", "frame", "id", "gt_id", "iou"]]
+
+
+def assign_ids(tracks: pd.DataFrame, gt: pd.DataFrame, options: ProfileOptions | None = None
+               ) -> dict[int, int | None]:
+    """Track ID -> the gt object ID it mostly overlaps, or None ("Other")."""
+    options = options or ProfileOptions()
+    ids = sorted(int(i) for i in tracks["id"].unique())
+    m = _matches(tracks, gt, options.iou)
+    out: dict[int, int | None] = dict.fromkeys(ids)
+    if m.empty:
+        return out
+    best = m.sort_values(["row", "iou"], ascending=[True, False]).drop_duplicates("row")
+    counts = best.groupby(["id", "gt_id"]).size().rename("n").reset_index()
+    counts = counts.sort_values(["id", "n", "gt_id"], ascending=[True, False, True])
+    n_frames = tracks.groupby("id")["frame"].nunique()
+    for r in counts.drop_duplicates("id").itertuples(index=False):
+        if r.n > options.min_fraction * n_frames[r.id]:
+            out[int(r.id)] = int(r.gt_id)
+    return out
+
+
+def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, iou: float) -> dict[int, tuple[int, int]]:
+    """gt object -> (best single track ID, number of its visible frames that ID covers)."""
+    m = _matches(tracks, gt, iou)
+    if m.empty:
+        return {}
+    cov = m.drop_duplicates(["gt_id", "id", "frame"]).groupby(["gt_id", "id"]).size()
+    cov = cov.rename("n").reset_index().sort_values(["gt_id", "n", "id"],
+                                                   ascending=[True, False, True])
+    return {int(r.gt_id): (int(r.id), int(r.n))
+            for r in cov.drop_duplicates("gt_id").itertuples(index=False)}
+
+
+def object_names(gt_path: Path | None, names_path: Path | None = None) -> dict[int, str]:
+    """gt ID -> name from the generator's ``objects.json`` (beside gt.txt unless given)."""
+    path = names_path or (gt_path.parent / "objects.json" if gt_path else None)
+    if path is None or not path.is_file():
+        if names_path is not None:
+            raise InputError(f"object names file not found: {names_path}")
+        return {}
+    try:
+        data = json.loads(path.read_text())
+        return {int(k): str(v["name"] if isinstance(v, dict) else v) for k, v in data.items()}
+    except (json.JSONDecodeError, KeyError, ValueError, AttributeError, TypeError) as exc:
+        raise InputError(f"{path}: expected {{\"1\": {{\"name\": \"truck\"}}, ...}} ({exc})") from exc
+
+
+def _ids_text(ids: list[int]) -> str:
+    return ", ".join(str(i) for i in sorted(ids))
+
+
+def id_table(before: pd.DataFrame, after: pd.DataFrame, gt: pd.DataFrame,
+             names: dict[int, str] | None = None, options: ProfileOptions | None = None
+             ) -> pd.DataFrame:
+    """Paper Table 9 as a tidy frame: one row per true object, then one "Other" row."""
+    options = options or ProfileOptions()
+    names = names or {}
+    a_before, a_after = assign_ids(before, gt, options), assign_ids(after, gt, options)
+    cover_before, cover_after = (_best_cover(before, gt, options.iou),
+                                 _best_cover(after, gt, options.iou))
+    visible = gt.groupby("id")["frame"].nunique()
+    rows = []
+    for gid in sorted(int(g) for g in visible.index):
+        ib = [i for i, g in a_before.items() if g == gid]
+        ia = [i for i, g in a_after.items() if g == gid]
+        bb, nb = cover_before.get(gid, (None, 0))
+        ba, na = cover_after.get(gid, (None, 0))
+        rows.append({
+            "object": names.get(gid, f"object {gid}"), "gt_id": gid,
+            "ids_before": _ids_text(ib), "ids_after": _ids_text(ia),
+            "n_ids_before": len(ib), "n_ids_after": len(ia),
+            "frames_visible": int(visible[gid]),
+            "best_id_before": bb, "best_id_coverage_before": nb / visible[gid],
+            "best_id": ba, "best_id_coverage": na / visible[gid],
+        })
+    ob = [i for i, g in a_before.items() if g is None]
+    oa = [i for i, g in a_after.items() if g is None]
+    rows.append({"object": OTHER, "gt_id": None, "ids_before": _ids_text(ob),
+                 "ids_after": _ids_text(oa), "n_ids_before": len(ob), "n_ids_after": len(oa),
+                 "frames_visible": None, "best_id_before": None,
+                 "best_id_coverage_before": None, "best_id": None, "best_id_coverage": None})
+    df = pd.DataFrame(rows, columns=TABLE_COLUMNS)
+    for c in ("gt_id", "frames_visible", "best_id_before", "best_id"):
+        df[c] = df[c].astype("Int64")
+    return df
+
+
+def table_markdown(table: pd.DataFrame) -> str:
+    """The paper's Table 9 layout, then the coverage of each object by its best merged ID."""
+    lines = ["| Object | Correct IDs | Merged IDs |", "|---|---|---|"]
+    for r in table.itertuples(index=False):
+        lines.append(f"| {r.object} | {r.ids_before or '–'} | {r.ids_after or '–'} |")
+    lines += ["", "| Object | Visible frames | Best ID before | Coverage before "
+              "| Best merged ID | Coverage after |", "|---|---|---|---|---|---|"]
+    for r in table.loc[table["object"] != OTHER].itertuples(index=False):
+        def pct(v: float) -> str:
+            return "–" if pd.isna(v) else f"{100 * v:.1f} %"
+
+        def num(v: object) -> str:
+            return "–" if pd.isna(v) else str(v)
+
+        lines.append(f"| {r.object} | {r.frames_visible} | {num(r.best_id_before)} | "
+                     f"{pct(r.best_id_coverage_before)} | {num(r.best_id)} | "
+                     f"{pct(r.best_id_coverage)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str) -> None:
+    ids = sorted(int(i) for i in tracks["id"].unique())
+    for y, tid in enumerate(ids):
+        runs = frame_runs(tracks.loc[tracks["id"] == tid, "frame"])
+        ax.broken_barh([(s - 0.5, n) for s, n in runs], (y - 0.4, 0.8), facecolors=colours[tid])
+    ax.set_yticks(range(len(ids)))
+    step = max(1, len(ids) // 40)  # keep tick labels readable with many IDs
+    ax.set_yticklabels([str(i) if k % step == 0 else "" for k, i in enumerate(ids)])
+    ax.set_ylim(-0.8, max(len(ids), 1) - 0.2)
+    ax.invert_yaxis()
+    ax.set_ylabel("track ID")
+    ax.set_title(f"{title} ({len(ids)} IDs)")
+    ax.grid(axis="x", alpha=0.3)
+
+
+def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
+          assignment: tuple[dict[int, int | None], dict[int, int | None]] | None = None,
+          names: dict[int, str] | None = None, dpi: int = 120) -> Path:
+    """Write the two-panel Gantt chart (paper Figure 10 a/b) as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    out = Path(out)
+    names = names or {}
+    cmap = plt.get_cmap("tab10")
+    handles = []
+    colour_sets = []
+    if assignment is not None:
+        objs = sorted({g for a in assignment for g in a.values() if g is not None})
+        obj_colour = {g: cmap(k % 10) for k, g in enumerate(objs)}
+        grey = (0.6, 0.6, 0.6, 1.0)
+        for a in assignment:
+            colour_sets.append({i: obj_colour.get(g, grey) if g is not None else grey
+                                for i, g in a.items()})
+        handles = [Patch(color=obj_colour[g], label=names.get(g, f"object {g}")) for g in objs]
+        handles.append(Patch(color=grey, label=OTHER))
+    else:
+        tab20 = plt.get_cmap("tab20")
+        for df in (before, after):
+            colour_sets.append({int(i): tab20(int(i) % 20) for i in df["id"].unique()})
+
+    n_rows = max(before["id"].nunique(), after["id"].nunique(), 1)
+    height = min(3.0 + 0.22 * n_rows, 30.0)
+    fig, axes = plt.subplots(1, 2, figsize=(13, height), sharex=True)
+    try:
+        _panel(axes[0], before, colour_sets[0], "(a) without correction")
+        _panel(axes[1], after, colour_sets[1], "(b) with correction")
+        for ax in axes:
+            ax.set_xlabel("frame")
+        frames = pd.concat([before["frame"], after["frame"]])
+        if not frames.empty:
+            axes[0].set_xlim(frames.min() - 1, frames.max() + 1)
+        if handles:
+            fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 6),
+                       frameon=False)
+            fig.tight_layout(rect=(0, 0, 1, 0.95 if height > 4 else 0.9))
+        else:
+            fig.tight_layout()
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
+    finally:
+        plt.close(fig)
+    return out
+
+
+def _read_gt(path: Path) -> pd.DataFrame:
+    gt = read_gt(path)
+    # MOTChallenge flag 0 marks boxes to ignore
+    return gt.loc[gt["flag"] != 0].reset_index(drop=True)
+
+
+def track_profiles(before: str | Path, after: str | Path, out: str | Path,
+                   options: ProfileOptions | None = None, gt: str | Path | None = None,
+                   table: str | Path | None = None, names: str | Path | None = None
+                   ) -> ProfileResult:
+    """Gantt chart of ``before``/``after`` tracks; with ``gt`` and ``table`` also Table 9
+    (CSV at ``table``, Markdown beside it with suffix ``.md``)."""
+    options = options or ProfileOptions()
+    if table is not None and gt is None:
+        raise ConfigError("gantt --table needs --gt: the ID table matches IDs to true objects")
+    before_df, after_df = read_mot(before), read_mot(after)
+    gt_df = _read_gt(Path(gt)) if gt is not None else None
+    name_map = object_names(Path(gt) if gt else None, Path(names) if names else None)
+    assignment = None
+    if gt_df is not None:
+        assignment = (assign_ids(before_df, gt_df, options), assign_ids(after_df, gt_df, options))
+    png = gantt(before_df, after_df, out, assignment, name_map, options.dpi)
+    csv_path = md_path = None
+    if table is not None and gt_df is not None:
+        tab = id_table(before_df, after_df, gt_df, name_map, options)
+        csv_path = Path(table)
+        md_path = csv_path.with_suffix(".md")
+        with atomic_path(csv_path) as tmp:
+            tab.to_csv(tmp, index=False, float_format="%.4f")
+        with atomic_path(md_path) as tmp:
+            tmp.write_text(table_markdown(tab))
+        for r in tab.loc[tab["object"] != OTHER].itertuples(index=False):
+            log.info("%s: IDs before %s, after %s; best merged ID %s covers %.1f %% of %d frames",
+                     r.object, r.ids_before or "-", r.ids_after or "-", r.best_id,
+                     100 * r.best_id_coverage, r.frames_visible)
+    return ProfileResult(png, csv_path, md_path)
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    d = ProfileOptions()
+    p.add_argument("--before", type=Path, required=True, help="tracks before merging (MOT text)")
+    p.add_argument("--after", type=Path, required=True, help="merged tracks (MOT text)")
+    p.add_argument("--out", type=Path, required=True, help="Gantt chart PNG")
+    p.add_argument("--gt", type=Path, default=None, help="ground truth (MOTChallenge gt.txt)")
+    p.add_argument("--table", type=Path, default=None,
+                   help="ID table CSV (paper Table 9; needs --gt); Markdown written beside it")
+    p.add_argument("--names", type=Path, default=None,
+                   help="objects.json naming the gt IDs (default: objects.json beside --gt)")
+    p.add_argument("--iou", type=float, default=d.iou,
+                   help="IoU for a track box to match a gt box (default: %(default)s)")
+    p.add_argument("--dpi", type=int, default=d.dpi, help="PNG resolution (default: %(default)s)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    res = track_profiles(args.before, args.after, args.out,
+                         ProfileOptions(iou=args.iou, dpi=args.dpi), gt=args.gt,
+                         table=args.table, names=args.names)
+    print(f"wrote {res.gantt}" + (f", {res.table}, {res.markdown}" if res.table else ""))
+    return 0
