@@ -1,0 +1,122 @@
+"""Tracking metrics vs ground truth through py-motmetrics, before and after merging."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from subscene import metrics
+from subscene.errors import ConfigError, InputError
+from subscene.merge import MergeOptions, merge_dataframe
+from subscene.metrics import accumulate, compute_metrics, parse_named, tracking_metrics
+from subscene.mot import write_gt, write_mot
+
+
+def boxes(tid: int, frames, y: float = 0.0) -> list[dict]:
+    return [dict(frame=f, id=tid, left=10.0 + 3 * f, top=y, width=40.0, height=30.0)
+            for f in frames]
+
+
+def gt_frame() -> pd.DataFrame:
+    rows = boxes(1, range(1, 101)) + boxes(2, range(1, 101), y=200)
+    return pd.DataFrame(rows).assign(flag=1, **{"class": 1}, visibility=1.0)
+
+
+def as_tracks(df: pd.DataFrame) -> pd.DataFrame:
+    return df[["frame", "id", "left", "top", "width", "height"]].assign(
+        conf=1.0, x=-1.0, y=-1.0, z=-1.0)
+
+
+@pytest.fixture
+def gt_path(tmp_path):
+    return write_gt(gt_frame(), tmp_path / "gt.txt")
+
+
+def test_perfect_tracker_scores_one(tmp_path, gt_path) -> None:
+    # different ID numbers than the gt: identity is about consistency, not numbering
+    tracks = as_tracks(gt_frame()).assign(id=lambda d: d["id"] + 10)
+    m = compute_metrics(gt_path, write_mot(tracks, tmp_path / "t.txt"))
+    assert m["idf1"] == pytest.approx(1.0) and m["mota"] == pytest.approx(1.0)
+    assert m["motp_iou"] == pytest.approx(1.0)
+    assert (m["num_switches"], m["num_false_positives"], m["num_misses"]) == (0, 0, 0)
+    assert m["num_ids"] == 2 and m["mostly_tracked"] == 2
+
+
+def test_an_id_switch_costs_idf1_and_merging_it_recovers(tmp_path, gt_path) -> None:
+    tracks = as_tracks(gt_frame())
+    # object 1 is re-identified as ID 9 from frame 51 on, and missed at frame 50
+    tracks.loc[(tracks["id"] == 1) & (tracks["frame"] > 50), "id"] = 9
+    tracks = tracks.loc[~((tracks["id"] == 1) & (tracks["frame"] == 50))]
+    before = write_mot(tracks, tmp_path / "before.txt")
+    merged, log = merge_dataframe(tracks, MergeOptions(gaps=(0, 1, 2)))
+    assert log["old_id"].tolist() == [9]
+    after = write_mot(merged, tmp_path / "after.txt")
+    mb, ma = compute_metrics(gt_path, before), compute_metrics(gt_path, after)
+    assert mb["num_switches"] == 1 and ma["num_switches"] == 0
+    assert mb["idf1"] < ma["idf1"]
+    # IDF1 = 2 IDTP / (gt boxes + track boxes); before, ID 9 (50 frames) is object 1's identity
+    assert mb["idf1"] == pytest.approx(2 * (50 + 100) / (200 + 199))
+    assert ma["idf1"] == pytest.approx(2 * 199 / (200 + 199))
+    assert (mb["num_ids"], ma["num_ids"]) == (3, 2)
+
+
+@pytest.mark.filterwarnings("ignore:Operation with tuple")
+def test_accumulator_matches_motmetrics_compare_to_groundtruth(tmp_path, gt_path,
+                                                               monkeypatch) -> None:
+    import motmetrics as mm
+
+    tracks = as_tracks(gt_frame())
+    tracks.loc[tracks["id"] == 2, "left"] += 14  # IoU ~0.48: unmatched at 0.5
+    tracks.loc[(tracks["id"] == 1) & (tracks["frame"] % 7 == 0), "id"] = 4
+    path = write_mot(tracks, tmp_path / "t.txt")
+    gt = mm.io.loadtxt(str(gt_path), fmt="mot15-2D", min_confidence=1)
+    ts = mm.io.loadtxt(str(path), fmt="mot15-2D")
+    # the library's own loop, with the numpy function it still calls put back for this test
+    monkeypatch.setattr(np, "asfarray", lambda a, dtype=float: np.asarray(a, dtype=dtype),
+                        raising=False)
+    ref = mm.utils.compare_to_groundtruth(gt, ts, "iou", distth=0.5)
+    mh = mm.metrics.create()
+    names = ["idf1", "mota", "motp", "num_switches", "num_misses", "num_false_positives"]
+    want = mh.compute(ref, metrics=names, name="x")
+    got = mh.compute(accumulate(gt, ts, 0.5), metrics=names, name="x")
+    pd.testing.assert_frame_equal(got, want)
+    assert want.loc["x", "num_misses"] == 100
+
+
+def test_cli_writes_tidy_csv_and_markdown(tmp_path, gt_path) -> None:
+    tracks = as_tracks(gt_frame())
+    write_mot(tracks, tmp_path / "tracks.txt")
+    write_mot(tracks.iloc[:0], tmp_path / "none.txt")
+    out = tmp_path / "tracking_metrics.csv"
+    p = argparse.ArgumentParser()
+    metrics.configure_parser(p)
+    args = p.parse_args(["--gt", str(gt_path), "--tracks", f"before={tmp_path / 'tracks.txt'}",
+                         "--tracks", f"after={tmp_path / 'none.txt'}", "--out", str(out)])
+    assert metrics.run_cli(args) == 0
+    tidy = pd.read_csv(out)
+    assert tidy.columns.tolist() == ["name", "metric", "value"]
+    assert tidy["name"].drop_duplicates().tolist() == ["before", "after"]
+    value = tidy.set_index(["name", "metric"])["value"]
+    assert value["before", "idf1"] == 1.0 and value["after", "num_misses"] == 200
+    md = (tmp_path / "tracking_metrics.md").read_text().splitlines()
+    assert md[0].startswith("| Tracks | IDs | IDF1 |")
+    assert md[2].startswith("| before | 2 | 100.0 |")
+    assert md[3].startswith("| after | 0 | 0.0 | – |")
+
+
+def test_named_tracks_and_errors(tmp_path, gt_path) -> None:
+    assert parse_named(["before=a.txt", "dir/b.txt"]) == {
+        "before": tmp_path.__class__("a.txt"), "b": tmp_path.__class__("dir/b.txt")}
+    with pytest.raises(ConfigError, match="twice"):
+        parse_named(["x=a.txt", "x=b.txt"])
+    with pytest.raises(ConfigError, match="NAME=FILE"):
+        parse_named(["=a.txt"])
+    with pytest.raises(InputError, match="not found"):
+        compute_metrics(gt_path, tmp_path / "missing.txt")
+    with pytest.raises(ConfigError, match="iou"):
+        metrics.MetricsOptions(iou=1.5)
+    with pytest.raises(ConfigError):
+        tracking_metrics(gt_path, {}, tmp_path / "m.csv")
