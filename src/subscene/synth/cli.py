@@ -1,0 +1,53 @@
+"""``subscene synth``: render a generated scene with ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+from ..errors import ConfigError
+from .generate import DEFAULTS, SynthOptions, generate
+from .objects import OBJECTS
+from .scenes import KINDS
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", text)
+    if not m:
+        raise ConfigError(f"--size must look like WIDTHxHEIGHT (e.g. 640x480), got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    defaults = ", ".join(f"{k} {v['width']}x{v['height']}/{v['frames']}f"
+                         for k, v in DEFAULTS.items())
+    p.add_argument("--kind", required=True, choices=KINDS,
+                   help="controlled: turntable on black; uncontrolled: turntable before a "
+                        "textured table and wall; multi: two objects, occlusion, exit and "
+                        "re-entry; orbit: camera circles a still object")
+    p.add_argument("--object", default=None,
+                   help=f"object name ({', '.join(OBJECTS)}); for multi two names separated "
+                        "by a comma (default truck, or truck,car for multi)")
+    p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    p.add_argument("--seed", type=int, default=0, help="texture seed (default 0)")
+    p.add_argument("--frames", type=int, default=None, help=f"frame count ({defaults})")
+    p.add_argument("--size", default=None, help="WIDTHxHEIGHT (even numbers)")
+    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--revolutions", type=float, default=1.0,
+                   help="turntable/orbit turns over the video (default 1)")
+    p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    objects = None
+    if args.object:
+        objects = tuple(s.strip() for s in args.object.split(",") if s.strip())
+    width = height = None
+    if args.size:
+        width, height = parse_size(args.size)
+    opts = SynthOptions(objects=objects, seed=args.seed, frames=args.frames, width=width,
+                        height=height, fps=args.fps, revolutions=args.revolutions,
+                        log_every=args.log_every)
+    files = generate(args.kind, args.out, opts)
+    print(files.root)
+    return 0

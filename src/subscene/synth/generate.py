@@ -1,0 +1,262 @@
+"""`generate()`: render a scene and write the video with its ground truth (docs/contracts.md)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from ..atomic import atomic_path
+from ..errors import ConfigError
+from ..mot import write_gt
+from .measurements import Tracker
+from .objects import Mesh
+from .render import Frame, Instance, Renderer
+from .scenes import KINDS, Scene, build_scene
+from .textures import vertex_colours
+
+log = logging.getLogger(__name__)
+
+DEFAULTS: dict[str, dict[str, int]] = {
+    "controlled": {"frames": 120, "width": 640, "height": 480},
+    "uncontrolled": {"frames": 120, "width": 640, "height": 480},
+    "multi": {"frames": 180, "width": 1280, "height": 720},
+    "orbit": {"frames": 120, "width": 640, "height": 480},
+}
+
+
+@dataclass
+class SynthOptions:
+    """What to render. ``None`` means the kind's default (see ``DEFAULTS``)."""
+
+    objects: tuple[str, ...] | None = None  # default: truck (multi: truck, car)
+    seed: int = 0  # textures; same seed -> byte-identical frames
+    frames: int | None = None
+    width: int | None = None
+    height: int | None = None
+    fps: float = 30.0
+    revolutions: float = 1.0  # turntable (or orbit) turns over the whole video
+    fill: float = 0.5  # object length / image width (single-object kinds)
+    elevation_deg: float | None = None  # camera above the table: 25 (multi: 18)
+    log_every: int = 30
+
+    def resolved(self, kind: str) -> SynthOptions:
+        if kind not in KINDS:
+            raise ConfigError(f"unknown scene kind {kind!r}; choose one of {', '.join(KINDS)}")
+        d = DEFAULTS[kind]
+        objs = self.objects or (("truck", "car") if kind == "multi" else ("truck",))
+        out = SynthOptions(**{**asdict(self), "objects": tuple(objs)})
+        out.frames = d["frames"] if self.frames is None else self.frames
+        out.width = d["width"] if self.width is None else self.width
+        out.height = d["height"] if self.height is None else self.height
+        if out.frames < 1:
+            raise ConfigError(f"frames must be at least 1, got {out.frames}")
+        if out.width < 16 or out.height < 16 or out.width > 8192 or out.height > 8192:
+            raise ConfigError(f"image size {out.width}x{out.height} is out of range (16..8192)")
+        if out.width % 2 or out.height % 2:
+            raise ConfigError(f"image size {out.width}x{out.height} must be even (mp4 encoders)")
+        if not out.fps > 0:
+            raise ConfigError(f"fps must be positive, got {out.fps}")
+        if not 0 < out.fill <= 1.5:
+            raise ConfigError(f"fill must be in (0, 1.5], got {out.fill}")
+        return out
+
+
+@dataclass
+class SceneFiles:
+    root: Path
+    video: Path
+    scene_json: Path
+    gt_dir: Path
+    gt_txt: Path
+    masks_dir: Path
+    camera_json: Path
+    poses_json: Path
+    objects_json: Path
+    measurements_json: Path
+    meshes: dict[str, Path] = field(default_factory=dict)
+
+    @classmethod
+    def at(cls, root: str | Path) -> SceneFiles:
+        root = Path(root)
+        gt = root / "gt"
+        meshes = {}
+        if (gt / "objects.json").is_file():
+            for info in json.loads((gt / "objects.json").read_text()).values():
+                meshes[info["name"]] = gt / info["mesh"]
+        return cls(root=root, video=root / "video.mp4", scene_json=root / "scene.json",
+                   gt_dir=gt, gt_txt=gt / "gt.txt", masks_dir=gt / "masks",
+                   camera_json=gt / "camera.json", poses_json=gt / "poses.json",
+                   objects_json=gt / "objects.json", measurements_json=gt / "measurements.json",
+                   meshes=meshes)
+
+
+def write_mesh_ply(path: Path, mesh: Mesh, rgb: np.ndarray) -> None:
+    """Binary little-endian PLY: float xyz + normals, uchar rgb, int triangle lists."""
+    vdt = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("nx", "<f4"), ("ny", "<f4"),
+                    ("nz", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    v = np.empty(len(mesh.vertices), vdt)
+    for k, c in enumerate("xyz"):
+        v[c] = mesh.vertices[:, k]
+        v["n" + c] = mesh.normals[:, k]
+    v["red"], v["green"], v["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    fdt = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
+    f = np.empty(len(mesh.faces), fdt)
+    f["n"] = 3
+    f["v"] = mesh.faces
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment units: millimetres, object frame "
+        "(origin bottom centre, z up)\n"
+        f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+        "property float nx\nproperty float ny\nproperty float nz\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+        f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    with path.open("wb") as fh:
+        fh.write(header.encode("ascii"))
+        fh.write(v.tobytes())
+        fh.write(f.tobytes())
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+
+
+class _Renderer:
+    """Scene + renderer with the extra passes that visibility needs."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.r = Renderer(scene.light)
+
+    def frame(self, t: int) -> Frame:
+        s = self.scene
+        inst = [Instance(p.drawable, p.models[t], p.obj_id) for p in s.parts]
+        return self.r.render(inst, s.views[t], s.camera, s.background)
+
+    def unoccluded_pixels(self, t: int, obj_id: int, touches_border: bool) -> int:
+        """Pixels the object would cover with nothing in front and an unbounded image."""
+        s = self.scene
+        inst = [Instance(p.drawable, p.models[t], p.obj_id) for p in s.parts
+                if p.obj_id == obj_id]
+        cam = s.camera
+        if touches_border:
+            cam = cam.widened(cam.width, cam.height)
+        fr = self.r.render(inst, s.views[t], cam, colour=False)
+        return int((fr.ids == obj_id).sum())
+
+
+def iter_frames(scene: Scene) -> Iterator[tuple[int, Frame]]:
+    """Rendered frames (1-based number, colour/depth/ids) before any encoding."""
+    rr = _Renderer(scene)
+    for t in range(scene.n_frames):
+        yield t + 1, rr.frame(t)
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or (any(out.iterdir())
+                                              and not (out / "scene.json").is_file())):
+        raise ConfigError(
+            f"output {out} exists and is not a generated scene (no scene.json); "
+            "choose a new or empty folder: the whole folder is replaced"
+        )
+
+
+def generate(kind: str, out: str | Path, options: SynthOptions | None = None) -> SceneFiles:
+    """Render ``kind`` into folder ``out`` (replaced atomically) and return its paths."""
+    out = Path(out)
+    opts = (options or SynthOptions()).resolved(kind)
+    _check_out(out)
+    assert opts.frames and opts.width and opts.height and opts.objects
+    scene = build_scene(kind, list(opts.objects), opts.seed, opts.frames, opts.width,
+                        opts.height, opts.revolutions, opts.fill, opts.elevation_deg)
+    t0 = time.perf_counter()
+    try:
+        with atomic_path(out) as tmp:
+            _write(scene, tmp, opts)
+    finally:
+        scene.release()
+    log.info("synth %s: %d frames %dx%d in %.1f s -> %s", kind, opts.frames, opts.width,
+             opts.height, time.perf_counter() - t0, out)
+    return SceneFiles.at(out)
+
+
+def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
+    gt = tmp / "gt"
+    (gt / "masks").mkdir(parents=True)
+    (gt / "meshes").mkdir()
+    cam = scene.camera
+    writer = cv2.VideoWriter(str(tmp / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
+                             float(opts.fps), (cam.width, cam.height))
+    if not writer.isOpened():
+        raise ConfigError("OpenCV cannot open an mp4v VideoWriter; check the OpenCV build "
+                          "(opencv-python-headless from requirements.txt has FFmpeg)")
+    rr = _Renderer(scene)
+    trackers = [Tracker.for_mesh(o.obj_id, o.mesh.vertices, opts.seed) for o in scene.objects]
+    rows: list[dict] = []
+    poses: list[dict] = []
+    multi = len(scene.objects) > 1
+    try:
+        for t in range(scene.n_frames):
+            fr = rr.frame(t)
+            writer.write(cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR))
+            cv2.imwrite(str(gt / "masks" / f"{t + 1:06d}.png"), fr.ids)
+            frame_poses = {}
+            for o, tr in zip(scene.objects, trackers, strict=True):
+                T = scene.views[t] @ o.models[t]
+                frame_poses[str(o.obj_id)] = [[round(float(x), 6) for x in row] for row in T]
+                tr.observe(T, cam, fr.ids, fr.depth)
+                mask = fr.ids == o.obj_id
+                n_vis = int(mask.sum())
+                if n_vis == 0:
+                    continue
+                border = bool(mask[0].any() or mask[-1].any() or mask[:, 0].any()
+                              or mask[:, -1].any())
+                full = rr.unoccluded_pixels(t, o.obj_id, border) if (multi or border) else n_vis
+                left, top, w, h = _box(mask)
+                rows.append({"frame": t + 1, "id": o.obj_id, "left": left, "top": top,
+                             "width": w, "height": h, "flag": 1, "class": 1,
+                             "visibility": min(1.0, n_vis / max(full, n_vis))})
+            poses.append({"frame": t + 1, "objects": frame_poses})
+            if opts.log_every and (t + 1) % opts.log_every == 0:
+                log.info("synth %s: frame %d/%d", scene.kind, t + 1, scene.n_frames)
+    finally:
+        writer.release()
+    cols = ["frame", "id", "left", "top", "width", "height", "flag", "class", "visibility"]
+    write_gt(pd.DataFrame(rows, columns=cols), gt / "gt.txt")
+
+    def dump(path: Path, obj: object) -> None:
+        path.write_text(json.dumps(obj, indent=1) + "\n")
+
+    dump(tmp / "scene.json", {
+        "kind": scene.kind, "objects": [o.name for o in scene.objects], "seed": opts.seed,
+        "frames": scene.n_frames, "width": cam.width, "height": cam.height, "fps": opts.fps,
+        "revolutions": opts.revolutions, "generator": "subscene.synth",
+    })
+    dump(gt / "camera.json", {
+        "model": "PINHOLE", "width": cam.width, "height": cam.height, "fx": cam.fx,
+        "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
+        "pixel_convention": "opencv: the centre of the top-left pixel is (0, 0); "
+                            "add 0.5 to cx, cy for COLMAP's convention",
+    })
+    dump(gt / "poses.json", {"units": "mm", "convention": "T_cam_obj, OpenCV camera axes",
+                             "frames": poses})
+    objects = {}
+    for o in scene.objects:
+        objects[str(o.obj_id)] = {"name": o.name, "mesh": f"meshes/{o.name}.ply",
+                                  "size_mm": [round(float(s), 4) for s in o.mesh.size]}
+        ply = gt / "meshes" / f"{o.name}.ply"
+        if not ply.exists():
+            write_mesh_ply(ply, o.mesh, vertex_colours(o.mesh, o.volume))
+    dump(gt / "objects.json", objects)
+    pairs = [p for o, tr in zip(scene.objects, trackers, strict=True) for p in tr.pairs(o.name)]
+    dump(gt / "measurements.json", {"units": "mm", "pairs": pairs})

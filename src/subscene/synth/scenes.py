@@ -1,0 +1,307 @@
+"""Scene layouts: where the objects, turntables, scenery and camera are in every frame.
+
+World frame: millimetres, z up, turntable top at z = 0. Object k's pose in frame t is
+``models[t]`` (object -> world); the camera is ``views[t]`` (world -> OpenCV camera).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import ConfigError
+from .objects import Mesh, box, get_object, tube
+from .render import Camera, Drawable
+from .textures import VolumeTexture, clutter_image, object_volume
+
+KINDS = ("controlled", "uncontrolled", "multi", "orbit")
+DISC_MM = 6.0  # turntable thickness
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """World -> OpenCV camera (x right, y down, z forward)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, :3] = np.stack([x, y, z])
+    m[:3, 3] = -m[:3, :3] @ eye
+    return m
+
+
+def rot_z(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    m = np.eye(4)
+    m[:2, :2] = [[c, -s], [s, c]]
+    return m
+
+
+def translate(x: float, y: float, z: float = 0.0) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+@dataclass
+class Part:
+    drawable: Drawable
+    models: np.ndarray  # (F, 4, 4) object -> world
+    obj_id: int = 0  # 0 = scenery
+
+
+@dataclass
+class SceneObject:
+    obj_id: int
+    name: str
+    mesh: Mesh
+    volume: VolumeTexture
+    models: np.ndarray  # (F, 4, 4)
+
+
+@dataclass
+class Scene:
+    kind: str
+    camera: Camera
+    views: np.ndarray  # (F, 4, 4)
+    objects: list[SceneObject]
+    parts: list[Part]
+    light: np.ndarray
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.views)
+
+    def release(self) -> None:
+        for p in self.parts:
+            p.drawable.release()
+
+
+# --- geometry helpers for scenery -------------------------------------------------------------
+
+def disc_mesh(radius: float, thickness: float = DISC_MM, rings: int = 24,
+              segments: int = 96) -> Mesh:
+    """Turntable: top at z = 0, UVs of the top in [0, 1] over the disc's square."""
+    r = np.linspace(0, radius, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments + 1)
+    rr, pp = np.meshgrid(r, phi, indexing="ij")
+    pts = np.stack([rr * np.cos(pp), rr * np.sin(pp), np.zeros_like(rr)], -1).reshape(-1, 3)
+    from .objects import _grid_faces
+
+    top = Mesh(pts, _grid_faces(rings, segments), np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
+               pts[:, :2] / (2 * radius) + 0.5)
+    side = tube(np.array([[0, 0, -thickness], [0, 0, 0.0]]), np.array([radius, radius]),
+                segments=segments, up=(1.0, 0.0, 0.0), caps=False)
+    return Mesh.concat([top, side])
+
+
+def plane_mesh(corner: np.ndarray, u_vec: np.ndarray, v_vec: np.ndarray, nu: int = 8,
+               nv: int = 8) -> Mesh:
+    from .objects import _grid_faces
+
+    uu, vv = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
+    pts = corner + uu.reshape(-1, 1) * u_vec + vv.reshape(-1, 1) * v_vec
+    n = np.cross(u_vec, v_vec)
+    n = n / np.linalg.norm(n)
+    return Mesh(pts, _grid_faces(nu, nv), np.tile(n, (len(pts), 1)),
+                np.stack([uu.ravel(), vv.ravel()], 1))
+
+
+def clutter_box(lo, hi, rng: np.random.Generator) -> Mesh:
+    m = box(lo, hi, step=max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]))
+    # Each face shows its own random window of the shared clutter atlas (no repeats).
+    n_face = len(m.uvs) // 6
+    for k in range(6):
+        u0, v0 = rng.uniform(0, 0.8, 2)
+        sl = slice(k * n_face, (k + 1) * n_face)
+        m.uvs[sl] = m.uvs[sl] * 0.2 + [u0, v0]
+    return m
+
+
+def _tex_px(cam: Camera) -> int:
+    """Scenery texture resolution: enough texels per pixel, but cheap for tiny test scenes."""
+    want = 3 * max(cam.width, cam.height)
+    return int(min(2048, max(256, 2 ** math.ceil(math.log2(want)))))
+
+
+@lru_cache(maxsize=16)
+def _clutter(seed: int, salt: int, w: int, h: int, density: float, dark: bool) -> np.ndarray:
+    return clutter_image(seed, salt, (w, h), int(density * w * h / 1000), dark=dark)
+
+
+@lru_cache(maxsize=16)
+def _volume(name: str, seed: int, obj_id: int) -> VolumeTexture:
+    return object_volume(get_object(name).mesh(), seed, salt=obj_id)
+
+
+def _scene_object(obj_id: int, name: str, seed: int, models: np.ndarray) -> SceneObject:
+    return SceneObject(obj_id, name, get_object(name).mesh(), _volume(name, seed, obj_id), models)
+
+
+def _object_part(o: SceneObject) -> Part:
+    return Part(Drawable(o.mesh, volume=o.volume, ambient=0.5), o.models, o.obj_id)
+
+
+def _static(n: int) -> np.ndarray:
+    return np.repeat(np.eye(4)[None], n, 0)
+
+
+def _table_and_wall(seed: int, cam: Camera, n: int, x_half: float, y_front: float,
+                    wall_y: float, wall_h: float) -> list[Part]:
+    t = _tex_px(cam)
+    table = plane_mesh(np.array([-x_half, y_front, -DISC_MM]), np.array([2 * x_half, 0, 0]),
+                       np.array([0, wall_y - y_front, 0]))
+    wall = plane_mesh(np.array([-x_half, wall_y, wall_h]), np.array([2 * x_half, 0, 0]),
+                      np.array([0, 0, -wall_h - DISC_MM]))
+    return [
+        Part(Drawable(table, image=_clutter(seed, 11, t, t, 3.0, False), ambient=0.7), _static(n)),
+        Part(Drawable(wall, image=_clutter(seed, 12, t, t // 2, 3.0, False), ambient=0.7),
+             _static(n)),
+    ]
+
+
+def _disc_part(seed: int, salt: int, radius: float, models: np.ndarray, cam: Camera) -> Part:
+    t = max(256, _tex_px(cam) // 2)
+    img = _clutter(seed, salt, t, t, 0.8, True)
+    return Part(Drawable(disc_mesh(radius), image=img, ambient=0.6), models)
+
+
+def _intrinsics(width: int, height: int, f: float, near: float, far: float) -> Camera:
+    return Camera(fx=f, fy=f, cx=width / 2, cy=height / 2, width=width, height=height,
+                  near=near, far=far)
+
+
+# --- the four kinds ---------------------------------------------------------------------------
+
+def _single(kind: str, name: str, seed: int, n: int, width: int, height: int,
+            revolutions: float, fill: float, elevation_deg: float) -> Scene:
+    L, W, H = get_object(name).size_mm
+    diag = math.hypot(L, W)
+    dist = 2.5 * max(diag, H) + 100.0
+    f = fill * width * dist / max(L, W)
+    cam = _intrinsics(width, height, f, near=0.2 * dist, far=30 * dist)
+    e = math.radians(elevation_deg)
+    target = np.array([0.0, 0.0, 0.45 * H])
+    t = np.arange(n)
+    if kind == "orbit":
+        phis = 2 * np.pi * revolutions * t / n
+        eyes = target + dist * np.stack([np.sin(phis) * math.cos(e), -np.cos(phis) * math.cos(e),
+                                         np.full(n, math.sin(e))], 1)
+        views = np.stack([look_at(eye, target) for eye in eyes])
+        models = _static(n)
+    else:
+        eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
+        views = np.repeat(look_at(eye, target)[None], n, 0)
+        models = np.stack([rot_z(2 * np.pi * revolutions * k / n) for k in t])
+    obj = _scene_object(1, name, seed, models)
+    radius = 0.5 * diag + 8.0
+    parts = [_object_part(obj), _disc_part(seed, 21, radius, models, cam)]
+    if kind == "uncontrolled":
+        parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
+                                 wall_y=radius + 0.4 * dist, wall_h=1.5 * dist)
+    elif kind == "orbit":
+        parts += _orbit_scenery(seed, cam, n, dist)
+    light = np.array([0.35, -0.55, 0.76])
+    return Scene(kind, cam, views, [obj], parts, light)
+
+
+def _orbit_scenery(seed: int, cam: Camera, n: int, dist: float) -> list[Part]:
+    t = _tex_px(cam)
+    room = 3.0 * dist
+    floor = plane_mesh(np.array([-room, -room, -DISC_MM]), np.array([2 * room, 0, 0]),
+                       np.array([0, 2 * room, 0]))
+    parts = [Part(Drawable(floor, image=_clutter(seed, 31, t, t, 1.5, False), ambient=0.7),
+                  _static(n))]
+    height = 2.5 * dist
+    corners = [(-room, -room), (room, -room), (room, room), (-room, room)]
+    for k in range(4):
+        (x0, y0), (x1, y1) = corners[k], corners[(k + 1) % 4]
+        wall = plane_mesh(np.array([x0, y0, height]), np.array([x1 - x0, y1 - y0, 0]),
+                          np.array([0, 0, -height - DISC_MM]))
+        parts.append(Part(Drawable(wall, image=_clutter(seed, 32 + k, t, t // 2, 1.5, False),
+                                   ambient=0.7), _static(n)))
+    rng = np.random.default_rng([seed, 33])
+    atlas = _clutter(seed, 39, t, t, 1.5, False)
+    boxes = []
+    for k in range(12):
+        ang = 2 * np.pi * (k + rng.uniform(0.1, 0.9)) / 12
+        r = dist * rng.uniform(1.25, 2.2)
+        sx, sy, sz = rng.uniform(0.12, 0.35, 3) * dist
+        cx, cy = r * math.cos(ang), r * math.sin(ang)
+        boxes.append(clutter_box((cx - sx, cy - sy, -DISC_MM), (cx + sx, cy + sy, 2 * sz), rng))
+    parts.append(Part(Drawable(Mesh.concat(boxes), image=atlas, ambient=0.6), _static(n)))
+    return parts
+
+
+def _smooth_path(u: np.ndarray, keys: list[tuple[float, float, float]]) -> np.ndarray:
+    """Piecewise smoothstep between keyframes (u, x, y) -> (len(u), 2)."""
+    ku = np.array([k[0] for k in keys])
+    kxy = np.array([k[1:] for k in keys])
+    i = np.clip(np.searchsorted(ku, u, side="right") - 1, 0, len(keys) - 2)
+    s = np.clip((u - ku[i]) / (ku[i + 1] - ku[i]), 0, 1)
+    s = s * s * (3 - 2 * s)
+    return kxy[i] + s[:, None] * (kxy[i + 1] - kxy[i])
+
+
+def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolutions: float,
+           elevation_deg: float) -> Scene:
+    specs = [get_object(nm) for nm in names]
+    radii = [0.5 * math.hypot(s.size_mm[0], s.size_mm[1]) + 6.0 for s in specs]
+    gap = radii[0] + radii[1] - 20.0
+    half_span = gap / 2 + max(radii)
+    dist = 5.0 * half_span
+    f = 0.8 * width * dist / (2 * half_span)
+    cam = _intrinsics(width, height, f, near=0.2 * dist, far=30 * dist)
+    e = math.radians(elevation_deg)
+    hmax = max(s.size_mm[2] for s in specs)
+    target = np.array([0.0, 0.0, 0.5 * hmax])
+    eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
+    view = look_at(eye, target)
+    views = np.repeat(view[None], n, 0)
+    # Far enough right that object 2 and its turntable leave the picture completely.
+    half_w_mm = (width / 2) / f * dist
+    exit_x = 1.3 * half_w_mm + radii[1] + 20.0
+    x1, x2 = -gap / 2, gap / 2
+    front = (x1 + 0.45 * (radii[0] + radii[1]), -(radii[0] + radii[1] + 8.0))
+    keys = [(0.0, x2, 0.0), (0.12, x2, 0.0), (0.27, exit_x, 0.0), (0.4, exit_x, 0.0),
+            (0.55, x2, 0.0), (0.6, x2, 0.0), (0.72, *front), (0.84, *front), (1.0, x2, 0.0)]
+    u = np.arange(n) / max(1, n - 1)
+    path = _smooth_path(u, keys)
+    t = np.arange(n)
+    m1 = np.stack([translate(x1, 0.0) @ rot_z(2 * np.pi * revolutions * k / n) for k in t])
+    m2 = np.stack([translate(px, py) @ rot_z(np.pi / 3 - 2 * np.pi * 1.5 * revolutions * k / n)
+                   for k, (px, py) in zip(t, path, strict=True)])
+    objs = [_scene_object(1, names[0], seed, m1), _scene_object(2, names[1], seed, m2)]
+    parts = [_object_part(o) for o in objs]
+    parts += [_disc_part(seed, 21, radii[0], m1, cam), _disc_part(seed, 22, radii[1], m2, cam)]
+    # Discs translate with their object but their models also spin, which is what a turntable does.
+    parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
+                             wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
+    light = np.array([0.3, -0.6, 0.74])
+    return Scene("multi", cam, views, objs, parts, light,
+                 extra={"exit_x_mm": exit_x, "keyframes": keys})
+
+
+def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, height: int,
+                revolutions: float, fill: float, elevation_deg: float | None) -> Scene:
+    if kind not in KINDS:
+        raise ConfigError(f"unknown scene kind {kind!r}; choose one of {', '.join(KINDS)}")
+    for nm in names:
+        get_object(nm)
+    if kind == "multi":
+        if len(names) != 2:
+            raise ConfigError(f"kind 'multi' needs exactly two objects (e.g. truck,car), got "
+                              f"{','.join(names) or 'none'}")
+        return _multi(names, seed, n, width, height, revolutions,
+                      18.0 if elevation_deg is None else elevation_deg)
+    if len(names) != 1:
+        raise ConfigError(f"kind {kind!r} renders exactly one object, got {','.join(names)}")
+    return _single(kind, names[0], seed, n, width, height, revolutions, fill,
+                   25.0 if elevation_deg is None else elevation_deg)
