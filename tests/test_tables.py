@@ -356,3 +356,25 @@ def test_cli_make_record_and_build(tmp_path: Path) -> None:
     # a table with no cloud of its kind still exists, with an NA-only body
     assert (out_t / "table5_global.md").exists()
     assert _cli(["--out-tables", str(out_t)]) == 2  # no records: user error
+
+
+def test_dimensions_from_an_object_and_several_id_tables(tmp_path: Path) -> None:
+    class Dims:  # what a dimensions() helper may return instead of a dict
+        length, width, height = 70.0, 30.0, 25.0
+
+    status = _recon(tmp_path / "c", "incremental", 1000)
+    rec = make_record(tmp_path / "r.json", video="truck_controlled", object="reference",
+                      subject="truck", scene_kind="controlled", variant="reference",
+                      engine="incremental", recon_status=status, dimensions=Dims(),
+                      true_dimensions=np.array([71.0, 31.0, 26.0]))
+    assert load_record(rec)["dimensions"] == {"length": 70.0, "width": 30.0, "height": 25.0}
+    ids = []
+    for video in ("multi", "truck_uncontrolled"):
+        p = tmp_path / video / "ids.csv"
+        p.parent.mkdir()
+        p.write_text("object,ids_before,ids_after\ntruck,\"1, 12\",1\n")
+        ids.append(p)
+    written = build_tables([rec], tmp_path / "t", tmp_path / "f", ids)
+    assert {"table9_multi.csv", "table9_truck_uncontrolled.csv"} <= {p.name for p in written}
+    t3 = pd.read_csv(tmp_path / "t" / "table3.csv")
+    assert t3["error_mm"].tolist() == pytest.approx([1.0, 1.0, 1.0])

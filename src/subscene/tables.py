@@ -123,6 +123,8 @@ def parse_dimensions(value: Any) -> dict[str, float | None] | None:
     """{length, width, height} from a dict, a nested dict or an [L, W, H] list; else None."""
     if value is None:
         return None
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
     if isinstance(value, dict):
         for key in ("dimensions", "dims", "dimensions_mm", "size_mm", "size"):
             if key in value and value[key] is not None:
@@ -133,6 +135,23 @@ def parse_dimensions(value: Any) -> dict[str, float | None] | None:
     if isinstance(value, list | tuple) and len(value) == 3:
         return dict(zip(DIMENSIONS, (_num(v) for v in value), strict=True))
     return None
+
+
+def _dims_as_dict(value: Any) -> dict[str, Any]:
+    """A dataclass/object with length/width/height, or an [L, W, H] sequence/array, as a dict."""
+    if all(hasattr(value, k) for k in DIMENSIONS):
+        out = {k: getattr(value, k) for k in DIMENSIONS}
+        for k in ("status", "reason"):
+            if hasattr(value, k):
+                out[k] = getattr(value, k)
+        return out
+    try:
+        seq = [float(v) for v in np.asarray(value, dtype=float).ravel()]
+    except (TypeError, ValueError):
+        return {"status": "NA", "reason": f"unreadable dimensions {value!r}"}
+    if len(seq) != 3:
+        return {"status": "NA", "reason": f"expected [L, W, H], got {len(seq)} values"}
+    return dict(zip(DIMENSIONS, seq, strict=True))
 
 
 def true_dimensions_from_objects(objects_json: Path, subject: str) -> dict[str, float | None]:
@@ -232,7 +251,7 @@ def make_record(
     eval_ref: Path | None = None,
     eval_gt: Path | None = None,
     clean: Path | None = None,
-    dimensions: dict | Path | None = None,
+    dimensions: dict | Path | Any | None = None,
     true_dimensions: dict | Sequence[float] | None = None,
     true_intrinsics: dict | Path | None = None,
 ) -> Path:
@@ -274,6 +293,8 @@ def make_record(
     cln = stage("clean", clean) or {}
 
     dims: dict[str, float | None] | None = None
+    if dimensions is not None and not isinstance(dimensions, dict | str | Path):
+        dimensions = _dims_as_dict(dimensions)
     if isinstance(dimensions, dict):
         sources["dimensions"] = "inline"
         dims = parse_dimensions(dimensions)
@@ -644,18 +665,24 @@ def _table8(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
 
 
 def _table9(id_tables: Sequence[Path], w: _Writer) -> None:
+    used: set[str] = set()
     for i, src in enumerate(id_tables):
         src = Path(src)
         if not src.is_file():
             raise InputError(f"ID table {src} does not exist; pass the profiles stage's table9.csv")
-        name = "table9" if len(id_tables) == 1 else f"table9_{i + 1}_{src.parent.name or src.stem}"
+        # results/{video}/ids.csv: the folder names the video
+        tag = "".join(c if c.isalnum() or c in "-_" else "_" for c in (src.parent.name or src.stem))
+        name = "table9" if len(id_tables) == 1 else f"table9_{tag}"
+        if name in used:
+            name = f"{name}_{i + 1}"
+        used.add(name)
         target = w.dir / f"{name}.csv"
         with atomic_path(target) as tmp:
             shutil.copyfile(src, tmp)
         w.written.append(target)
         df = pd.read_csv(src, dtype=str, keep_default_na=False)
         header = [c.replace("_", " ").capitalize() for c in df.columns]
-        w.md(name, "Table 9" if len(id_tables) == 1 else f"Table 9 ({src.parent.name or src.stem})",
+        w.md(name, "Table 9" if len(id_tables) == 1 else f"Table 9 ({tag})",
              "Track IDs of each object before and after the correction (merge).",
              markdown_table(header, df.itertuples(index=False), n_label_cols=len(header)))
 
