@@ -66,8 +66,13 @@ def _cameras(d: Path, n: int = 24) -> Path:
 
 
 def _scale(d: Path, engine: str) -> Path:
+    pairs = [{"name": "length", "used_for": "scale", "true_mm": 71.0, "measured_mm": 71.0,
+              "error_mm": 0.0, "error_pct": 0.0, "n_views": 5, "reproj_px": 0.8},
+             {"name": "height", "used_for": "holdout", "true_mm": 26.0, "measured_mm": 26.4,
+              "error_mm": 0.4, "error_pct": 1.3, "n_views": 4, "reproj_px": 1.1}]
     return _write(d / "scale.json", {"status": "ok", "units": "mm", "scale_factor": SCALE[engine],
-                                     "pairs": [], "holdout_error_mm": 0.4, "holdout_error_pct": 1.3})
+                                     "pairs": pairs, "holdout_error_mm": 0.4,
+                                     "holdout_error_pct": 1.3})
 
 
 def _eval(d: Path, name: str, mean: float, sd: float, n_points: int, n_ref: int) -> Path:
@@ -249,6 +254,10 @@ def test_tables_2_8_9_10(built) -> None:
     tables, *_ = built
     assert _md_cell(tables / "table2.md", "Truck", "incremental Noisy") == "455.8 K"
     assert _md_cell(tables / "table2.md", "Car", "global Clean") == "133.1 K"
+    t2 = pd.read_csv(tables / "table2.csv")
+    assert (t2["n_after_plane"] == 300_000).all() and len(t2) == 4
+    pairs = pd.read_csv(tables / "scale_pairs.csv")
+    assert len(pairs) == 2 * len(built[2]) and set(pairs["used_for"]) == {"scale", "holdout"}
     t8 = pd.read_csv(tables / "table8.csv")
     assert len(t8) == 4 and set(t8.subject) == {"truck", "car"}
     assert (t8["mean"] == 2.2).all()

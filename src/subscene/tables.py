@@ -381,6 +381,7 @@ def make_record(
         "dimensions": dims,
         "true_dimensions": parse_dimensions(true_dimensions),
         "scale_pairs": scl.get("pairs") or [],
+        "clean_steps": {k: _int(v) for k, v in cln.items() if k.startswith("n_")} or None,
         "cameras": cams,
         "stages": {s: ("NA" if s in failures else ("absent" if sources.get(s) is None else "ok"))
                    for s in STAGES},
@@ -521,8 +522,12 @@ def _one(df: pd.DataFrame) -> pd.Series | None:
     return (ok if not ok.empty else df).iloc[0]
 
 
-def _table2(df: pd.DataFrame, engines: list[str], subjects: list[str], w: _Writer) -> None:
+def _table2(df: pd.DataFrame, recs: list[dict[str, Any]], engines: list[str],
+            subjects: list[str], w: _Writer) -> None:
     ref = df[df["variant"] == "reference"]
+    steps = {(r.get("subject"), r.get("engine")): r.get("clean_steps") or {}
+             for r in recs if r.get("variant") == "reference"}
+    step_cols = ["n_after_plane", "n_after_outliers", "n_after_cluster"]
     tidy, rows = [], []
     for subject in subjects:
         cells: list[str] = [subject.capitalize()]
@@ -531,12 +536,16 @@ def _table2(df: pd.DataFrame, engines: list[str], subjects: list[str], w: _Write
             noisy = None if r is None else r["n_noisy"]
             clean = None if r is None else r["n_clean"]
             tidy.append({"subject": subject, "engine": engine, "noisy": noisy, "clean": clean,
+                         **{c: steps.get((subject, engine), {}).get(c) for c in step_cols},
                          "status": NA if r is None else r["status"],
                          "reason": "no reference record" if r is None else r["reason"]})
             cells += [fmt_np(noisy), fmt_np(clean)]
         rows.append(cells)
-    w.csv("table2", pd.DataFrame(tidy, columns=["subject", "engine", "noisy", "clean", "status",
-                                                "reason"]))
+    t2 = pd.DataFrame(tidy, columns=["subject", "engine", "noisy", "clean", *step_cols, "status",
+                                     "reason"])
+    for c in ("noisy", "clean", *step_cols):
+        t2[c] = pd.array([_int(v) for v in t2[c]], dtype="Int64")
+    w.csv("table2", t2)
     header = ["Object"] + [f"{e} {c}" for e in engines for c in ("Noisy", "Clean")]
     w.md("table2", "Table 2", "Number of points of the reference clouds before (Noisy) and after "
          "(Clean) background removal, per engine.", markdown_table(header, rows))
@@ -776,6 +785,22 @@ def _gt_table(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
                         rows, n_label_cols=4))
 
 
+SCALE_PAIR_COLUMNS = ["video", "subject", "scene_kind", "variant", "engine", "name", "used_for",
+                      "true_mm", "measured_mm", "error_mm", "error_pct", "n_views", "reproj_px"]
+
+
+def _scale_pairs(recs: list[dict[str, Any]], engines: Sequence[str]) -> pd.DataFrame:
+    """Beyond the paper: every measured pair of every cloud (scale and held-out check)."""
+    rows = []
+    for rec in recs:
+        for pair in rec.get("scale_pairs") or []:
+            if isinstance(pair, dict):
+                rows.append({**{k: rec.get(k) for k in SCALE_PAIR_COLUMNS[:5]},
+                             **{k: pair.get(k) for k in SCALE_PAIR_COLUMNS[5:]}})
+    df = pd.DataFrame(rows, columns=SCALE_PAIR_COLUMNS)
+    return _sorted(df, ["scene_kind", "subject", "video", "variant", "engine"], engines)
+
+
 def _sorted(df: pd.DataFrame, by: list[str], engines: Sequence[str]) -> pd.DataFrame:
     """Rows in the paper's order (scene, subject, variant, engine); unknown values last, A–Z."""
     orders = {"scene_kind": SCENE_ORDER, "subject": SUBJECT_ORDER, "variant": VARIANT_ORDER,
@@ -806,7 +831,7 @@ def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
 
     w.csv("reconstruction", _sorted(df, ["scene_kind", "subject", "video", "variant", "engine"],
                                     engines))
-    _table2(df, engines, [s for s in subjects if s in set(df.loc[df["variant"] == "reference",
+    _table2(df, recs, engines, [s for s in subjects if s in set(df.loc[df["variant"] == "reference",
                                                                   "subject"])], w)
     t3 = _table3_4(recs, engines, w)
     _table5_7(df, engines, w)
@@ -814,6 +839,7 @@ def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
     _table9(list(id_tables), w)
     _table10(recs, engines, opts, w)
     _gt_table(df, engines, w)
+    w.csv("scale_pairs", _scale_pairs(recs, engines))
     orbit_df = figures.camera_orbits(recs)
     w.csv("camera_orbits", orbit_df)
     w.md("camera_orbits", "Camera orbits", "Beyond the paper: fit of each cloud's camera centres "
@@ -867,11 +893,22 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cameras-subject", default="truck", help="Figure 11 subject")
     g = p.add_argument_group("one record (--make-record)")
     g.add_argument("--make-record", type=Path, metavar="OUT.json", help="write a record and exit")
-    for name in ("video", "object", "subject", "scene-kind", "variant", "engine"):
-        g.add_argument(f"--{name}")
-    for name in ("recon-status", "cameras", "scale", "eval-ref", "eval-gt", "clean", "dimensions",
-                 "true-intrinsics"):
-        g.add_argument(f"--{name}", type=Path)
+    for name, text in (("video", "video name (sample sheet)"),
+                       ("object", "object folder, e.g. id1"),
+                       ("subject", "what the object is (truck, car, …)"),
+                       ("scene-kind", "controlled | uncontrolled | multi | orbit"),
+                       ("variant", " | ".join(VARIANTS)),
+                       ("engine", "incremental | global")):
+        g.add_argument(f"--{name}", help=text)
+    for name, text in (("recon-status", "reconstruct's status.json"),
+                       ("cameras", "reconstruct's cameras.csv"),
+                       ("scale", "scale report JSON"),
+                       ("eval-ref", "evaluation against the reference cloud (JSON)"),
+                       ("eval-gt", "evaluation against the ground-truth mesh (JSON)"),
+                       ("clean", "reference cleaning report (clean.json)"),
+                       ("dimensions", "JSON with length/width/height in mm"),
+                       ("true-intrinsics", "the generator's gt/camera.json")):
+        g.add_argument(f"--{name}", type=Path, help=f"{text}; omit where it does not apply")
     g.add_argument("--true-dimensions",
                    help="L,W,H in mm, or the scene's gt/objects.json (matched by --subject)")
 
