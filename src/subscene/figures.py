@@ -222,7 +222,9 @@ def write_figures(recs: Sequence[dict[str, Any]], df: pd.DataFrame, table3: pd.D
     """All report figures; returns the PNG paths."""
     figures_dir = Path(figures_dir)
     out = [figure_cameras(recs, engines, figures_dir / "figure11_cameras.png", subject, variants)]
-    single = df[df["scene_kind"] != "multi"]
+    # one bar per subject × variant: the paper's turntable videos only (orbit scenes would
+    # share the cells)
+    single = df[df["scene_kind"].isin(["uncontrolled", "controlled"])]
     mr_variants = [v for v in ("masked", "masked_colmap", "raw") if v in set(single["variant"])]
     out.append(_grouped_bars(single[single["variant"].isin(mr_variants)], "mean", "sd", engines,
                              mr_variants, "mean C2C distance to reference [mm] (± SD)",

@@ -618,23 +618,31 @@ def _variant_groups(df: pd.DataFrame) -> list[tuple[str, str]]:
 def _table5_7(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     single = df[(df["scene_kind"] != "multi") & df["variant"].isin([v for v, _ in VARIANT_GROUPS])]
     groups = _variant_groups(single)
-    subjects = _order(single["subject"], SUBJECT_ORDER)
+    # the paper's rows are the uncontrolled turntable videos; other kinds (orbit) follow,
+    # labelled, so they never overwrite an uncontrolled cell
+    kinds = _order(single["scene_kind"], SCENE_ORDER)
+    row_keys = [(k, s) for k in kinds
+                for s in _order(single.loc[single["scene_kind"] == k, "subject"], SUBJECT_ORDER)]
     for number, engine in enumerate(engines, start=5):
         name = f"table{number}_{engine}"
         tidy, rows = [], []
-        for subject in subjects:
-            cells = [subject.capitalize()]
+        for kind, subject in row_keys:
+            label = subject.capitalize() + ("" if kind == "uncontrolled" else f" ({kind})")
+            cells = [label]
             for variant, _label in groups:
-                r = _one(_pick(single, subject=subject, engine=engine, variant=variant))
+                r = _one(_pick(single, scene_kind=kind, subject=subject, engine=engine,
+                               variant=variant))
                 vals = {k: (None if r is None else r[k]) for k in ("n_points", "o2s", "mean", "sd")}
-                tidy.append({"subject": subject, "engine": engine, "variant": variant, **vals,
+                tidy.append({"scene_kind": kind, "subject": subject, "engine": engine,
+                             "variant": variant, **vals,
                              "status": NA if r is None else r["status"],
                              "reason": "no record" if r is None else r["reason"]})
                 cells += [fmt_np(vals["n_points"]), fmt_f(vals["o2s"]), fmt_f(vals["mean"]),
                           fmt_f(vals["sd"])]
             rows.append(cells)
-        w.csv(name, pd.DataFrame(tidy, columns=["subject", "engine", "variant", "n_points", "o2s",
-                                                "mean", "sd", "status", "reason"]))
+        w.csv(name, pd.DataFrame(tidy, columns=["scene_kind", "subject", "engine", "variant",
+                                                "n_points", "o2s", "mean", "sd", "status",
+                                                "reason"]))
         header = ["Object"] + [f"{label} {m}" for _v, label in groups
                                for m in ("Np", "O2S", "Mean", "SD")]
         w.md(name, f"Table {number} ({engine})",
