@@ -1,0 +1,218 @@
+"""Rigid registration of a cloud onto a reference: robust coarse hypotheses, then ICP.
+
+Coarse hypotheses: the 24 proper rotations that map the source's principal axes onto the
+reference's (any order, any sign: partial clouds change which axis has most variance),
+FPFH + RANSAC feature matching, and the identity. Each is polished by a short
+point-to-plane ICP on voxel-downsampled clouds and scored by its two-way inlier fraction;
+the best one is refined coarse-to-fine. The clouds are expected in the same units (mm after
+scaling); ``with_scale`` lets the last ICP stage estimate a uniform scale as well.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class RegisterOptions:
+    """Registration settings."""
+
+    voxel: float | None = None
+    """downsampling voxel (cloud units); default: reference bounding-box diagonal / 50"""
+    method: str = "auto"
+    """auto (PCA + FPFH/RANSAC + identity), pca, fpfh, icp (identity start only)"""
+    min_fitness: float = 0.2
+    """NA when neither fitness nor coverage reaches this (fraction of points within a voxel)"""
+    min_points: int = 20
+    """NA when either cloud has fewer points than this"""
+    with_scale: bool = False
+    """also estimate a uniform scale in the last ICP stage"""
+    seed: int = 0
+    """RANSAC seed (results are deterministic for a given seed)"""
+
+    def validate(self) -> None:
+        if self.method not in ("auto", "pca", "fpfh", "icp"):
+            raise ConfigError(f"registration method must be auto, pca, fpfh or icp, got {self.method!r}")
+        if self.voxel is not None and self.voxel <= 0:
+            raise ConfigError(f"registration voxel must be > 0, got {self.voxel}")
+
+
+@dataclass
+class Registration:
+    """Result: ``transform`` maps source coordinates onto the reference."""
+
+    status: str
+    reason: str = ""
+    transform: np.ndarray = field(default_factory=lambda: np.eye(4))
+    fitness: float = 0.0
+    """fraction of source points within ``threshold`` of the reference after alignment"""
+    coverage: float = 0.0
+    """fraction of reference points within ``threshold`` of the aligned source"""
+    rmse: float = float("nan")
+    """RMS distance of the source inliers"""
+    threshold: float = float("nan")
+    scale: float = 1.0
+    hypothesis: str = ""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["transform"] = np.asarray(self.transform).tolist()
+        return d
+
+
+def _o3d():
+    import open3d as o3d  # heavy import, only when registering
+
+    return o3d
+
+
+def _pcd(xyz: np.ndarray):
+    o3d = _o3d()
+    p = o3d.geometry.PointCloud()
+    p.points = o3d.utility.Vector3dVector(np.ascontiguousarray(xyz, dtype=np.float64))
+    return p
+
+
+def _prepare(xyz: np.ndarray, voxel: float):
+    o3d = _o3d()
+    p = _pcd(xyz).voxel_down_sample(voxel)
+    p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
+    return p
+
+
+def _pca_frame(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = xyz.mean(0)
+    _, _, vt = np.linalg.svd(xyz - c, full_matrices=False)
+    return c, vt  # rows: principal axes, decreasing variance
+
+
+def _pca_hypotheses(src: np.ndarray, tgt: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    cs, vs = _pca_frame(src)
+    ct, vt = _pca_frame(tgt)
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[list(range(3)), list(perm)] = signs  # source axis i -> target axis perm[i]
+            rot = vt.T @ m.T @ vs
+            if np.linalg.det(rot) < 0:
+                continue
+            t = np.eye(4)
+            t[:3, :3] = rot
+            t[:3, 3] = ct - rot @ cs
+            out.append((f"pca{perm}{tuple(int(s) for s in signs)}", t))
+    return out
+
+
+def _fpfh_hypothesis(src_d, tgt_d, voxel: float, seed: int) -> np.ndarray | None:
+    o3d = _o3d()
+    reg = o3d.pipelines.registration
+    param = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
+    fs = reg.compute_fpfh_feature(src_d, param)
+    ft = reg.compute_fpfh_feature(tgt_d, param)
+    o3d.utility.random.seed(seed)
+    dist = 1.5 * voxel
+    result = reg.registration_ransac_based_on_feature_matching(
+        src_d, tgt_d, fs, ft, True, dist,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(dist)],
+        reg.RANSACConvergenceCriteria(100000, 0.999),
+    )
+    if len(result.correspondence_set) < 3:
+        return None
+    return np.asarray(result.transformation)
+
+
+def _icp(src, tgt, init: np.ndarray, dist: float, iters: int, scale: bool = False):
+    o3d = _o3d()
+    reg = o3d.pipelines.registration
+    if scale:
+        est = reg.TransformationEstimationPointToPoint(with_scaling=True)
+    else:
+        est = reg.TransformationEstimationPointToPlane()
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=iters)
+    return reg.registration_icp(src, tgt, dist, init, est, crit)
+
+
+def _two_way(src, tgt, t: np.ndarray, dist: float) -> tuple[float, float, float]:
+    o3d = _o3d()
+    ev = o3d.pipelines.registration.evaluate_registration
+    a = ev(src, tgt, dist, t)
+    b = ev(tgt, src, dist, np.linalg.inv(t))
+    return float(a.fitness), float(b.fitness), float(a.inlier_rmse)
+
+
+def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None) -> Registration:
+    """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``."""
+    opt = options or RegisterOptions()
+    opt.validate()
+    source = np.asarray(source, dtype=np.float64).reshape(-1, 3)
+    target = np.asarray(target, dtype=np.float64).reshape(-1, 3)
+    for name, arr in (("cloud", source), ("reference", target)):
+        if len(arr) < opt.min_points:
+            return Registration("NA", f"{name} has {len(arr)} points (< {opt.min_points})")
+        if not np.isfinite(arr).all():
+            return Registration("NA", f"{name} has non-finite coordinates")
+    diag = float(np.linalg.norm(target.max(0) - target.min(0)))
+    if diag <= 0:
+        return Registration("NA", "reference has zero extent")
+    voxel = opt.voxel or diag / 50
+    src_d, tgt_d = _prepare(source, voxel), _prepare(target, voxel)
+    if len(src_d.points) < 6 or len(tgt_d.points) < 6:
+        return Registration("NA", f"too few points after {voxel:.4g} voxel downsampling")
+
+    hyps: list[tuple[str, np.ndarray]] = [("identity", np.eye(4))]
+    if opt.method in ("auto", "pca"):
+        hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
+    if opt.method in ("auto", "fpfh"):
+        t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
+        if t is not None:
+            hyps.append(("fpfh", t))
+
+    best = None
+    for name, t0 in hyps:
+        res = _icp(src_d, tgt_d, t0, 3 * voxel, 20)
+        t = np.asarray(res.transformation)
+        fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel)
+        score = (fit + cov) / 2
+        if best is None or score > best[0] + 1e-9 or (abs(score - best[0]) <= 1e-9 and rmse < best[3]):
+            best = (score, name, t, rmse)
+    assert best is not None
+    _, name, t, _ = best
+    logger.info("registration: best coarse hypothesis %s (score %.3f of %d)", name, best[0], len(hyps))
+
+    # Coarse-to-fine refinement on denser clouds. Normals need a few point spacings of
+    # support, so the refinement voxel stays at a quarter of the coarse one; a final
+    # threshold below the noise level would cut the inlier set one-sidedly, so stop at v/2.
+    fine = voxel / 4
+    src_f, tgt_f = _prepare(source, fine), _prepare(target, fine)
+    for dist in (2 * voxel, voxel, voxel / 2):
+        t = np.asarray(_icp(src_f, tgt_f, t, dist, 60).transformation)
+    scale = 1.0
+    if opt.with_scale:
+        t = np.asarray(_icp(src_f, tgt_f, t, voxel / 2, 100, scale=True).transformation)
+        scale = float(np.cbrt(np.linalg.det(t[:3, :3])))
+
+    threshold = voxel
+    fit, cov, rmse = _two_way(_pcd(source), _pcd(target), t, threshold)
+    status, reason = "ok", ""
+    if max(fit, cov) < opt.min_fitness:
+        status = "NA"
+        reason = (f"registration failed: only {fit:.1%} of the cloud and {cov:.1%} of the reference "
+                  f"lie within {threshold:.4g} of each other (< {opt.min_fitness:.0%})")
+    return Registration(status, reason, t, fit, cov, rmse, threshold, scale, name)
+
+
+def apply_transform(xyz: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N, 3) points."""
+    t = np.asarray(t, dtype=np.float64)
+    return np.asarray(xyz, dtype=np.float64) @ t[:3, :3].T + t[:3, 3]

@@ -1,0 +1,113 @@
+"""Rigid registration recovers known motions of an asymmetric object, with noise and crops."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from subscene.register import RegisterOptions, apply_transform, register
+
+
+def _box_faces(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    f = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+         (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    return v, np.array(f)
+
+
+def toy_truck(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Points on a truck-like union of boxes (no symmetry), mm, z up."""
+    parts = [((-35, -15, 5), (35, 15, 20)), ((10, -14, 20), (35, 14, 32)), ((30, 8, 0), (37, 15, 8)),
+             ((-30, -16, 0), (-20, -12, 6))]
+    tris = []
+    for lo, hi in parts:
+        v, f = _box_faces(lo, hi)
+        tris.append(v[f])
+    tri = np.concatenate(tris)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    pick = rng.choice(len(tri), n, p=area / area.sum())
+    u, v = rng.random((2, n))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[pick]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _motion(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_rotvec(np.deg2rad(angle_deg) * axis).as_matrix()
+    t[:3, 3] = rng.uniform(-200, 200, 3)
+    return t
+
+
+def _errors(est: np.ndarray, true: np.ndarray, extent: float) -> tuple[float, float]:
+    dr = est[:3, :3] @ true[:3, :3].T
+    ang = float(np.arccos(np.clip((np.trace(dr) - 1) / 2, -1, 1)))
+    # compare where the transforms send the object, relative to its size
+    probe = np.array([[0, 0, 0], [35, 15, 30], [-35, -15, 0]], float)
+    dt = np.abs(apply_transform(probe, est) - apply_transform(probe, true)).max() / extent
+    return ang, float(dt)
+
+
+@pytest.mark.parametrize("angle,seed", [(120, 1), (180, 2)])
+def test_recovers_known_motion(angle: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    ref = toy_truck(20000, rng)
+    true = _motion(rng, angle)
+    # source = the reference seen through the inverse motion, resampled, so that
+    # register(source, ref) must return `true`
+    src = apply_transform(toy_truck(15000, rng), np.linalg.inv(true))
+    reg = register(src, ref)
+    assert reg.status == "ok", reg.reason
+    ang, dt = _errors(reg.transform, true, 80.0)
+    assert ang < 1e-3 and dt < 1e-3, (reg.hypothesis, ang, dt)
+    assert reg.fitness > 0.95 and reg.rmse < 0.5
+
+
+def test_exact_subset_is_recovered_precisely() -> None:
+    rng = np.random.default_rng(7)
+    ref = toy_truck(15000, rng)
+    true = _motion(rng, 150)
+    src = apply_transform(ref[rng.choice(len(ref), 8000, replace=False)], np.linalg.inv(true))
+    reg = register(src, ref)
+    ang, dt = _errors(reg.transform, true, 80.0)
+    assert ang < 1e-4 and dt < 1e-4
+
+
+def test_noise_and_partial_overlap() -> None:
+    rng = np.random.default_rng(3)
+    ref = toy_truck(20000, rng)
+    part = toy_truck(20000, rng)
+    part = part[part[:, 0] > -10]  # only the front ~2/3 of the truck was reconstructed
+    part = part + rng.normal(0, 0.3, part.shape)
+    true = _motion(rng, 100)
+    reg = register(apply_transform(part, np.linalg.inv(true)), ref)
+    assert reg.status == "ok", reg.reason
+    ang, dt = _errors(reg.transform, true, 80.0)
+    assert ang < 1e-3 and dt < 1e-3
+    assert reg.coverage < 0.9 < reg.fitness  # partial: most of it fits, it covers part
+
+
+def test_unrelated_cloud_is_na_and_tiny_cloud_is_na() -> None:
+    rng = np.random.default_rng(4)
+    ref = toy_truck(5000, rng)
+    blob = rng.normal(0, 300, (5000, 3))
+    reg = register(blob, ref, RegisterOptions(min_fitness=0.3))
+    assert reg.status == "NA" and "registration failed" in reg.reason
+    reg = register(ref[:5], ref)
+    assert reg.status == "NA" and "5 points" in reg.reason
+    d = reg.to_dict()
+    assert d["transform"] == np.eye(4).tolist()
+
+
+def test_scale_refinement() -> None:
+    rng = np.random.default_rng(5)
+    ref = toy_truck(15000, rng)
+    true = _motion(rng, 40)
+    src = apply_transform(ref, np.linalg.inv(true)) * 1.02
+    reg = register(src, ref, RegisterOptions(with_scale=True))
+    assert reg.scale == pytest.approx(1 / 1.02, rel=2e-3)
