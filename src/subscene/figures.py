@@ -146,7 +146,13 @@ def figure_cameras(recs: Sequence[dict[str, Any]], engines: Sequence[str], path:
         pts, units = camera_positions(rec)  # type: ignore[misc]
         idx = np.arange(len(pts))
         ax3.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=idx, cmap="viridis", s=10)
-        ax3.scatter([0], [0], [0], marker="*", c="red", s=60)  # the reconstruction's origin
+        # equal axes so a tilted circle is drawn as an ellipse of the right shape, not a line
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-9)
+        ax3.set_xlim(mid[0] - half, mid[0] + half)
+        ax3.set_ylim(mid[1] - half, mid[1] + half)
+        ax3.set_zlim(mid[2] - half, mid[2] + half)
+        ax3.set_box_aspect((1, 1, 1))
         ax3.set_title(f"({label}) {engine} camera 3D positions [{units}]")
         ax3.set_xlabel("x")
         ax3.set_ylabel("y")
