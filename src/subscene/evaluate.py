@@ -1,0 +1,211 @@
+"""``subscene evaluate``: register a cloud to a reference and measure C2C distances (paper §4.2).
+
+Compared = the evaluated cloud (masked, raw, ...), reference = the cleaned controlled cloud,
+as in the paper: the distance of each of the cloud's points from the reference surface,
+summarised by CloudCompare's mean and (population) SD, plus Np and O2S (reference points /
+cloud points). Optionally the same against the ground-truth mesh of a generated scene.
+A failed registration is a result, not an error: the JSON says ``"status": "NA"`` and why.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .c2c import MODELS, C2COptions, c2c_distances, summarize
+from .errors import InputError
+from .plyio import read_ply, write_ply
+from .register import RegisterOptions, Registration, apply_transform, register
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluateOptions:
+    """Evaluation settings."""
+
+    register: bool = True
+    """register the cloud to the reference first (off: clouds are already aligned)"""
+    model: str = "ls"
+    """C2C local model: none, ls (plane), quadric"""
+    k: int = 12
+    """neighbours for the local model"""
+    radius: float | None = None
+    """spherical neighbourhood for the local model instead of k neighbours"""
+    max_dist: float | None = None
+    """cap distances at this value (CloudCompare's max distance)"""
+    units: str = "mm"
+    """units of both clouds (reported, not converted)"""
+    registration: RegisterOptions = field(default_factory=RegisterOptions)
+    aligned_out: Path | None = None
+    """write the registered cloud here (PLY)"""
+    distances_out: Path | None = None
+    """write per-point distances here (CSV x,y,z,distance in the reference frame)"""
+    mesh_samples: int = 200_000
+    """points sampled on the ground-truth mesh to register against it"""
+
+    def c2c(self) -> C2COptions:
+        return C2COptions(model=self.model, k=self.k, radius=self.radius, max_dist=self.max_dist)
+
+
+def _clean(obj):
+    """JSON-safe: NaN/inf -> null, numpy scalars -> Python."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _write_json(path: Path, data: dict) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(_clean(data), indent=2) + "\n")
+    return path
+
+
+def _stats_keys(prefix: str, s: dict) -> dict:
+    return {f"{k}{prefix}": s[k] for k in ("mean", "sd", "median", "p95", "max", "rms", "n_valid")}
+
+
+def mesh_distances(points: np.ndarray, mesh_path: Path) -> np.ndarray:
+    """Unsigned point-to-triangle distance of each point to a triangle mesh."""
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(mesh_path))
+    if len(mesh.triangles) == 0:
+        raise InputError(f"{mesh_path}: no triangles (need a triangle mesh PLY/OBJ)")
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    q = o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32))
+    return scene.compute_distance(q).numpy().astype(np.float64)
+
+
+def sample_mesh(mesh_path: Path, n: int, seed: int = 0) -> np.ndarray:
+    """Area-uniform random points on a triangle mesh (deterministic for a seed)."""
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(mesh_path))
+    if len(mesh.triangles) == 0:
+        raise InputError(f"{mesh_path}: no triangles (need a triangle mesh PLY/OBJ)")
+    v = np.asarray(mesh.vertices)
+    tri = v[np.asarray(mesh.triangles)]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tri), n, p=area / area.sum())
+    a, b = rng.random((2, n))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = tri[pick]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+
+
+def evaluate_arrays(
+    cloud: np.ndarray, reference: np.ndarray, options: EvaluateOptions | None = None
+) -> tuple[dict, np.ndarray | None, np.ndarray | None]:
+    """Metrics for in-memory clouds -> (metrics, aligned cloud or None, distances or None)."""
+    opt = options or EvaluateOptions()
+    out: dict = {
+        "status": "ok", "reason": "", "units": opt.units,
+        "n_points": int(len(cloud)), "n_reference": int(len(reference)),
+        "o2s": (len(reference) / len(cloud)) if len(cloud) else None,
+        "model": opt.model, "k": opt.k, "radius": opt.radius, "max_dist": opt.max_dist,
+    }
+    if len(cloud) == 0 or len(reference) == 0:
+        out.update(status="NA", reason="cloud is empty" if len(cloud) == 0 else "reference is empty")
+        return out, None, None
+    if opt.register:
+        reg = register(cloud, reference, opt.registration)
+    else:
+        reg = Registration("ok", hypothesis="none (--no-register)")
+    out["registration"] = reg.to_dict()
+    if reg.status != "ok":
+        out.update(status="NA", reason=reg.reason)
+        return out, None, None
+    aligned = apply_transform(cloud, reg.transform)
+    d = c2c_distances(aligned, reference, opt.c2c())
+    out.update(_stats_keys("", summarize(d)))
+    return out, aligned, d
+
+
+def evaluate_cloud(
+    cloud: Path, reference: Path, out: Path, options: EvaluateOptions | None = None,
+    mesh: Path | None = None,
+) -> Path:
+    """Register ``cloud`` to ``reference``, write metrics JSON to ``out`` and return it."""
+    opt = options or EvaluateOptions()
+    cloud, reference, out = Path(cloud), Path(reference), Path(out)
+    xyz, rgb = read_ply(cloud)
+    ref, _ = read_ply(reference)
+    logger.info("evaluate %s (%d points) against %s (%d points)", cloud, len(xyz), reference, len(ref))
+    metrics, aligned, d = evaluate_arrays(xyz, ref, opt)
+    metrics = {"cloud": str(cloud), "reference": str(reference), **metrics}
+    if aligned is not None and opt.aligned_out:
+        write_ply(opt.aligned_out, aligned, rgb)
+    if aligned is not None and d is not None and opt.distances_out:
+        with atomic_path(Path(opt.distances_out)) as tmp:
+            np.savetxt(tmp, np.column_stack([aligned, d]), delimiter=",", fmt="%.6f",
+                       header="x,y,z,distance", comments="")
+    if mesh is not None:
+        metrics["mesh"] = str(mesh)
+        metrics.update(_mesh_metrics(xyz, Path(mesh), opt))
+    _write_json(out, metrics)
+    logger.info("evaluate: %s mean %s sd %s -> %s", metrics["status"], metrics.get("mean"),
+                metrics.get("sd"), out)
+    return out
+
+
+def _mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions) -> dict:
+    if not mesh.is_file():
+        raise InputError(f"ground-truth mesh not found: {mesh}")
+    if len(xyz) == 0:
+        return {"status_gt": "NA", "reason_gt": "cloud is empty"}
+    samples = sample_mesh(mesh, opt.mesh_samples)
+    reg = register(xyz, samples, opt.registration) if opt.register else Registration("ok")
+    res: dict = {"registration_gt": reg.to_dict(), "status_gt": reg.status, "reason_gt": reg.reason}
+    if reg.status == "ok":
+        d = mesh_distances(apply_transform(xyz, reg.transform), mesh)
+        res.update(_stats_keys("_gt", summarize(d)))
+    return res
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cloud", type=Path, help="cloud to evaluate (PLY)")
+    p.add_argument("--reference", type=Path, required=True, help="reference cloud (PLY)")
+    p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
+    p.add_argument("--no-register", action="store_true", help="clouds are already aligned")
+    p.add_argument("--model", choices=MODELS, default="ls", help="C2C local model (default ls)")
+    p.add_argument("--k", type=int, default=12, help="neighbours for the local model (default 12)")
+    p.add_argument("--radius", type=float, help="spherical neighbourhood instead of k neighbours")
+    p.add_argument("--max-dist", type=float, help="cap distances at this value")
+    p.add_argument("--units", default="mm", help="units of the clouds, reported (default mm)")
+    p.add_argument("--voxel", type=float, help="registration voxel (default: reference diagonal/50)")
+    p.add_argument("--min-fitness", type=float, default=0.2,
+                   help="registration NA below this inlier fraction (default 0.2)")
+    p.add_argument("--with-scale", action="store_true", help="let ICP refine a uniform scale too")
+    p.add_argument("--mesh", type=Path, help="ground-truth mesh: also report mean_gt/sd_gt")
+    p.add_argument("--aligned-out", type=Path, help="write the registered cloud (PLY)")
+    p.add_argument("--distances-out", type=Path, help="write per-point distances (CSV)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    opt = EvaluateOptions(
+        register=not args.no_register, model=args.model, k=args.k, radius=args.radius,
+        max_dist=args.max_dist, units=args.units,
+        registration=RegisterOptions(voxel=args.voxel, min_fitness=args.min_fitness,
+                                     with_scale=args.with_scale),
+        aligned_out=args.aligned_out, distances_out=args.distances_out,
+    )
+    opt.c2c().validate()
+    evaluate_cloud(args.cloud, args.reference, args.out, opt, mesh=args.mesh)
+    return 0

@@ -1,0 +1,105 @@
+"""`subscene evaluate`: registration + C2C metrics JSON, NA on failure, ground-truth mesh."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from test_register import _box_faces, toy_truck
+
+from subscene.cli import main
+from subscene.evaluate import EvaluateOptions, evaluate_cloud
+from subscene.plyio import read_ply, write_ply
+from subscene.register import apply_transform
+
+
+def _moved(xyz: np.ndarray, seed: int) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("zyx", [100, 20, -30], degrees=True).as_matrix()
+    t[:3, 3] = [40, -300, 12]
+    return apply_transform(xyz, t)
+
+
+def test_registered_metrics(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    ref = toy_truck(20000, rng)
+    sigma = 0.2
+    cloud = toy_truck(10000, rng)
+    # noise along z only: faces with z normals carry it, others are unaffected
+    cloud[:, 2] += rng.normal(0, sigma, len(cloud))
+    write_ply(tmp_path / "ref.ply", ref)
+    write_ply(tmp_path / "cloud.ply", _moved(cloud, 1), np.full((len(cloud), 3), 200, np.uint8))
+    out = evaluate_cloud(
+        tmp_path / "cloud.ply", tmp_path / "ref.ply", tmp_path / "m.json",
+        EvaluateOptions(aligned_out=tmp_path / "aligned.ply", distances_out=tmp_path / "d.csv"),
+    )
+    m = json.loads(out.read_text())
+    assert m["status"] == "ok" and m["units"] == "mm"
+    assert m["n_points"] == 10000 and m["n_reference"] == 20000 and m["o2s"] == pytest.approx(2.0)
+    assert m["model"] == "ls" and m["k"] == 12
+    assert 0 < m["mean"] < 0.2 and m["sd"] < 0.2 and m["median"] <= m["p95"] <= m["max"]
+    assert len(m["registration"]["transform"]) == 4 and m["registration"]["fitness"] > 0.9
+    aligned, rgb = read_ply(tmp_path / "aligned.ply")
+    assert len(aligned) == 10000 and rgb is not None and (rgb == 200).all()
+    assert np.abs(aligned - cloud).max() < 1.5  # back in the reference frame
+    d = np.loadtxt(tmp_path / "d.csv", delimiter=",", skiprows=1)
+    assert d.shape == (10000, 4) and d[:, 3].mean() == pytest.approx(m["mean"], abs=1e-5)
+
+
+def test_identical_cloud_without_registration_is_zero(tmp_path: Path) -> None:
+    ref = toy_truck(3000, np.random.default_rng(1))
+    write_ply(tmp_path / "ref.ply", ref)
+    for model in ("none", "ls", "quadric"):
+        rc = main(["evaluate", str(tmp_path / "ref.ply"), "--reference", str(tmp_path / "ref.ply"),
+                   "--out", str(tmp_path / f"{model}.json"), "--no-register", "--model", model])
+        m = json.loads((tmp_path / f"{model}.json").read_text())
+        assert rc == 0 and m["status"] == "ok" and m["mean"] == 0 and m["sd"] == 0
+
+
+def test_failed_registration_is_na_with_exit_zero(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    write_ply(tmp_path / "ref.ply", toy_truck(4000, rng))
+    write_ply(tmp_path / "blob.ply", rng.normal(0, 500, (3000, 3)))
+    rc = main(["evaluate", str(tmp_path / "blob.ply"), "--reference", str(tmp_path / "ref.ply"),
+               "--out", str(tmp_path / "m.json"), "--min-fitness", "0.3",
+               "--aligned-out", str(tmp_path / "a.ply")])
+    m = json.loads((tmp_path / "m.json").read_text())  # strict JSON: NaN would not parse
+    assert rc == 0 and m["status"] == "NA" and "registration failed" in m["reason"]
+    assert m["n_points"] == 3000 and "mean" not in m and not (tmp_path / "a.ply").exists()
+    write_ply(tmp_path / "empty.ply", np.zeros((0, 3)))
+    evaluate_cloud(tmp_path / "empty.ply", tmp_path / "ref.ply", tmp_path / "e.json")
+    e = json.loads((tmp_path / "e.json").read_text())
+    assert e["status"] == "NA" and e["reason"] == "cloud is empty" and e["o2s"] is None
+
+
+def test_missing_reference_is_a_user_error(tmp_path: Path, capsys) -> None:
+    write_ply(tmp_path / "c.ply", np.zeros((10, 3)))
+    rc = main(["evaluate", str(tmp_path / "c.ply"), "--reference", str(tmp_path / "nope.ply"),
+               "--out", str(tmp_path / "m.json")])
+    assert rc == 2 and "nope.ply" in capsys.readouterr().err
+
+
+def test_ground_truth_mesh(tmp_path: Path) -> None:
+    import open3d as o3d
+
+    parts = [((-35, -15, 5), (35, 15, 20)), ((10, -14, 20), (35, 14, 32)),
+             ((30, 8, 0), (37, 15, 8)), ((-30, -16, 0), (-20, -12, 6))]
+    verts, faces = [], []
+    for lo, hi in parts:
+        v, f = _box_faces(lo, hi)
+        faces.append(f + sum(len(x) for x in verts))
+        verts.append(v)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.concatenate(verts)),
+                                     o3d.utility.Vector3iVector(np.concatenate(faces)))
+    o3d.io.write_triangle_mesh(str(tmp_path / "gt.ply"), mesh)
+    rng = np.random.default_rng(3)
+    cloud = toy_truck(8000, rng)
+    write_ply(tmp_path / "ref.ply", toy_truck(15000, rng))
+    write_ply(tmp_path / "cloud.ply", _moved(cloud, 2))
+    out = evaluate_cloud(tmp_path / "cloud.ply", tmp_path / "ref.ply", tmp_path / "m.json",
+                         EvaluateOptions(mesh_samples=30000), mesh=tmp_path / "gt.ply")
+    m = json.loads(out.read_text())
+    assert m["status_gt"] == "ok" and m["mean_gt"] < 0.05 and m["sd_gt"] < 0.05
