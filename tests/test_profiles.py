@@ -143,3 +143,13 @@ def test_table_needs_gt(tmp_path) -> None:
         track_profiles(tmp_path / "t.txt", tmp_path / "t.txt", tmp_path / "g.png",
                        table=tmp_path / "ids.csv")
     assert not (tmp_path / "g.png").exists()
+
+
+def test_coverage_counts_only_the_objects_own_ids() -> None:
+    # the car passes right behind the truck for 20 frames: truck's ID 7 overlaps both there
+    gt = df_of(track(1, range(1, 101)), track(2, range(1, 21))).assign(
+        flag=1, **{"class": 1}, visibility=1.0)
+    tracks = df_of(track(7, range(1, 101)))
+    tab = id_table(tracks, tracks, gt)
+    assert tab["ids_after"].tolist() == ["7", "", ""]
+    assert tab["best_id_coverage"].tolist()[:2] == [1.0, 0.0]

@@ -6,7 +6,7 @@
 - ID table: per true object, the IDs that track it before and after merging (paper Table 9:
   Object | Correct IDs | Merged IDs; IDs matching no object are "Other"), plus coverage: the
   fraction of the object's visible gt frames covered (IoU >= ``iou``) by one single merged
-  ID, the best one.
+  ID, the best of the IDs assigned to that object.
 
 A track ID belongs to the gt object that it overlaps with IoU >= ``iou`` (best gt box of
 each frame) in more than ``min_fraction`` of its own frames.
@@ -106,9 +106,16 @@ def assign_ids(tracks: pd.DataFrame, gt: pd.DataFrame, options: ProfileOptions |
     return out
 
 
-def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, iou: float) -> dict[int, tuple[int, int]]:
-    """gt object -> (best single track ID, number of its visible frames that ID covers)."""
+def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, assignment: dict[int, int | None],
+                iou: float) -> dict[int, tuple[int, int]]:
+    """gt object -> (best of its own track IDs, number of its visible frames that ID covers).
+
+    Only IDs assigned to the object count: an ID that mostly follows another object (e.g. a
+    box spanning both while they pass) is not this object's track.
+    """
     m = _matches(tracks, gt, iou)
+    m = m.loc[[assignment.get(int(i)) == int(g) for i, g in zip(m["id"], m["gt_id"],
+                                                                   strict=True)]]
     if m.empty:
         return {}
     cov = m.drop_duplicates(["gt_id", "id", "frame"]).groupby(["gt_id", "id"]).size()
@@ -143,8 +150,8 @@ def id_table(before: pd.DataFrame, after: pd.DataFrame, gt: pd.DataFrame,
     options = options or ProfileOptions()
     names = names or {}
     a_before, a_after = assign_ids(before, gt, options), assign_ids(after, gt, options)
-    cover_before, cover_after = (_best_cover(before, gt, options.iou),
-                                 _best_cover(after, gt, options.iou))
+    cover_before = _best_cover(before, gt, a_before, options.iou)
+    cover_after = _best_cover(after, gt, a_after, options.iou)
     visible = gt.groupby("id")["frame"].nunique()
     rows = []
     for gid in sorted(int(g) for g in visible.index):
