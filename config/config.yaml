@@ -43,7 +43,7 @@ mask:
 
 reconstruct:
   engines: [incremental, global]
-  matcher: sequential  # sequential | exhaustive
+  matcher: auto        # auto (exhaustive for small sets) | sequential | exhaustive
   camera_model: SIMPLE_RADIAL
   known_intrinsics: false
   max_features: 16384

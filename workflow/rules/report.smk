@@ -31,13 +31,17 @@ rule record:
         from subscene.tables import make_record
 
         subject = subject_of(wildcards.video, wildcards.object)
+        # One evaluate run measures against the reference and, where a mesh exists, the truth.
+        has_gt = "mean_gt" in json.loads(Path(input.eval).read_text())
+        camera = Path(input.gt[0]) / "camera.json" if input.gt else None
         make_record(
             Path(output[0]), video=wildcards.video, object=wildcards.object, subject=subject,
             scene_kind=samples.loc[wildcards.video, "role"], variant=wildcards.variant,
             engine=wildcards.engine, recon_status=Path(input.status),
             cameras=Path(input.cameras), scale=Path(input.scale), eval_ref=Path(input.eval),
-            eval_gt=Path(input.eval), clean=None, dimensions=None,
+            eval_gt=Path(input.eval) if has_gt else None, clean=None, dimensions=None,
             true_dimensions=true_dimensions(wildcards.video, subject),
+            true_intrinsics=camera if camera is not None and camera.is_file() else None,
         )
 
 

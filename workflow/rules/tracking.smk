@@ -37,7 +37,7 @@ rule detect:
         runtime=60,
     shell:
         "subscene detect {input.video} --out {output.mot} --backend {params.backend}"
-        " --score {params.score} --nms {params.nms} --stride {params.stride} {params.extra}"
+        " --score-threshold {params.score} --nms-iou {params.nms} --stride {params.stride} {params.extra}"
         " > {log} 2>&1"
 
 

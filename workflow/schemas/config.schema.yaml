@@ -64,7 +64,7 @@ properties:
     additionalProperties: false
     properties:
       engines: {type: array, items: {enum: [incremental, global]}, minItems: 1}
-      matcher: {enum: [sequential, exhaustive]}
+      matcher: {enum: [auto, sequential, exhaustive]}
       camera_model: {type: string}
       known_intrinsics: {type: boolean}
       max_features: {type: integer, minimum: 512}

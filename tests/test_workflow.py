@@ -1,0 +1,93 @@
+"""The Snakemake workflow: validation, the tracking half end to end, and rerun triggers."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = [sys.executable, "-m", "snakemake"]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    # The rules call the `subscene` command of the interpreter running the tests.
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    return env
+
+
+def _smk(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [*SNAKEMAKE, "--snakefile", str(REPO / "Snakefile"), "--directory", str(workdir),
+           "--configfile", str(workdir / "config.yaml"), "--cores", "2", *args]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=900)
+    if check and res.returncode != 0:
+        raise AssertionError(f"snakemake failed ({res.returncode}):\n{res.stdout[-4000:]}\n{res.stderr[-6000:]}")
+    return res
+
+
+@pytest.fixture
+def workdir(tmp_path: Path) -> Path:
+    shutil.copy(REPO / ".test" / "config.yaml", tmp_path / "config.yaml")
+    (tmp_path / ".test").mkdir()
+    shutil.copy(REPO / ".test" / "samples.tsv", tmp_path / ".test" / "samples.tsv")
+    return tmp_path
+
+
+def _planned_jobs(res: subprocess.CompletedProcess) -> dict[str, int]:
+    """Rule -> job count from the 'Job stats' table of a dry run."""
+    text = res.stdout + res.stderr
+    jobs: dict[str, int] = {}
+    if "Job stats" not in text:
+        return jobs
+    table = text.split("Job stats:", 1)[1]
+    for line in table.splitlines()[3:]:
+        m = re.match(r"^(\S+)\s+(\d+)$", line.strip())
+        if not m:
+            break
+        if m.group(1) != "total":
+            jobs[m.group(1)] = int(m.group(2))
+    return jobs
+
+
+def test_bad_config_names_the_key(workdir: Path):
+    res = _smk(workdir, "-n", "--config", "merge={'gaps': [0, 1], 'iou': 1.5}", check=False)
+    assert res.returncode != 0
+    assert "iou" in (res.stdout + res.stderr)
+
+
+def test_bad_sample_sheet_names_the_video(workdir: Path):
+    sheet = workdir / ".test" / "samples.tsv"
+    sheet.write_text(sheet.read_text() + "weird\tsynth:spiral:truck\tuncontrolled\ttruck\t\t\n")
+    res = _smk(workdir, "-n", check=False)
+    assert res.returncode != 0
+    assert "weird" in (res.stdout + res.stderr) and "synth:" in (res.stdout + res.stderr)
+
+
+def test_tracking_half_end_to_end_and_merge_iou_reruns_only_what_depends_on_it(workdir: Path):
+    targets = ["results/multi/merged.txt", "results/multi/gantt.png",
+               "results/multi/tracking_metrics.csv", "results/multi/objects.csv"]
+    _smk(workdir, *targets)
+    for t in targets + ["results/multi/detections.txt", "results/multi/tracks.txt",
+                        "results/multi/merges.csv"]:
+        assert (workdir / t).is_file(), t
+    objects = pd.read_csv(workdir / "results/multi/objects.csv", keep_default_na=False)
+    assert set(objects["subject"]) >= {"truck", "car"}
+    metrics = pd.read_csv(workdir / "results/multi/tracking_metrics.csv")
+    assert len(metrics) > 0
+
+    # Nothing to do on a rerun with the same config.
+    assert _planned_jobs(_smk(workdir, "-n", *targets)) == {}
+
+    # A new merge IoU reruns merge and its descendants, never detection or tracking.
+    res = _smk(workdir, "-n", *targets, "--config", "merge={'gaps': [0, 1, 2, 5, 10], 'iou': 0.6}")
+    jobs = _planned_jobs(res)
+    assert "merge" in jobs, res.stdout
+    assert {"gantt", "tracking_metrics", "objects"} <= set(jobs), jobs
+    assert "detect" not in jobs and "track" not in jobs and "synth" not in jobs, jobs
