@@ -16,7 +16,7 @@ import pandas as pd
 from ..atomic import atomic_path
 from ..errors import ConfigError
 from ..mot import write_gt
-from .measurements import Tracker
+from .measurements import Tracker, project
 from .objects import Mesh
 from .render import Frame, Instance, Renderer
 from .scenes import KINDS, Scene, build_scene
@@ -141,7 +141,26 @@ class _Renderer:
     def frame(self, t: int) -> Frame:
         s = self.scene
         inst = [Instance(p.drawable, p.models[t], p.obj_id) for p in s.parts]
-        return self.r.render(inst, s.views[t], s.camera, s.background)
+        return self.r.render(inst, s.views[t], s.camera)
+
+    def may_be_occluded(self, t: int, obj_id: int, box: tuple[int, int, int, int]) -> bool:
+        """Whether another object or turntable projects onto this object's box in frame t."""
+        s = self.scene
+        cam = s.camera
+        left, top, w, h = box
+        for p in s.parts:
+            if p.obj_id == obj_id or p.occluder_box is None:
+                continue
+            lo, hi = p.occluder_box
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                for z in (lo[2], hi[2])])
+            uv, z = project(s.views[t] @ p.models[t], cam, corners)
+            if (z <= 0).any():
+                return True
+            if (uv[:, 0].min() <= left + w and uv[:, 0].max() >= left
+                    and uv[:, 1].min() <= top + h and uv[:, 1].max() >= top):
+                return True
+        return False
 
     def unoccluded_pixels(self, t: int, obj_id: int, touches_border: bool) -> int:
         """Pixels the object would cover with nothing in front and an unbounded image."""
@@ -150,7 +169,7 @@ class _Renderer:
                 if p.obj_id == obj_id]
         cam = s.camera
         if touches_border:
-            cam = cam.widened(cam.width, cam.height)
+            cam = cam.widened(cam.width // 2, cam.height // 2)
         fr = self.r.render(inst, s.views[t], cam, colour=False)
         return int((fr.ids == obj_id).sum())
 
@@ -204,7 +223,6 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
     trackers = [Tracker.for_mesh(o.obj_id, o.mesh.vertices, opts.seed) for o in scene.objects]
     rows: list[dict] = []
     poses: list[dict] = []
-    multi = len(scene.objects) > 1
     try:
         for t in range(scene.n_frames):
             fr = rr.frame(t)
@@ -221,8 +239,12 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
                     continue
                 border = bool(mask[0].any() or mask[-1].any() or mask[:, 0].any()
                               or mask[:, -1].any())
-                full = rr.unoccluded_pixels(t, o.obj_id, border) if (multi or border) else n_vis
-                left, top, w, h = _box(mask)
+                box = _box(mask)
+                if border or rr.may_be_occluded(t, o.obj_id, box):
+                    full = rr.unoccluded_pixels(t, o.obj_id, border)
+                else:
+                    full = n_vis
+                left, top, w, h = box
                 rows.append({"frame": t + 1, "id": o.obj_id, "left": left, "top": top,
                              "width": w, "height": h, "flag": 1, "class": 1,
                              "visibility": min(1.0, n_vis / max(full, n_vis))})

@@ -66,27 +66,44 @@ class Tracker:
 
     def pairs(self, name: str) -> list[dict]:
         vis = np.asarray(self.visible, dtype=np.float32).reshape(len(self.visible), -1)
-        pts = self.points
-        covis = vis.T @ vis if len(vis) else np.zeros((len(pts), len(pts)), np.float32)
-        best = float(covis.max()) if covis.size else 0.0
-        need = min(math.ceil(0.15 * len(self.visible)), best)
-        allowed = covis >= max(need, 1.0)
+        counts = vis.sum(axis=0)
+        best = float(counts.max()) if counts.size else 0.0
+        need = max(1.0, min(math.ceil(0.15 * len(self.visible)), best))
+        sel = self._shortlist(counts >= need)
+        pts = self.points[sel]
+        covis = vis[:, sel].T @ vis[:, sel]
+        allowed = covis >= need
         out = []
         diff = np.abs(pts[:, None, :] - pts[None, :, :])
+        d3 = np.sqrt((diff ** 2).sum(-1))
         for label, axis in AXES:
-            off = np.sqrt((diff ** 2).sum(-1) - diff[..., axis] ** 2)
+            off = np.sqrt(np.maximum(d3 ** 2 - diff[..., axis] ** 2, 0.0))
             # Prefer axis-aligned pairs: a "length" is measured end to end, not across corners.
             score = diff[..., axis] - 0.25 * off
-            out.append(self._pair(f"{name}_{label}", score, allowed, axis))
-        d3 = np.sqrt((diff ** 2).sum(-1))
-        out.append(self._pair(f"{name}_diagonal", d3, allowed, None))
+            out.append(self._pair(f"{name}_{label}", score, allowed, axis, sel))
+        out.append(self._pair(f"{name}_diagonal", d3, allowed, None, sel))
         return out
 
+    def _shortlist(self, ok: np.ndarray) -> np.ndarray:
+        """At most a few hundred well-seen candidates, always keeping the extremes per axis
+        (pair search is quadratic)."""
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return np.arange(len(self.points))
+        if len(idx) <= 500:
+            return idx
+        keep = [idx[np.argsort(self.points[idx, a])[:60]] for a in range(3)]
+        keep += [idx[np.argsort(-self.points[idx, a])[:60]] for a in range(3)]
+        rng = np.random.default_rng([self.obj_id, 17])
+        keep.append(rng.choice(idx, 200, replace=False))
+        return np.unique(np.concatenate(keep))
+
     def _pair(self, label: str, score: np.ndarray, allowed: np.ndarray,
-              axis: int | None) -> dict:
+              axis: int | None, sel: np.ndarray) -> dict:
         if allowed.any():
             s = np.where(allowed, score, -np.inf)
-            i, j = np.unravel_index(int(np.argmax(s)), s.shape)
+            a, b = np.unravel_index(int(np.argmax(s)), s.shape)
+            i, j = int(sel[a]), int(sel[b])
         else:
             # Never seen: still report the extremal pair (no observations) so every object has
             # the contract's pairs; downstream cannot scale from it and says so.

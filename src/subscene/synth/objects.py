@@ -243,6 +243,7 @@ class ObjectSpec:
     name: str
     size_mm: tuple[float, float, float]  # L, W, H (the paper's measurements)
     builder: Callable[[], Mesh]
+    tint: tuple[float, float, float] = (0.6, 0.6, 0.6)  # dominant colour of the texture
 
     def mesh(self) -> Mesh:
         """Geometry in mm (object frame); see :func:`subscene.synth.textures.vertex_colours`."""
@@ -250,11 +251,11 @@ class ObjectSpec:
 
 
 OBJECTS: dict[str, ObjectSpec] = {
-    "truck": ObjectSpec("truck", (71.0, 31.0, 26.0), build_truck),
-    "car": ObjectSpec("car", (73.0, 29.0, 31.0), build_car),
-    "airplane": ObjectSpec("airplane", (91.0, 93.0, 27.0), build_airplane),
-    "banana": ObjectSpec("banana", (180.0, 35.0, 35.0), build_banana),
-    "broccoli": ObjectSpec("broccoli", (90.0, 90.0, 100.0), build_broccoli),
+    "truck": ObjectSpec("truck", (71.0, 31.0, 26.0), build_truck, (0.85, 0.25, 0.15)),
+    "car": ObjectSpec("car", (73.0, 29.0, 31.0), build_car, (0.15, 0.35, 0.85)),
+    "airplane": ObjectSpec("airplane", (91.0, 93.0, 27.0), build_airplane, (0.8, 0.8, 0.75)),
+    "banana": ObjectSpec("banana", (180.0, 35.0, 35.0), build_banana, (0.95, 0.8, 0.15)),
+    "broccoli": ObjectSpec("broccoli", (90.0, 90.0, 100.0), build_broccoli, (0.25, 0.6, 0.15)),
 }
 
 _MESHES: dict[str, Mesh] = {}

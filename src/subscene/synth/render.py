@@ -215,7 +215,6 @@ class Renderer:
         return self._fbos[key]
 
     def render(self, instances: list[Instance], view: np.ndarray, cam: Camera,
-               background: tuple[float, float, float] = (0.0, 0.0, 0.0),
                colour: bool = True) -> Frame:
         ctx = self.ctx
         fbo = self._fbo(cam.width, cam.height)
@@ -223,7 +222,7 @@ class Renderer:
         ctx.viewport = (0, 0, cam.width, cam.height)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE)
-        fbo.clear(*background, 1.0, depth=1.0)
+        fbo.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
         prog = _program()
         prog["u_view"].write(_mat(view))
         prog["u_proj"].write(_mat(projection(cam.fx, cam.fy, cam.cx, cam.cy, cam.width,
@@ -241,15 +240,12 @@ class Renderer:
             prog["u_ambient"].value = d.ambient
             d.tex.use(location=0 if d.mode == 0 else 1)
             d.vao.render()
-        # The clear colour also cleared aux to (background r, g): reset those pixels below.
+        # Clearing to black also clears aux to (z 0, id 0): the background needs no depth read.
         h, w = cam.height, cam.width
         aux = np.frombuffer(fbo.read(components=2, attachment=1, dtype="f4"), "f4")
         aux = aux.reshape(h, w, 2)[::-1]
-        depth_buf = np.frombuffer(fbo.read(components=1, attachment=-1, dtype="f4"),
-                                  "f4").reshape(h, w)[::-1]
-        hit = depth_buf < 1.0
-        depth = np.where(hit, aux[..., 0], 0.0).astype(np.float32)
-        ids = np.where(hit, np.rint(aux[..., 1]), 0).astype(np.uint8)
+        depth = aux[..., 0]
+        ids = np.rint(aux[..., 1]).astype(np.uint8)
         if colour:
             rgb = np.frombuffer(fbo.read(components=3, attachment=0), np.uint8)
             rgb = np.ascontiguousarray(rgb.reshape(h, w, 3)[::-1])

@@ -53,6 +53,9 @@ class Part:
     drawable: Drawable
     models: np.ndarray  # (F, 4, 4) object -> world
     obj_id: int = 0  # 0 = scenery
+    # Local bounding box of movable parts (objects, turntables) that may hide another object;
+    # None for table and walls, which are always behind or below the objects.
+    occluder_box: np.ndarray | None = None
 
 
 @dataclass
@@ -72,7 +75,6 @@ class Scene:
     objects: list[SceneObject]
     parts: list[Part]
     light: np.ndarray
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -137,16 +139,22 @@ def _clutter(seed: int, salt: int, w: int, h: int, density: float, dark: bool) -
 
 
 @lru_cache(maxsize=16)
-def _volume(name: str, seed: int, obj_id: int) -> VolumeTexture:
-    return object_volume(get_object(name).mesh(), seed, salt=obj_id)
+def _volume(name: str, seed: int, obj_id: int, voxel_mm: float) -> VolumeTexture:
+    spec = get_object(name)
+    return object_volume(spec.mesh(), seed, salt=obj_id, voxel_mm=voxel_mm, tint=spec.tint)
 
 
-def _scene_object(obj_id: int, name: str, seed: int, models: np.ndarray) -> SceneObject:
-    return SceneObject(obj_id, name, get_object(name).mesh(), _volume(name, seed, obj_id), models)
+def _scene_object(obj_id: int, name: str, seed: int, models: np.ndarray,
+                  mm_per_px: float) -> SceneObject:
+    # Quantised so nearby render sizes share one texture (and the cache).
+    voxel = float(np.clip(round(mm_per_px * 4) / 4, 0.5, 2.0))
+    return SceneObject(obj_id, name, get_object(name).mesh(), _volume(name, seed, obj_id, voxel),
+                       models)
 
 
 def _object_part(o: SceneObject) -> Part:
-    return Part(Drawable(o.mesh, volume=o.volume, ambient=0.5), o.models, o.obj_id)
+    return Part(Drawable(o.mesh, volume=o.volume, ambient=0.5), o.models, o.obj_id,
+                np.stack(o.mesh.bounds))
 
 
 def _static(n: int) -> np.ndarray:
@@ -170,7 +178,8 @@ def _table_and_wall(seed: int, cam: Camera, n: int, x_half: float, y_front: floa
 def _disc_part(seed: int, salt: int, radius: float, models: np.ndarray, cam: Camera) -> Part:
     t = max(256, _tex_px(cam) // 2)
     img = _clutter(seed, salt, t, t, 0.8, True)
-    return Part(Drawable(disc_mesh(radius), image=img, ambient=0.6), models)
+    mesh = disc_mesh(radius)
+    return Part(Drawable(mesh, image=img, ambient=0.6), models, 0, np.stack(mesh.bounds))
 
 
 def _intrinsics(width: int, height: int, f: float, near: float, far: float) -> Camera:
@@ -200,7 +209,7 @@ def _single(kind: str, name: str, seed: int, n: int, width: int, height: int,
         eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
         views = np.repeat(look_at(eye, target)[None], n, 0)
         models = np.stack([rot_z(2 * np.pi * revolutions * k / n) for k in t])
-    obj = _scene_object(1, name, seed, models)
+    obj = _scene_object(1, name, seed, models, dist / f)
     radius = 0.5 * diag + 8.0
     parts = [_object_part(obj), _disc_part(seed, 21, radius, models, cam)]
     if kind == "uncontrolled":
@@ -254,7 +263,7 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
            elevation_deg: float) -> Scene:
     specs = [get_object(nm) for nm in names]
     radii = [0.5 * math.hypot(s.size_mm[0], s.size_mm[1]) + 6.0 for s in specs]
-    gap = radii[0] + radii[1] - 20.0
+    gap = radii[0] + radii[1] + 10.0
     half_span = gap / 2 + max(radii)
     dist = 5.0 * half_span
     f = 0.8 * width * dist / (2 * half_span)
@@ -269,7 +278,7 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     half_w_mm = (width / 2) / f * dist
     exit_x = 1.3 * half_w_mm + radii[1] + 20.0
     x1, x2 = -gap / 2, gap / 2
-    front = (x1 + 0.45 * (radii[0] + radii[1]), -(radii[0] + radii[1] + 8.0))
+    front = (x1 + 0.2 * (radii[0] + radii[1]), -(radii[0] + radii[1] + 8.0))
     keys = [(0.0, x2, 0.0), (0.12, x2, 0.0), (0.27, exit_x, 0.0), (0.4, exit_x, 0.0),
             (0.55, x2, 0.0), (0.6, x2, 0.0), (0.72, *front), (0.84, *front), (1.0, x2, 0.0)]
     u = np.arange(n) / max(1, n - 1)
@@ -278,7 +287,8 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     m1 = np.stack([translate(x1, 0.0) @ rot_z(2 * np.pi * revolutions * k / n) for k in t])
     m2 = np.stack([translate(px, py) @ rot_z(np.pi / 3 - 2 * np.pi * 1.5 * revolutions * k / n)
                    for k, (px, py) in zip(t, path, strict=True)])
-    objs = [_scene_object(1, names[0], seed, m1), _scene_object(2, names[1], seed, m2)]
+    objs = [_scene_object(1, names[0], seed, m1, dist / f),
+            _scene_object(2, names[1], seed, m2, dist / f)]
     parts = [_object_part(o) for o in objs]
     parts += [_disc_part(seed, 21, radii[0], m1, cam), _disc_part(seed, 22, radii[1], m2, cam)]
     # Discs translate with their object but their models also spin, which is what a turntable does.

@@ -68,11 +68,14 @@ def _smooth_colours(rng: np.random.Generator, shape: tuple[int, int, int], cell:
     return np.einsum("xd,zydc->zyxc", mx, c, optimize=True)
 
 
-def object_volume(mesh: Mesh, seed: int, salt: int = 0) -> VolumeTexture:
+def object_volume(mesh: Mesh, seed: int, salt: int = 0, voxel_mm: float = VOXEL_MM,
+                  tint: tuple[float, float, float] = (0.6, 0.6, 0.6)) -> VolumeTexture:
+    """Solid texture over the mesh's bounding box; ``voxel_mm`` about one image pixel's footprint
+    (coarser for small renders, which keeps tiny test scenes fast)."""
     lo, hi = mesh.bounds
     lo, hi = lo - 1.0, hi + 1.0
     extent = hi - lo
-    voxel = max(VOXEL_MM, float(np.cbrt(np.prod(extent) / MAX_VOXELS)))
+    voxel = max(voxel_mm, VOXEL_MM, float(np.cbrt(np.prod(extent) / MAX_VOXELS)))
     nx, ny, nz = (int(np.ceil(e / voxel)) for e in extent)
     shape = (nz, ny, nx)
     rng = np.random.default_rng([seed, 7919, salt])
@@ -80,7 +83,8 @@ def object_volume(mesh: Mesh, seed: int, salt: int = 0) -> VolumeTexture:
     accent = _smooth_colours(rng, shape, cell=7.0 / voxel, vivid=1.0)
     big = _bandpass(rng, shape, 2.2 / voxel)  # ~2 mm blobs
     small = _bandpass(rng, shape, 0.9 / voxel)  # ~1 mm blobs
-    col = 0.25 + 0.6 * base
+    # A dominant tint keeps objects apart for appearance-based trackers; blobs carry the detail.
+    col = 0.55 * np.asarray(tint, np.float32) + 0.1 + 0.35 * base
     col = np.where((big > 0.9)[..., None], 0.15 + 0.85 * accent, col)
     col = np.where((big < -1.1)[..., None], 1.0 - 0.8 * base, col)
     col = np.where((small > 1.3)[..., None], 0.06, col)

@@ -1,0 +1,237 @@
+"""Scene generator: ground truth agrees with the rendered pixels, sizes match the paper."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from subscene.errors import ConfigError
+from subscene.mot import read_gt
+from subscene.synth import OBJECTS, SceneFiles, SynthOptions, build_scene, generate, iter_frames
+from subscene.synth.cli import configure_parser, parse_size, run_cli
+from subscene.synth.measurements import project
+from subscene.video import probe, read_frames
+
+TINY = dict(width=160, height=120, frames=12)
+
+
+@pytest.fixture(scope="module")
+def controlled(tmp_path_factory) -> SceneFiles:
+    return generate("controlled", tmp_path_factory.mktemp("c") / "scene",
+                    SynthOptions(seed=1, **TINY))
+
+
+@pytest.fixture(scope="module")
+def multi(tmp_path_factory) -> SceneFiles:
+    return generate("multi", tmp_path_factory.mktemp("m") / "scene",
+                    SynthOptions(seed=2, width=320, height=180, frames=48))
+
+
+def _masks(files: SceneFiles) -> dict[int, np.ndarray]:
+    return {int(p.stem): cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+            for p in sorted(files.masks_dir.glob("*.png"))}
+
+
+def test_layout_follows_the_contract(controlled: SceneFiles):
+    f = controlled
+    scene = json.loads(f.scene_json.read_text())
+    assert {k: scene[k] for k in ("kind", "objects", "seed", "frames", "width", "height")} == {
+        "kind": "controlled", "objects": ["truck"], "seed": 1, "frames": 12, "width": 160,
+        "height": 120}
+    info = probe(f.video)
+    assert (info.width, info.height, info.n_frames) == (160, 120, 12)
+    cam = json.loads(f.camera_json.read_text())
+    assert cam["model"] == "PINHOLE" and cam["width"] == 160 and cam["fx"] > 0
+    objs = json.loads(f.objects_json.read_text())
+    assert objs["1"]["name"] == "truck" and (f.gt_dir / objs["1"]["mesh"]).is_file()
+    poses = json.loads(f.poses_json.read_text())["frames"]
+    assert [p["frame"] for p in poses] == list(range(1, 13))
+    assert np.asarray(poses[0]["objects"]["1"]).shape == (4, 4)
+    masks = _masks(f)
+    assert sorted(masks) == list(range(1, 13)) and masks[1].dtype == np.uint8
+    assert set(np.unique(masks[1])) == {0, 1}
+    assert not list(f.root.parent.glob(".scene.*")), "temporary folder left behind"
+
+
+def test_same_seed_gives_identical_frames_and_other_seed_differs():
+    def frames(seed: int) -> list[np.ndarray]:
+        scene = build_scene("uncontrolled", ["car"], seed, 3, 160, 120, 1.0, 0.5, None)
+        try:
+            return [fr.rgb.copy() for _, fr in iter_frames(scene)]
+        finally:
+            scene.release()
+
+    a, b, c = frames(4), frames(4), frames(5)
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+    assert any(x.tobytes() != z.tobytes() for x, z in zip(a, c, strict=True))
+
+
+def test_generate_is_deterministic_on_disk(controlled: SceneFiles, tmp_path: Path):
+    again = generate("controlled", tmp_path / "again", SynthOptions(seed=1, **TINY))
+    for rel in ("gt/gt.txt", "gt/measurements.json", "gt/poses.json", "gt/masks/000007.png",
+                "gt/meshes/truck.ply"):
+        assert (again.root / rel).read_bytes() == (controlled.root / rel).read_bytes(), rel
+    a, b = read_frames(controlled.video, [1, 12]), read_frames(again.video, [1, 12])
+    assert all(np.array_equal(a[k], b[k]) for k in (1, 12))
+
+
+@pytest.mark.parametrize("scene_name", ["controlled", "multi"])
+def test_gt_boxes_are_tight_boxes_of_the_instance_masks(scene_name: str, request):
+    files: SceneFiles = request.getfixturevalue(scene_name)
+    gt = read_gt(files.gt_txt)
+    masks = _masks(files)
+    seen = set()
+    for r in gt.itertuples():
+        ys, xs = np.nonzero(masks[r.frame] == r.id)
+        assert (r.left, r.top, r.width, r.height) == (
+            xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+        assert 0 < r.visibility <= 1
+        seen.add((r.frame, r.id))
+    for frame, m in masks.items():
+        for obj_id in np.unique(m[m > 0]):
+            assert (frame, int(obj_id)) in seen, f"frame {frame} id {obj_id} has pixels, no row"
+
+
+def test_render_matches_camera_and_poses(controlled: SceneFiles):
+    """Projecting the GT mesh with camera.json and poses.json lands on the rendered box."""
+    cam = json.loads(controlled.camera_json.read_text())
+    poses = json.loads(controlled.poses_json.read_text())["frames"]
+    verts = OBJECTS["truck"].mesh().vertices
+    gt = read_gt(controlled.gt_txt).set_index("frame")
+
+    class C:
+        fx, fy, cx, cy = cam["fx"], cam["fy"], cam["cx"], cam["cy"]
+
+    for p in poses:
+        uv, _ = project(np.asarray(p["objects"]["1"]), C, verts)
+        r = gt.loc[p["frame"]]
+        # Rendered pixels are those whose centres fall inside the projected silhouette: the box
+        # lies inside the projected extent (a half-pixel convention slip breaks this) and loses
+        # at most a pixel-and-a-half sliver at each side.
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        right, bottom = r.left + r.width - 1, r.top + r.height - 1
+        assert lo[0] - 0.01 <= r.left <= lo[0] + 1.5 and lo[1] - 0.01 <= r.top <= lo[1] + 1.5
+        assert hi[0] - 1.5 <= right <= hi[0] + 0.01 and hi[1] - 1.5 <= bottom <= hi[1] + 0.01
+
+
+@pytest.mark.parametrize("name", sorted(OBJECTS))
+def test_mesh_matches_the_paper_sizes(name: str):
+    spec = OBJECTS[name]
+    mesh = spec.mesh()
+    np.testing.assert_allclose(mesh.size, spec.size_mm, rtol=0.03)
+    lo, hi = mesh.bounds
+    assert abs(lo[2]) < 1e-6 and abs(lo[0] + hi[0]) < 1e-6 and abs(lo[1] + hi[1]) < 1e-6
+    assert len(mesh.faces) > 2000  # finely tessellated for vertex colours
+
+
+def test_mesh_ply_is_a_coloured_triangle_mesh_in_mm(controlled: SceneFiles):
+    o3d = pytest.importorskip("open3d")
+    m = o3d.io.read_triangle_mesh(str(controlled.meshes["truck"]))
+    assert len(m.triangles) == len(OBJECTS["truck"].mesh().faces)
+    assert m.has_vertex_colors()
+    size = np.asarray(m.get_max_bound()) - np.asarray(m.get_min_bound())
+    np.testing.assert_allclose(size, [71, 31, 26], rtol=0.01)
+    # Textured: many distinct colours, not one flat paint.
+    assert len(np.unique(np.round(np.asarray(m.vertex_colors) * 255), axis=0)) > 500
+
+
+@pytest.mark.parametrize("scene_name", ["controlled", "multi"])
+def test_measurement_pairs_reproject_onto_the_object(scene_name: str, request):
+    files: SceneFiles = request.getfixturevalue(scene_name)
+    cam = json.loads(files.camera_json.read_text())
+    poses = {p["frame"]: p["objects"] for p in json.loads(files.poses_json.read_text())["frames"]}
+    meas = json.loads(files.measurements_json.read_text())
+    assert meas["units"] == "mm"
+    masks = _masks(files)
+    K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]])
+    ids = {int(k) for k in json.loads(files.objects_json.read_text())}
+    for obj_id in ids:
+        pairs = [p for p in meas["pairs"] if p["object_id"] == obj_id]
+        assert len(pairs) >= 3
+        assert sum(bool(p["observations"]) for p in pairs) >= 3
+        for p in pairs:
+            p1, p2 = np.asarray(p["p1"]), np.asarray(p["p2"])
+            assert p["distance_mm"] == pytest.approx(np.linalg.norm(p2 - p1), abs=1e-3)
+            assert p["distance_mm"] > 10
+            for ob in p["observations"]:
+                T = np.asarray(poses[ob["frame"]][str(obj_id)])
+                for pt, px in ((p1, ob["p1_px"]), (p2, ob["p2_px"])):
+                    x = K @ (T[:3, :3] @ pt + T[:3, 3])
+                    assert np.hypot(*(x[:2] / x[2] - px)) < 0.5
+                    u, v = int(round(px[0])), int(round(px[1]))
+                    assert masks[ob["frame"]][v, u] == obj_id
+
+
+def test_multi_has_exit_reentry_and_occlusion(multi: SceneFiles):
+    gt = read_gt(multi.gt_txt)
+    n = json.loads(multi.scene_json.read_text())["frames"]
+    objs = json.loads(multi.objects_json.read_text())
+    assert (objs["1"]["name"], objs["2"]["name"]) == ("truck", "car")
+    frames2 = set(gt[gt.id == 2].frame)
+    gone = sorted(set(range(1, n + 1)) - frames2)
+    assert gone, "object 2 never leaves the view"
+    assert min(frames2) < gone[0] and max(frames2) > gone[-1], "object 2 does not come back"
+    truck = gt[gt.id == 1]
+    assert len(truck) == n
+    # The truck never touches the border, so its visibility < 1 comes from the car in front.
+    inner = truck[(truck.left > 0) & (truck.left + truck.width < 320)]
+    assert (inner.visibility < 0.95).any()
+
+
+def test_orbit_moves_the_camera_and_uncontrolled_has_a_background(tmp_path: Path):
+    orbit = generate("orbit", tmp_path / "o", SynthOptions(**TINY))
+    poses = json.loads(orbit.poses_json.read_text())["frames"]
+    t0, t6 = (np.asarray(poses[k]["objects"]["1"]) for k in (0, 6))
+    assert not np.allclose(t0, t6)
+    assert len(read_gt(orbit.gt_txt)) == 12
+    unc = generate("uncontrolled", tmp_path / "u", SynthOptions(**TINY))
+    bg = read_frames(unc.video, [1])[1][_masks(unc)[1] == 0]
+    assert (bg.max(axis=1) > 40).mean() > 0.9  # rich background, not black
+    ctl = generate("controlled", tmp_path / "c", SynthOptions(**TINY))
+    frame = read_frames(ctl.video, [1])[1]
+    assert (frame[:15].max(axis=2) < 20).mean() > 0.95  # black above the turntable
+
+
+def _cli(*argv: str) -> int:
+    p = argparse.ArgumentParser()
+    configure_parser(p)
+    return run_cli(p.parse_args(list(argv)))
+
+
+def test_bad_inputs_give_clear_errors(tmp_path: Path):
+    with pytest.raises(ConfigError, match="unknown object 'tractor'.*truck"):
+        generate("controlled", tmp_path / "x", SynthOptions(objects=("tractor",), **TINY))
+    with pytest.raises(ConfigError, match="unknown scene kind"):
+        generate("spiral", tmp_path / "x", SynthOptions(**TINY))
+    with pytest.raises(ConfigError, match="exactly two objects"):
+        generate("multi", tmp_path / "x", SynthOptions(objects=("truck",), **TINY))
+    with pytest.raises(ConfigError, match="frames must be at least 1"):
+        generate("controlled", tmp_path / "x", SynthOptions(frames=0, width=160, height=120))
+    with pytest.raises(ConfigError, match="WIDTHxHEIGHT"):
+        parse_size("640by480")
+    assert parse_size("640x480") == (640, 480)
+    with pytest.raises(ConfigError, match="WIDTHxHEIGHT"):
+        _cli("--kind", "controlled", "--out", str(tmp_path / "x"), "--size", "big")
+    with pytest.raises(ConfigError, match="even"):
+        _cli("--kind", "controlled", "--out", str(tmp_path / "x"), "--size", "161x120")
+    # A folder that is not a generated scene is never replaced.
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "notes.txt").write_text("keep me")
+    with pytest.raises(ConfigError, match="not a generated scene"):
+        generate("controlled", precious, SynthOptions(**TINY))
+    assert (precious / "notes.txt").read_text() == "keep me"
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_writes_a_scene(tmp_path: Path, capsys):
+    assert _cli("--kind", "controlled", "--object", "banana", "--out", str(tmp_path / "b"),
+                "--size", "160x120", "--frames", "4", "--seed", "3") == 0
+    scene = json.loads((tmp_path / "b" / "scene.json").read_text())
+    assert scene["objects"] == ["banana"] and scene["frames"] == 4
+    assert str(tmp_path / "b") in capsys.readouterr().out
