@@ -89,8 +89,13 @@ def bundled_weights() -> Path:
     return path
 
 
-def configure_threads(threads: int = 0) -> int:
-    """Use the given number of intra-op threads (0: all cores, at most 4: more just contend)."""
+def configure_threads(threads: int = 1) -> int:
+    """Set torch's intra-op threads (0: all cores, at most 4).
+
+    One thread is the default: on a 2-core machine shared with other jobs (Snakemake runs
+    several at once), two spinning torch threads were 8x slower than one; give a job more
+    with ``--threads`` when it has the cores to itself.
+    """
     n = threads if threads > 0 else max(1, min(os.cpu_count() or 1, 4))
     if torch.get_num_threads() != n:
         torch.set_num_threads(n)
@@ -100,7 +105,7 @@ def configure_threads(threads: int = 0) -> int:
 class Embedder:
     """Crops of a BGR frame -> L2-normalised 1280-d appearance features."""
 
-    def __init__(self, weights: str | Path | None = None, batch_size: int = 32, threads: int = 0) -> None:
+    def __init__(self, weights: str | Path | None = None, batch_size: int = 32, threads: int = 1) -> None:
         path = Path(weights) if weights else bundled_weights()
         if not path.is_file():
             raise InputError(f"appearance embedder weights not found: {path} (check --embedder-weights)")

@@ -80,6 +80,7 @@ def run_detect(video: str | Path, out: str | Path, opts: DetectOptions | None = 
         results.append((frame, postprocess(raw, opts, info.width, info.height,
                                            backend.default_threshold)))
         progress.step(frame)
+    results.sort(key=lambda r: r[0])  # backends may decide frames out of order
     mot, lab = format_rows(results)
     if not mot:
         logger.warning("no detections in %s with backend %s (threshold/classes too strict, or "

@@ -3,7 +3,8 @@
 Meant for turntable footage: the camera and the wall/table are still, the object on the disc
 turns. A median background model would absorb an object that never leaves its place, so we
 use a symmetric frame difference instead: a pixel of frame t moves when it differs from both
-frame t-g and frame t+g (the AND localises the object at t rather than its trail). Morphology
+frame t-g and frame t+g (the AND localises the object at t rather than its trail; the first
+and last frames use two frames on one side). Morphology
 closes the moving pixels into blobs, holes are filled, and each large enough blob (after
 merging blobs whose boxes touch) is one box labelled ``object``. The score is the blob's fill
 of its box. A textured turntable disc also moves and ends up inside the object's box; a
@@ -94,23 +95,31 @@ class MotionBackend(Backend):
     def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
         info = probe(video)
         scale = min(1.0, WORK_SIDE / max(info.width, info.height))
-        gap, stride = self.opts.motion_gap, self.opts.stride
-        # Window of frames t-gap .. t+gap; frame t is decided once t+gap has been read.
-        window: deque[tuple[int, np.ndarray]] = deque(maxlen=2 * gap + 1)
+        g, stride = self.opts.motion_gap, self.opts.stride
+        window: deque[tuple[int, np.ndarray]] = deque(maxlen=4 * g + 1)
 
-        def decide(center: int) -> tuple[int, FrameDetections]:
+        def decide(center: int, off_a: int, off_b: int) -> tuple[int, FrameDetections]:
             frames = dict(window)
-            fg = self.foreground(frames[center], frames.get(center - gap), frames.get(center + gap))
+            fg = self.foreground(frames[center], frames.get(center + off_a), frames.get(center + off_b))
             return center, self.boxes(fg, scale)
 
-        last = 0
+        # Frame t is compared with t-g and t+g. The first and last g frames lack one side, and a
+        # single difference also marks where the object will be (a trail), so they are compared
+        # with two frames on the side they have: t+g and t+2g, or t-g and t-2g.
+        last, done = 0, set()
         for frame, bgr in iter_frames(video):
             window.append((frame, self._prep(bgr, scale)))
             last = frame
-            center = frame - gap
-            if center >= 1 and (center - 1) % stride == 0:
-                yield decide(center)
-        # The last frames have no successor gap frames ahead: use the one before only.
-        for center in range(max(1, last - gap + 1), last + 1):
-            if (center - 1) % stride == 0:
-                yield decide(center)
+            center = frame - g
+            if center > g and (center - 1) % stride == 0:
+                done.add(center)
+                yield decide(center, -g, g)
+            center = frame - 2 * g
+            if 1 <= center <= g and (center - 1) % stride == 0:
+                done.add(center)
+                yield decide(center, g, 2 * g)
+        for center in range(max(1, last - 4 * g), last + 1):
+            if center in done or (center - 1) % stride:
+                continue
+            # the window still holds every frame from last-4g on
+            yield decide(center, -g, -2 * g) if center > 2 * g else decide(center, -g, g)

@@ -1,0 +1,323 @@
+"""Detection backends on tiny generated videos: boxes, labels sidecar, filters, errors."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import cv2
+import motmetrics as mm
+import numpy as np
+import pandas as pd
+import pytest
+
+from subscene import detect
+from subscene.detect import DetectOptions, run_detect
+from subscene.detect.coco_ssd import bundled_model_files
+from subscene.detect.common import COCO90
+from subscene.errors import ConfigError, InputError
+from subscene.mot import iou_xywh, labels_path, read_mot
+
+
+def make_scene(path: Path, n: int = 24, w: int = 320, h: int = 240, seed: int = 0,
+               objects: tuple[str, ...] = ("slide", "spin")) -> pd.DataFrame:
+    """A static textured wall with a sliding patch (id 1) and a patch spinning in place like a
+    turntable object (id 2); returns the ground-truth boxes (frame,id,left,top,width,height)."""
+    rng = np.random.default_rng(seed)
+    bg = cv2.GaussianBlur(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), (0, 0), 3)
+    bg = cv2.normalize(bg, None, 40, 200, cv2.NORM_MINMAX)
+    tex1 = cv2.resize(rng.integers(0, 255, (8, 12, 3), dtype=np.uint8), (60, 40),
+                      interpolation=cv2.INTER_NEAREST)
+    tex2 = cv2.resize(rng.integers(0, 255, (10, 10, 3), dtype=np.uint8), (50, 50),
+                      interpolation=cv2.INTER_NEAREST)
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, (w, h))
+    gt = []
+    for f in range(1, n + 1):
+        img = bg.copy()
+        if "slide" in objects:
+            x, y = 20 + 6 * (f - 1), 30
+            img[y:y + 40, x:x + 60] = tex1
+            gt.append((f, 1, x, y, 60, 40))
+        if "spin" in objects:
+            cx, cy = 230, 160
+            rot_m = cv2.getRotationMatrix2D((25, 25), 10 * (f - 1), 1.0)
+            rot = cv2.warpAffine(tex2, rot_m, (50, 50))
+            mask = cv2.warpAffine(np.full((50, 50), 255, np.uint8), rot_m, (50, 50)) > 0
+            roi = img[cy - 25:cy + 25, cx - 25:cx + 25]
+            roi[mask] = rot[mask]
+            ys, xs = np.nonzero(mask)
+            gt.append((f, 2, cx - 25 + xs.min(), cy - 25 + ys.min(), np.ptp(xs) + 1, np.ptp(ys) + 1))
+        vw.write(img)
+    vw.release()
+    return pd.DataFrame(gt, columns=["frame", "id", "left", "top", "width", "height"])
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
+    d = tmp_path_factory.mktemp("scene")
+    gt = make_scene(d / "video.mp4")
+    return d / "video.mp4", gt
+
+
+@pytest.fixture(scope="module")
+def short_scene(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("short")
+    make_scene(d / "video.mp4", n=4)
+    return d / "video.mp4"
+
+
+def check_well_formed(out: Path) -> pd.DataFrame:
+    """MOT rows with id -1, readable by py-motmetrics; sidecar indexes them frame by frame."""
+    df = read_mot(out)
+    assert (df["id"] == -1).all()
+    assert (df[["width", "height"]] > 0).all().all()
+    mm.io.loadtxt(str(out), fmt="mot15-2D")
+    lab = pd.read_csv(labels_path(out))
+    assert list(lab.columns) == ["frame", "det", "label", "score"]
+    assert len(lab) == len(df)
+    assert lab["frame"].tolist() == df["frame"].tolist()
+    assert lab["det"].tolist() == df.groupby("frame").cumcount().tolist()
+    assert np.allclose(lab["score"], df["conf"], atol=1e-4)
+    return df.assign(label=lab["label"].to_numpy())
+
+
+def best_iou_per_gt(gt: pd.DataFrame, det: pd.DataFrame) -> np.ndarray:
+    out = []
+    for f, g in gt.groupby("frame"):
+        d = det[det["frame"] == f][["left", "top", "width", "height"]].to_numpy()
+        m = iou_xywh(g[["left", "top", "width", "height"]].to_numpy(), d)
+        out.extend(m.max(1) if d.size else np.zeros(len(g)))
+    return np.asarray(out)
+
+
+def test_motion_finds_each_moving_object(scene, tmp_path):
+    video, gt = scene
+    res = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion"))
+    df = check_well_formed(res.detections)
+    assert res.n_frames == 24
+    assert set(df["label"]) == {"object"}
+    # one box per object in every frame, each overlapping its object well
+    assert (df.groupby("frame").size() == 2).all() and df["frame"].nunique() == 24
+    assert best_iou_per_gt(gt, df).min() > 0.5
+
+
+def test_motion_ignores_a_static_scene(tmp_path):
+    make_scene(tmp_path / "still.mp4", n=8, objects=())
+    res = run_detect(tmp_path / "still.mp4", tmp_path / "det.txt", DetectOptions(backend="motion"))
+    assert res.n_detections == 0
+    assert read_mot(res.detections).empty
+
+
+def test_stride_processes_every_nth_frame(scene, tmp_path):
+    video, _ = scene
+    res = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion", stride=5))
+    assert sorted(read_mot(res.detections)["frame"].unique()) == [1, 6, 11, 16, 21]
+
+
+def test_coco_ssd_runs_and_filters(short_scene, tmp_path):
+    low = run_detect(short_scene, tmp_path / "low.txt",
+                     DetectOptions(backend="coco-ssd", score_threshold=0.05, nms_iou=1.0))
+    df = check_well_formed(low.detections)
+    assert low.n_frames == 4
+    assert len(df) > 0, "SSD always has low-score candidates on a textured frame"
+    assert set(df["label"]) <= set(COCO90.values())
+    assert (df["conf"] >= 0.05).all()
+
+    high = check_well_formed(run_detect(short_scene, tmp_path / "high.txt", DetectOptions(
+        backend="coco-ssd", score_threshold=0.3, nms_iou=1.0)).detections)
+    assert (high["conf"] >= 0.3).all()
+    assert len(high) == int((df["conf"] >= 0.3).sum())
+
+    wanted = df["label"].value_counts().index[0]
+    only = check_well_formed(run_detect(short_scene, tmp_path / "only.txt", DetectOptions(
+        backend="coco-ssd", score_threshold=0.05, nms_iou=1.0, classes=[wanted])).detections)
+    assert set(only["label"]) == {wanted}
+    assert len(only) == int((df["label"] == wanted).sum())
+
+    nms = check_well_formed(run_detect(short_scene, tmp_path / "nms.txt", DetectOptions(
+        backend="coco-ssd", score_threshold=0.05, nms_iou=0.3, class_agnostic_nms=True)).detections)
+    assert len(nms) <= len(df)
+    for _, g in nms.groupby("frame"):
+        boxes = g[["left", "top", "width", "height"]].to_numpy()
+        iou = iou_xywh(boxes, boxes)
+        np.fill_diagonal(iou, 0)
+        assert iou.max(initial=0) <= 0.3 + 1e-6
+
+
+def test_tf_zoo_with_user_files_matches_bundled(short_scene, tmp_path):
+    graph, config = bundled_model_files()
+    opts = dict(score_threshold=0.05)
+    a = read_mot(run_detect(short_scene, tmp_path / "a.txt", DetectOptions(backend="coco-ssd", **opts)).detections)
+    b = read_mot(run_detect(short_scene, tmp_path / "b.txt", DetectOptions(
+        backend="tf-zoo", model=graph, config=config, **opts)).detections)
+    pd.testing.assert_frame_equal(a, b)
+
+
+# --- onnx: a tiny constant "detector" written as raw ONNX protobuf (no onnx package needed) ---
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out.append(b | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _pb_int(field: int, v: int) -> bytes:
+    return _varint(field << 3) + _varint(v)
+
+
+def _pb_bytes(field: int, payload: bytes | str) -> bytes:
+    payload = payload.encode() if isinstance(payload, str) else payload
+    return _varint((field << 3) | 2) + _varint(len(payload)) + payload
+
+
+def constant_detector_onnx(path: Path, raw: np.ndarray, input_hw: tuple[int, int] = (64, 64)) -> Path:
+    """ONNX model (opset 13) with an image input whose output is ``raw`` + 0 x mean(image)."""
+    def value_info(name: str, shape: list[int]) -> bytes:
+        dims = b"".join(_pb_bytes(1, _pb_int(1, d)) for d in shape)
+        return _pb_bytes(1, name) + _pb_bytes(2, _pb_bytes(1, _pb_int(1, 1) + _pb_bytes(2, dims)))
+
+    def tensor(name: str, arr: np.ndarray) -> bytes:
+        arr = np.ascontiguousarray(arr, dtype="<f4")
+        return (b"".join(_pb_int(1, d) for d in arr.shape) + _pb_int(2, 1) + _pb_bytes(8, name)
+                + _pb_bytes(9, arr.tobytes()))
+
+    def node(op: str, inputs: list[str], outputs: list[str], attrs: bytes = b"") -> bytes:
+        return (b"".join(_pb_bytes(1, i) for i in inputs) + b"".join(_pb_bytes(2, o) for o in outputs)
+                + _pb_bytes(4, op) + attrs)
+
+    keepdims = _pb_bytes(5, _pb_bytes(1, "keepdims") + _pb_int(3, 0) + _pb_int(20, 2))
+    graph = (_pb_bytes(1, node("ReduceMean", ["images"], ["m"], keepdims))
+             + _pb_bytes(1, node("Mul", ["m", "zero"], ["z"]))
+             + _pb_bytes(1, node("Add", ["raw", "z"], ["out"]))
+             + _pb_bytes(2, "constant_detector")
+             + _pb_bytes(5, tensor("raw", raw)) + _pb_bytes(5, tensor("zero", np.zeros((), np.float32)))
+             + _pb_bytes(11, value_info("images", [1, 3, *input_hw]))
+             + _pb_bytes(12, value_info("out", list(raw.shape))))
+    path.write_bytes(_pb_int(1, 8) + _pb_bytes(8, _pb_bytes(1, "") + _pb_int(2, 13)) + _pb_bytes(7, graph))
+    return path
+
+
+@pytest.fixture(scope="module")
+def wide_video(tmp_path_factory) -> Path:
+    """128x96 video, so a 64x64 network input is letterboxed (scale 0.5, 8 px bars top/bottom)."""
+    p = tmp_path_factory.mktemp("wide") / "wide.mp4"
+    make_scene(p, n=3, w=128, h=96, objects=())
+    return p
+
+
+def test_onnx_yolov5_layout_letterbox_geometry(wide_video, tmp_path):
+    raw = np.zeros((1, 20, 5 + 3), np.float32)  # raw heads: more candidates than channels
+    raw[0, 0] = [32, 32, 16, 8, 0.9, 0.1, 0.8, 0.0]  # class 1 (bicycle), score 0.72
+    raw[0, 1] = [10, 20, 4, 4, 0.1, 0.9, 0.0, 0.0]  # score 0.09: below threshold
+    model = constant_detector_onnx(tmp_path / "v5.onnx", raw)
+    res = run_detect(wide_video, tmp_path / "det.txt", DetectOptions(backend="onnx", model=model, min_size=1))
+    df = check_well_formed(res.detections)
+    assert len(df) == 3  # one per frame
+    row = df.iloc[0]
+    assert np.allclose([row.left, row.top, row.width, row.height], [48, 40, 32, 16], atol=0.01)
+    assert row.conf == pytest.approx(0.72, abs=1e-4)
+    assert row.label == "bicycle"
+
+
+def test_onnx_yolov8_layout_and_names(wide_video, tmp_path):
+    n = 20
+    raw = np.zeros((1, 4 + 2, n), np.float32)
+    raw[0, :, 3] = [0.5, 0.5, 0.25, 0.125, 0.1, 0.6]  # normalised coords, class 1 of 2
+    model = constant_detector_onnx(tmp_path / "v8.onnx", raw)
+    names = tmp_path / "names.txt"
+    names.write_text("toy\ntruck\n")
+    res = run_detect(wide_video, tmp_path / "det.txt", DetectOptions(
+        backend="onnx", model=model, names=names, min_size=1))
+    df = check_well_formed(res.detections)
+    assert len(df) == 3
+    row = df.iloc[0]
+    assert np.allclose([row.left, row.top, row.width, row.height], [48, 40, 32, 16], atol=0.01)
+    assert row.label == "truck" and row.conf == pytest.approx(0.6, abs=1e-4)
+
+
+def test_onnx_rejects_input_size_that_contradicts_model(wide_video, tmp_path):
+    model = constant_detector_onnx(tmp_path / "m.onnx", np.zeros((1, 20, 8), np.float32))
+    with pytest.raises(ConfigError, match="64x64"):
+        run_detect(wide_video, tmp_path / "det.txt", DetectOptions(
+            backend="onnx", model=model, input_size=(320, 320)))
+    assert not (tmp_path / "det.txt").exists()
+
+
+def test_file_backend_round_trip(scene, tmp_path):
+    video, _ = scene
+    src = run_detect(video, tmp_path / "src.txt", DetectOptions(backend="motion"))
+    lab = pd.read_csv(src.labels)
+    lab.loc[lab["det"] == 0, "label"] = "truck"  # labels travel through the sidecar
+    lab.to_csv(src.labels, index=False)
+    again = run_detect(video, tmp_path / "again.txt", DetectOptions(backend="file", detections=src.detections))
+    pd.testing.assert_frame_equal(read_mot(src.detections), read_mot(again.detections))
+    pd.testing.assert_frame_equal(pd.read_csv(src.labels), pd.read_csv(again.labels))
+
+
+def test_file_backend_unknown_scores_and_bad_frames(scene, tmp_path):
+    video, _ = scene
+    mine = tmp_path / "mine.txt"
+    mine.write_text("3,-1,10,10,30,20,-1,-1,-1,-1\n1,-1,50,60,40,40,0.3,-1,-1,-1\n")
+    df = check_well_formed(run_detect(video, tmp_path / "out.txt", DetectOptions(
+        backend="file", detections=mine)).detections)
+    assert df["frame"].tolist() == [1, 3]
+    assert df["conf"].tolist() == [0.3, 1.0]
+    assert set(df["label"]) == {"object"}
+    mine.write_text("99,-1,10,10,30,20,1,-1,-1,-1\n")
+    with pytest.raises(InputError, match="frame 99"):
+        run_detect(video, tmp_path / "bad.txt", DetectOptions(backend="file", detections=mine))
+    assert not (tmp_path / "bad.txt").exists()
+
+
+def test_bad_inputs_give_clear_errors_and_no_output(scene, tmp_path):
+    video, _ = scene
+    out = tmp_path / "det.txt"
+    with pytest.raises(InputError, match="video not found"):
+        run_detect(tmp_path / "missing.mp4", out, DetectOptions(backend="motion"))
+    not_video = tmp_path / "notes.mp4"
+    not_video.write_text("this is not a video")
+    with pytest.raises(InputError, match="cannot decode"):
+        run_detect(not_video, out, DetectOptions(backend="motion"))
+    with pytest.raises(ConfigError, match="coco-ssd, tf-zoo, onnx, motion, file"):
+        run_detect(video, out, DetectOptions(backend="yolo-magic"))
+    with pytest.raises(InputError, match="nope.pb"):
+        run_detect(video, out, DetectOptions(backend="tf-zoo", model=tmp_path / "nope.pb",
+                                             config=tmp_path / "nope.pbtxt"))
+    with pytest.raises(InputError, match="missing.onnx"):
+        run_detect(video, out, DetectOptions(backend="onnx", model=tmp_path / "missing.onnx"))
+    with pytest.raises(ConfigError, match="--model"):
+        run_detect(video, out, DetectOptions(backend="onnx"))
+    garbage = tmp_path / "garbage.onnx"
+    garbage.write_bytes(b"\x00\x01 not a model")
+    with pytest.raises(InputError, match="garbage.onnx"):
+        run_detect(video, out, DetectOptions(backend="onnx", model=garbage))
+    with pytest.raises(ConfigError, match="stride"):
+        run_detect(video, out, DetectOptions(backend="motion", stride=0))
+    assert not out.exists() and not labels_path(out).exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_no_detections_writes_empty_files_and_warns(short_scene, tmp_path, caplog):
+    with caplog.at_level(logging.WARNING):
+        res = run_detect(short_scene, tmp_path / "det.txt", DetectOptions(backend="coco-ssd", classes=["giraffe"],
+                                                                           score_threshold=0.99))
+    assert res.n_detections == 0
+    assert res.detections.read_text() == ""
+    assert pd.read_csv(res.labels).empty
+    assert "no detections" in caplog.text
+
+
+def test_cli_parses_options(scene, tmp_path):
+    video, _ = scene
+    p = argparse.ArgumentParser()
+    detect.configure_parser(p)
+    args = p.parse_args([str(video), "--out", str(tmp_path / "d.txt"), "--backend", "motion",
+                         "--stride", "2", "--classes", "object", "--input-size", "64x48"])
+    opts = detect.options_from_args(args)
+    assert opts.stride == 2 and opts.classes == ["object"] and opts.input_size == (64, 48)
+    assert detect.run_cli(args) == 0
+    assert read_mot(tmp_path / "d.txt")["frame"].min() == 1
