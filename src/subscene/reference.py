@@ -1,0 +1,231 @@
+"""``subscene reference``: clean a controlled reconstruction into a reference cloud.
+
+The paper cleaned its references by hand (Table 2: noisy vs clean point counts); this does the
+same automatically, step by step, counting points after each step:
+
+1. turntable: RANSAC fit of the dominant plane (the turntable top); points on it or below it
+   are removed. "Up" is the side holding the camera centres when they are given, else the
+   side holding more of the remaining points above the disc;
+2. footprint: points whose projection falls outside the turntable disc (background) go;
+3. statistical outliers (Open3D ``remove_statistical_outlier``);
+4. largest cluster: DBSCAN with eps from the point spacing keeps the biggest connected part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .atomic import atomic_path
+from .dimensions import dimensions
+from .errors import InputError
+from .plyio import read_ply, write_ply
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ReferenceOptions:
+    """Cleaning settings (distances in cloud units; None = derived from the point spacing)."""
+
+    plane: bool = True
+    """remove the dominant plane (turntable) and everything below it"""
+    plane_dist: float | None = None
+    """RANSAC inlier distance for the plane fit; default 2 x spacing"""
+    footprint: bool = True
+    """remove points outside the turntable disc (needs the plane)"""
+    footprint_margin: float = 1.05
+    """disc radius multiplier (disc radius = 99th percentile of plane inliers' radius)"""
+    sor_neighbors: int = 20
+    sor_std: float = 2.0
+    """statistical outlier removal: neighbours and std-dev ratio (0 neighbours: skip)"""
+    cluster: bool = True
+    """keep only the largest DBSCAN cluster"""
+    cluster_eps: float | None = None
+    """DBSCAN eps; default 1.5 x median distance to the min_points-th neighbour"""
+    cluster_min_points: int = 10
+    max_cluster_points: int = 300_000
+    """cluster a voxel-downsampled copy above this size (labels carried back by nearest point)"""
+    units: str = "mm"
+    seed: int = 0
+
+
+def point_spacing(xyz: np.ndarray, k: int = 1, sample: int = 20000, seed: int = 0) -> float:
+    """Median distance to the k-th nearest neighbour (on a random subset for large clouds)."""
+    if len(xyz) <= k:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    q = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
+    d, _ = cKDTree(xyz).query(q, k=k + 1, workers=-1)
+    return float(np.median(d[:, k]))
+
+
+def _pcd(xyz: np.ndarray):
+    import open3d as o3d
+
+    p = o3d.geometry.PointCloud()
+    p.points = o3d.utility.Vector3dVector(np.ascontiguousarray(xyz, dtype=np.float64))
+    return p
+
+
+def _fit_plane(xyz: np.ndarray, dist: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    model, inliers = _pcd(xyz).segment_plane(distance_threshold=dist, ransac_n=3, num_iterations=2000)
+    inl = np.asarray(inliers, dtype=np.int64)
+    # least-squares refit on the inliers: RANSAC's 3-point plane is tilted by noise
+    c = xyz[inl].mean(0)
+    _, _, vt = np.linalg.svd(xyz[inl] - c, full_matrices=False)
+    n = vt[2]
+    return np.append(n, -n @ c), inl
+
+
+def clean_arrays(
+    xyz: np.ndarray, options: ReferenceOptions | None = None, camera_centres: np.ndarray | None = None
+) -> tuple[np.ndarray, dict]:
+    """Boolean mask of the points to keep and the cleaning report."""
+    opt = options or ReferenceOptions()
+    n = len(xyz)
+    keep = np.ones(n, dtype=bool)
+    rep: dict = {"status": "ok", "reason": "", "units": opt.units, "n_input": int(n)}
+    if n < 10:
+        rep.update(status="NA", reason=f"cloud has {n} points", n_output=int(n))
+        return keep, rep
+    spacing = point_spacing(xyz, seed=opt.seed)
+    rep["spacing"] = spacing
+    up = None
+    if opt.plane:
+        dist = opt.plane_dist or 2 * spacing
+        plane, inl = _fit_plane(xyz, dist, opt.seed)
+        h = xyz @ plane[:3] + plane[3]
+        # removal threshold from the inliers' own spread, so that a clean turntable does not eat
+        # the object's lowest millimetres
+        mad = float(np.median(np.abs(h[inl] - np.median(h[inl]))))
+        cut = max(3 * 1.4826 * mad, 0.5 * spacing)
+        centre = xyz[inl].mean(0)
+        radial = xyz - centre - np.outer(h, plane[:3])
+        r = np.linalg.norm(radial, axis=1)
+        disc_r = float(np.percentile(r[inl], 99)) * opt.footprint_margin
+        if camera_centres is not None and len(camera_centres):
+            side = np.sign(np.median(np.asarray(camera_centres) @ plane[:3] + plane[3]))
+            rep["up_from"] = "cameras"
+        else:
+            inside = r <= disc_r
+            side = 1.0 if (inside & (h > cut)).sum() >= (inside & (h < -cut)).sum() else -1.0
+            rep["up_from"] = "points above the disc"
+        side = side or 1.0
+        up = plane[:3] * side
+        h = h * side
+        keep &= h > cut
+        rep.update(n_plane_inliers=int(len(inl)), plane=(plane * side).tolist(), up=up.tolist(),
+                   plane_cut=cut, disc_radius=disc_r, n_after_plane=int(keep.sum()))
+        if opt.footprint:
+            keep &= r <= disc_r
+            rep["n_after_footprint"] = int(keep.sum())
+    if opt.sor_neighbors > 0 and keep.sum() > opt.sor_neighbors:
+        idx = np.flatnonzero(keep)
+        _, kept = _pcd(xyz[idx]).remove_statistical_outlier(opt.sor_neighbors, opt.sor_std)
+        m = np.zeros(len(idx), dtype=bool)
+        m[np.asarray(kept, dtype=np.int64)] = True
+        keep[idx[~m]] = False
+        rep["n_after_outliers"] = int(keep.sum())
+    if opt.cluster and keep.sum() > opt.cluster_min_points:
+        idx = np.flatnonzero(keep)
+        # eps from the DBSCAN core distance (k = min_points), so most surface points are core
+        # points whatever the sampling: nearest-neighbour spacing fragments random samples
+        eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points, seed=opt.seed)
+        labels = _largest_cluster_labels(xyz[idx], eps, opt)
+        keep[idx[~labels]] = False
+        rep.update(cluster_eps=eps, n_after_cluster=int(keep.sum()))
+    rep["n_output"] = int(keep.sum())
+    if rep["n_output"] == 0:
+        rep.update(status="NA", reason="cleaning removed every point")
+    else:
+        rep["dimensions"] = dimensions(xyz[keep], up)
+    return keep, rep
+
+
+def _largest_cluster_labels(xyz: np.ndarray, eps: float, opt: ReferenceOptions) -> np.ndarray:
+    pts = xyz
+    back = None
+    if len(xyz) > opt.max_cluster_points:
+        # DBSCAN on a voxel grid finer than eps, labels carried back to every point
+        voxel = eps / 2
+        keys = np.floor(xyz / voxel).astype(np.int64)
+        _, first, back = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        pts = xyz[first]
+        back = back.ravel()
+    labels = np.asarray(_pcd(pts).cluster_dbscan(eps=eps, min_points=opt.cluster_min_points))
+    if back is not None:
+        labels = labels[back]
+    valid = labels >= 0
+    if not valid.any():
+        return np.ones(len(xyz), dtype=bool)
+    biggest = np.bincount(labels[valid]).argmax()
+    return labels == biggest
+
+
+def _camera_centres(path: Path, factor: float) -> np.ndarray:
+    import pandas as pd
+
+    if not path.is_file():
+        raise InputError(f"cameras table not found: {path}")
+    df = pd.read_csv(path)
+    cols = ["cx_world", "cy_world", "cz_world"]
+    if not set(cols) <= set(df.columns):
+        raise InputError(f"{path}: needs columns {cols} (reconstruct's cameras.csv)")
+    return df[cols].to_numpy(dtype=np.float64) * factor
+
+
+def clean_reference(
+    cloud: Path, out: Path, report: Path, options: ReferenceOptions | None = None,
+    cameras: Path | None = None, camera_scale: float = 1.0,
+) -> tuple[Path | None, Path]:
+    """Clean ``cloud`` into ``out`` (PLY) and write the step counts to ``report`` (JSON)."""
+    opt = options or ReferenceOptions()
+    xyz, rgb = read_ply(cloud)
+    centres = _camera_centres(Path(cameras), camera_scale) if cameras else None
+    logger.info("reference: cleaning %s (%d points)", cloud, len(xyz))
+    keep, rep = clean_arrays(xyz, opt, centres)
+    rep = {"cloud": str(cloud), **rep, "options": asdict(opt)}
+    written = None
+    if rep["status"] == "ok":
+        write_ply(out, xyz[keep], None if rgb is None else rgb[keep])
+        written = Path(out)
+    with atomic_path(Path(report)) as tmp:
+        tmp.write_text(json.dumps(rep, indent=2) + "\n")
+    logger.info("reference: %d -> %d points", rep["n_input"], rep["n_output"])
+    return written, Path(report)
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cloud", type=Path, help="controlled reconstruction (PLY)")
+    p.add_argument("--out", type=Path, required=True, help="cleaned reference cloud (PLY)")
+    p.add_argument("--report", type=Path, required=True, help="cleaning report (JSON)")
+    p.add_argument("--cameras", type=Path, help="cameras.csv: camera centres decide which side is up")
+    p.add_argument("--camera-scale", type=float, default=1.0,
+                   help="multiply camera centres by this (when the cloud was scaled to mm)")
+    p.add_argument("--no-plane", action="store_true", help="keep the dominant plane")
+    p.add_argument("--no-footprint", action="store_true", help="keep points outside the disc")
+    p.add_argument("--plane-dist", type=float, help="plane RANSAC inlier distance")
+    p.add_argument("--sor-neighbors", type=int, default=20, help="0 skips outlier removal")
+    p.add_argument("--sor-std", type=float, default=2.0)
+    p.add_argument("--no-cluster", action="store_true", help="keep every cluster")
+    p.add_argument("--cluster-eps", type=float, help="DBSCAN eps (default from the points' spacing)")
+    p.add_argument("--units", default="mm", help="units of the cloud (reported)")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    opt = ReferenceOptions(plane=not args.no_plane, plane_dist=args.plane_dist,
+                           footprint=not args.no_footprint, sor_neighbors=args.sor_neighbors,
+                           sor_std=args.sor_std, cluster=not args.no_cluster,
+                           cluster_eps=args.cluster_eps, units=args.units)
+    clean_reference(args.cloud, args.out, args.report, opt, args.cameras, args.camera_scale)
+    return 0

@@ -1,0 +1,103 @@
+"""Reference cleaning (turntable, background, outliers, far cluster) and object dimensions."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from test_register import toy_truck
+
+from subscene.cli import main
+from subscene.dimensions import dimensions, oriented_box_dimensions
+from subscene.plyio import read_ply, write_ply
+from subscene.reference import ReferenceOptions, clean_arrays
+
+
+def _scene(rng: np.random.Generator):
+    obj = toy_truck(30000, rng)
+    obj = obj[obj[:, 2] > 1.0]  # a reconstruction never sees the underside
+    a = rng.uniform(0, 2 * np.pi, 15000)
+    r = 80 * np.sqrt(rng.uniform(0, 1, 15000))
+    disc = np.column_stack([r * np.cos(a), r * np.sin(a), rng.normal(0, 0.1, 15000)])
+    base = np.column_stack([rng.uniform(-40, 40, (1500, 2)), rng.uniform(-25, -5, 1500)])
+    scattered = rng.uniform(-200, 200, (1000, 3))
+    far = rng.normal([300, 0, 50], 8, (3000, 3))
+    rest = np.concatenate([disc, base, scattered, far])
+    pts = np.concatenate([obj, rest])
+    is_obj = np.r_[np.ones(len(obj), bool), np.zeros(len(rest), bool)]
+    return pts, is_obj
+
+
+def _rigid(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rot = Rotation.from_euler("zyx", [33, 70, -20], degrees=True).as_matrix()
+    return rot, np.array([5.0, -40, 300]) * seed
+
+
+def test_cleaning_keeps_object_and_drops_the_rest() -> None:
+    rng = np.random.default_rng(0)
+    pts, is_obj = _scene(rng)
+    rot, t = _rigid(1)
+    moved = pts @ rot.T + t
+    keep, rep = clean_arrays(moved)
+    assert keep[is_obj].mean() >= 0.95
+    assert keep[~is_obj].mean() < 0.02
+    assert rep["n_input"] == len(pts) and rep["n_output"] == keep.sum()
+    counts = [rep[k] for k in ("n_input", "n_after_plane", "n_after_footprint",
+                               "n_after_outliers", "n_after_cluster", "n_output")]
+    assert counts == sorted(counts, reverse=True)
+    np.testing.assert_allclose(rep["up"], rot @ [0, 0, 1], atol=1e-2)
+    d = rep["dimensions"]
+    assert d["length"] == pytest.approx(72, abs=1.5) and d["width"] == pytest.approx(32, abs=1.5)
+    assert d["height"] == pytest.approx(31, abs=1.5)
+
+
+def test_cameras_decide_up_and_cli(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    pts, is_obj = _scene(rng)
+    write_ply(tmp_path / "ctrl.ply", pts, np.full((len(pts), 3), 9, np.uint8))
+    a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    cams = np.column_stack([300 * np.cos(a), 300 * np.sin(a), np.full(12, 150.0)])
+    rows = "\n".join(f"{i:06d}.jpg,{x},{y},{z}" for i, (x, y, z) in enumerate(cams / 10))
+    (tmp_path / "cameras.csv").write_text("image,cx_world,cy_world,cz_world\n" + rows + "\n")
+    rc = main(["reference", str(tmp_path / "ctrl.ply"), "--out", str(tmp_path / "ref.ply"),
+               "--report", str(tmp_path / "clean.json"), "--cameras", str(tmp_path / "cameras.csv"),
+               "--camera-scale", "10"])
+    rep = json.loads((tmp_path / "clean.json").read_text())
+    xyz, rgb = read_ply(tmp_path / "ref.ply")
+    assert rc == 0 and rep["status"] == "ok" and rep["up_from"] == "cameras"
+    assert len(xyz) == rep["n_output"] and rgb is not None
+    assert rep["up"][2] > 0.99
+    # cameras below the turntable flip "up": the object is then on the removed side
+    _, rep2 = clean_arrays(pts, ReferenceOptions(), camera_centres=cams * [1, 1, -1])
+    assert rep2["n_output"] < 0.2 * is_obj.sum() and rep2["up"][2] < -0.99
+
+
+def _box_points(size, n, rng):
+    lo, hi = -np.asarray(size) / 2, np.asarray(size) / 2
+    pts = rng.uniform(lo, hi, (n, 3))
+    face = rng.integers(0, 3, n)
+    side = rng.integers(0, 2, n)
+    pts[np.arange(n), face] = np.where(side == 1, hi[face], lo[face])
+    return pts + [0, 0, size[2] / 2]
+
+
+def test_dimensions_of_rotated_box_with_strays() -> None:
+    rng = np.random.default_rng(2)
+    box = _box_points((71, 31, 26), 30000, rng)
+    spin = Rotation.from_euler("z", 37, degrees=True).as_matrix()
+    tilt = Rotation.from_euler("xy", [50, -20], degrees=True).as_matrix()
+    pts = box @ spin.T @ tilt.T + [10, 20, 30]
+    pts = np.concatenate([pts, rng.uniform(-300, 300, (60, 3))])  # 0.2 % strays
+    d = dimensions(pts, up=tilt @ [0, 0, 1])
+    assert d["length"] == pytest.approx(71, abs=0.5)
+    assert d["width"] == pytest.approx(31, abs=0.5)
+    assert d["height"] == pytest.approx(26, abs=0.5)
+    flat = _box_points((91, 93, 27), 30000, rng) @ tilt.T
+    d = dimensions(flat)  # up unknown: the smallest-variance axis
+    assert d["up_from"] == "smallest-variance axis"
+    assert (d["length"], d["width"], d["height"]) == pytest.approx((93, 91, 27), abs=0.6)
+    o = oriented_box_dimensions(box @ spin.T @ tilt.T)
+    assert (o["length"], o["width"], o["height"]) == pytest.approx((71, 31, 26), abs=0.3)
