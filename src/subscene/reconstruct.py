@@ -66,9 +66,9 @@ class ReconstructOptions:
     """COLMAP camera model, one camera shared by all images; focal length and distortion are
     estimated (unknown intrinsics, as in the paper)"""
     intrinsics: Path | None = None
-    """camera.json ({"model", "width", "height", "fx", "fy", "cx", "cy"}, COLMAP pixel
-    convention) with known intrinsics, kept fixed in bundle adjustment; rescaled when the
-    images are a resized copy"""
+    """camera.json ({"model", "width", "height", "fx", "fy", "cx", "cy"}, optional
+    "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
+    intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
     max_features: int | None = None
     """SIFT features per image; default 8192, or 16384 with masks (COLMAP caps features
     before it applies the mask)"""
@@ -173,6 +173,15 @@ def load_intrinsics(path: Path, width: int, height: int) -> tuple[str, list[floa
     except KeyError as exc:
         raise InputError(f"{path}: key {exc} missing (model {model} needs "
                          f"width, height, {', '.join(keys)})") from exc
+    convention = str(cam.get("pixel_convention", "opencv")).split(":")[0].strip().lower()
+    if convention not in ("opencv", "colmap"):
+        raise InputError(f"{path}: pixel_convention {convention!r} unknown; use 'opencv' "
+                         "(top-left pixel centre at 0,0) or 'colmap' (at 0.5,0.5)")
+    if convention == "opencv":
+        # COLMAP puts the top-left pixel's centre at (0.5, 0.5)
+        for i, k in enumerate(keys):
+            if k in ("cx", "cy"):
+                params[i] += 0.5
     if (cw, ch) != (width, height):
         sx, sy = width / cw, height / ch
         if abs(sx - sy) > 0.01:

@@ -1,0 +1,333 @@
+"""subscene.reconstruct on tiny turntable scenes with known geometry (a few seconds per SfM run)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from subscene.errors import ConfigError, InputError
+from subscene.plyio import read_ply
+from subscene.reconstruct import ReconstructOptions, load_intrinsics, reconstruct
+
+BOX = (70.0, 40.0, 30.0)  # mm, L x W x H, origin at the bottom centre, z up
+PLATE = 150.0  # mm, square turntable top under the box
+
+
+# ----------------------------------------------------------------- a scene with exact geometry
+
+def _texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    img = np.zeros((size, size, 3), np.float32)
+    for cell in (4, 8, 16, 32):
+        n = rng.random((size // cell + 1, size // cell + 1, 3)).astype(np.float32)
+        img += cv2.resize(n, (size, size), interpolation=cv2.INTER_CUBIC)[:size, :size]
+    img = ((img - img.min()) / (img.max() - img.min()) * 200 + 40).astype(np.uint8)
+    for _ in range(60):
+        colour = tuple(int(v) for v in rng.integers(0, 256, 3))
+        centre = tuple(int(v) for v in rng.integers(0, size, 2))
+        cv2.circle(img, centre, int(rng.integers(2, 14)), colour, -1)
+    return img
+
+
+def _faces() -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Planar faces as (corner, edge u, edge v): the plate first, then the box."""
+    L, W, H = BOX
+    P = PLATE / 2
+    a = np.array
+    return [
+        (a([-P, P, 0.0]), a([2 * P, 0, 0.0]), a([0, -2 * P, 0.0])),
+        (a([-L / 2, W / 2, H]), a([L, 0, 0.0]), a([0, -W, 0.0])),
+        (a([-L / 2, -W / 2, H]), a([L, 0, 0.0]), a([0, 0, -H])),
+        (a([L / 2, W / 2, H]), a([-L, 0, 0.0]), a([0, 0, -H])),
+        (a([L / 2, -W / 2, H]), a([0, W, 0.0]), a([0, 0, -H])),
+        (a([-L / 2, W / 2, H]), a([0, -W, 0.0]), a([0, 0, -H])),
+    ]
+
+
+def turntable_pose(k: int, n: int, dist: float = 220.0, elev_deg: float = 35.0) -> np.ndarray:
+    """T_cam_obj of frame k of n: the object turns once about z in front of a fixed camera."""
+    th = 2 * np.pi * k / n
+    rz = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+    e = np.deg2rad(elev_deg)
+    target = np.array([0, 0, 15.0])
+    c = target + [0, -dist * np.cos(e), dist * np.sin(e)]
+    zc = (target - c) / np.linalg.norm(target - c)
+    xc = np.cross(zc, [0, 0, 1.0])
+    xc /= np.linalg.norm(xc)
+    r = np.stack([xc, np.cross(zc, xc), zc])
+    T = np.eye(4)
+    T[:3, :3] = r @ rz
+    T[:3, 3] = -r @ c
+    return T
+
+
+def render_turntable(out: Path, n: int = 20, width: int = 320, height: int = 240,
+                     seed: int = 0) -> Path:
+    """images/, masks/ and gt/ (camera.json, poses.json as `subscene synth` writes them)."""
+    rng = np.random.default_rng(seed)
+    for d in ("images", "masks", "gt"):
+        (out / d).mkdir(parents=True, exist_ok=True)
+    f = 0.9 * width
+    K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]])
+    textures = [_texture(rng) for _ in _faces()]
+    frames = []
+    for k in range(n):
+        T = turntable_pose(k, n)
+        R, t = T[:3, :3], T[:3, 3]
+        cam_centre = -R.T @ t
+        img = np.zeros((height, width, 3), np.uint8)
+        mask = np.zeros((height, width), np.uint8)
+        # a convex box on a plate: back-face culling is the whole visibility test
+        for i, ((o, u, v), tex) in enumerate(zip(_faces(), textures, strict=True)):
+            centre = o + (u + v) / 2
+            normal = np.cross(u, v)
+            away = np.array([0, 0, 1.0]) if i == 0 else centre - [0, 0, BOX[2] / 2]
+            normal = normal if normal @ away > 0 else -normal
+            if normal @ (cam_centre - centre) <= 0:
+                continue
+            s = tex.shape[0]
+            H = K @ np.column_stack([R @ u / s, R @ v / s, R @ o + t])
+            warped = cv2.warpPerspective(tex, H, (width, height))
+            cover = cv2.warpPerspective(np.full((s, s), 255, np.uint8), H, (width, height),
+                                        flags=cv2.INTER_NEAREST) > 0
+            img[cover] = warped[cover]
+            mask[cover] = 255
+        name = f"{k + 1:06d}.jpg"
+        cv2.imwrite(str(out / "images" / name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        cv2.imwrite(str(out / "masks" / f"{name}.png"), mask)
+        frames.append({"frame": k + 1, "objects": {"1": T.tolist()}})
+    cam = {"model": "PINHOLE", "width": width, "height": height, "fx": f, "fy": f,
+           "cx": width / 2, "cy": height / 2}
+    (out / "gt" / "camera.json").write_text(json.dumps(cam))
+    (out / "gt" / "poses.json").write_text(json.dumps({"frames": frames}))
+    return out
+
+
+def surface_distance(p: np.ndarray) -> np.ndarray:
+    """Distance (mm) from object-frame points to the box surface or the plate."""
+    L, W, H = BOX
+    q = np.abs(p - [0, 0, H / 2]) - [L / 2, W / 2, H / 2]
+    d_box = np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
+    P = PLATE / 2
+    dx = np.maximum(np.abs(p[:, 0]) - P, 0)
+    dy = np.maximum(np.abs(p[:, 1]) - P, 0)
+    return np.minimum(d_box, np.sqrt(dx**2 + dy**2 + p[:, 2] ** 2))
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (s, R, t) minimising |s R src + t - dst|."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(xd.T @ xs / len(src))
+    D = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        D[2, 2] = -1
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / xs.var(0).sum())
+    return s, R, mu_d - s * R @ mu_s
+
+
+def gt_alignment(scene: Path, cameras_csv: Path) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """SfM -> object frame (mm) from camera centres; also the mean camera-centre residual."""
+    poses = {f"{fr['frame']:06d}.jpg": np.array(fr["objects"]["1"])
+             for fr in json.loads((scene / "gt" / "poses.json").read_text())["frames"]}
+    with cameras_csv.open() as fh:
+        rows = list(csv.DictReader(fh))
+    sfm = np.array([[float(r["cx_world"]), float(r["cy_world"]), float(r["cz_world"])]
+                    for r in rows])
+    gt = np.array([-poses[r["image"]][:3, :3].T @ poses[r["image"]][:3, 3] for r in rows])
+    s, R, t = umeyama(sfm, gt)
+    residual = float(np.linalg.norm((s * (R @ sfm.T)).T + t - gt, axis=1).mean())
+    return s, R, t, residual
+
+
+def cloud_in_object_frame(recon: Path, name: str, scene: Path) -> np.ndarray:
+    s, R, t, _ = gt_alignment(scene, recon / "cameras.csv")
+    xyz, _ = read_ply(recon / name)
+    return (s * (R @ xyz.T)).T + t
+
+
+# ----------------------------------------------------------------- fixtures
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> Path:
+    return render_turntable(tmp_path_factory.mktemp("turntable"))
+
+
+@pytest.fixture(scope="module")
+def incremental(scene, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("inc") / "recon"
+    reconstruct(scene / "images", out, ReconstructOptions(engine="incremental", dense="cpu"))
+    return out
+
+
+# ----------------------------------------------------------------- SfM results
+
+def test_incremental_registers_all_views_and_writes_the_contract(incremental, scene):
+    status = json.loads((incremental / "status.json").read_text())
+    assert status["status"] == "ok", status["reason"]
+    assert status["engine"] == "incremental" and status["matcher"] == "exhaustive"
+    assert status["n_images"] == 20 and status["n_registered"] >= 19
+    assert status["dense"] == "cpu-stereo"
+    for f in ("cameras.bin", "images.bin", "points3D.bin"):
+        assert (incremental / "sparse" / f).is_file()
+    sparse, _ = read_ply(incremental / "sparse.ply")
+    cloud, rgb = read_ply(incremental / "cloud.ply")
+    assert status["n_points_sparse"] == len(sparse) > 300
+    assert status["n_points"] == len(cloud) > 10 * len(sparse)
+    assert rgb is not None and rgb.std() > 10  # coloured from the images, not a constant
+    # unknown intrinsics, estimated: focal within 2 % of the renderer's
+    assert status["intrinsics"]["model"] == "SIMPLE_RADIAL"
+    assert status["intrinsics"]["f"] == pytest.approx(0.9 * 320, rel=0.02)
+    assert status["mean_reprojection_error"] < 1.0
+    assert {"extract", "match", "map", "densify", "total"} <= set(status["seconds"])
+    with (incremental / "cameras.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == status["n_registered"]
+    assert rows[0]["image"] == "000001.jpg" and rows[0]["model"] == "SIMPLE_RADIAL"
+    q = np.array([[float(r[k]) for k in ("qw", "qx", "qy", "qz")] for r in rows])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+
+
+def test_incremental_cloud_lies_on_the_ground_truth_surface(incremental, scene):
+    _, _, _, cam_residual = gt_alignment(scene, incremental / "cameras.csv")
+    assert cam_residual < 2.0  # mm, cameras ~220 mm from the object
+    sparse = surface_distance(cloud_in_object_frame(incremental, "sparse.ply", scene))
+    dense = surface_distance(cloud_in_object_frame(incremental, "cloud.ply", scene))
+    # scene is 150 mm across: within ~1 % of its size
+    assert np.median(sparse) < 0.5 and np.mean(dense) < 1.5
+    assert np.mean(dense < 2.0) > 0.95
+
+
+def test_global_engine_registers_and_is_accurate(scene, tmp_path):
+    out = tmp_path / "recon"
+    res = reconstruct(scene / "images", out, ReconstructOptions(engine="global", dense="none"))
+    assert res.ok, res.reason
+    status = json.loads((out / "status.json").read_text())
+    assert status["engine"] == "global" and status["dense"] == "none"
+    assert res.n_registered >= 19
+    # no densification: cloud.ply is the sparse cloud
+    assert len(read_ply(out / "cloud.ply")[0]) == len(read_ply(out / "sparse.ply")[0])
+    d = surface_distance(cloud_in_object_frame(out, "cloud.ply", scene))
+    assert np.median(d) < 0.5
+
+
+def test_known_intrinsics_stay_fixed_and_masks_are_used(scene, tmp_path):
+    out = tmp_path / "recon"
+    opts = ReconstructOptions(intrinsics=scene / "gt" / "camera.json", dense="none",
+                              matcher="sequential", sequential_overlap=4)
+    res = reconstruct(scene / "images", out, opts, masks=scene / "masks")
+    assert res.ok, res.reason
+    status = json.loads((out / "status.json").read_text())
+    intr = status["intrinsics"]
+    assert status["intrinsics_fixed"] and status["masks"] and status["matcher"] == "sequential"
+    assert intr["model"] == "PINHOLE"
+    # camera.json is in OpenCV's pixel convention; COLMAP's is shifted by half a pixel
+    assert intr["fx"] == pytest.approx(288.0, abs=1e-6)
+    assert intr["cx"] == pytest.approx(160.5, abs=1e-6)
+
+
+# ----------------------------------------------------------------- NA results, not exceptions
+
+def test_too_few_images_is_na_with_files_in_place(scene, tmp_path):
+    few = tmp_path / "few"
+    few.mkdir()
+    for name in sorted((scene / "images").iterdir())[:3]:
+        (few / name.name).write_bytes(name.read_bytes())
+    out = tmp_path / "recon"
+    res = reconstruct(few, out, ReconstructOptions())
+    assert res.status == "NA" and "3 images" in res.reason
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "NA" and status["n_registered"] == 0
+    assert len(read_ply(out / "cloud.ply")[0]) == 0
+    assert (out / "cameras.csv").read_text().startswith("image,")
+
+
+def test_pure_noise_images_are_na(tmp_path):
+    rng = np.random.default_rng(1)
+    imgs = tmp_path / "noise"
+    imgs.mkdir()
+    for k in range(8):
+        cv2.imwrite(str(imgs / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
+    res = reconstruct(imgs, tmp_path / "recon", ReconstructOptions(min_registered=5))
+    assert res.status == "NA" and res.reason
+    assert json.loads((tmp_path / "recon" / "status.json").read_text())["status"] == "NA"
+
+
+def test_rerun_replaces_the_output_folder(scene, tmp_path):
+    out = tmp_path / "recon"
+    out.mkdir()
+    (out / "stale.txt").write_text("old")
+    few = tmp_path / "few"
+    few.mkdir()
+    (few / "000001.jpg").write_bytes((scene / "images" / "000001.jpg").read_bytes())
+    reconstruct(few, out)
+    assert not (out / "stale.txt").exists() and (out / "status.json").is_file()
+    assert not list(tmp_path.glob(".recon*"))  # no temp folders left behind
+
+
+# ----------------------------------------------------------------- bad input raises
+
+def test_missing_or_empty_images_folder_raises(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        reconstruct(tmp_path / "nope", tmp_path / "recon")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no images"):
+        reconstruct(tmp_path / "empty", tmp_path / "recon")
+    assert not (tmp_path / "recon").exists()
+
+
+def test_missing_mask_names_the_image(scene, tmp_path):
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for m in sorted((scene / "masks").iterdir())[1:]:
+        (masks / m.name).write_bytes(m.read_bytes())
+    with pytest.raises(InputError, match="000001.jpg"):
+        reconstruct(scene / "images", tmp_path / "recon", masks=masks)
+
+
+def test_bad_options_raise_config_errors(scene, tmp_path):
+    import pycolmap
+
+    with pytest.raises(ConfigError, match="engine"):
+        reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(engine="magic"))
+    if not pycolmap.has_cuda:
+        with pytest.raises(ConfigError, match="CUDA"):
+            reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(dense="cuda"))
+
+
+def test_intrinsics_are_rescaled_for_resized_images(tmp_path):
+    cam = tmp_path / "camera.json"
+    cam.write_text(json.dumps({"model": "PINHOLE", "width": 640, "height": 480, "fx": 1000.0,
+                               "fy": 1000.0, "cx": 319.5, "cy": 239.5}))
+    model, params = load_intrinsics(cam, 320, 240)
+    assert model == "PINHOLE"
+    np.testing.assert_allclose(params, [500.0, 500.0, 160.0, 120.0])
+    with pytest.raises(InputError, match="aspect"):
+        load_intrinsics(cam, 320, 320)
+    cam.write_text(json.dumps({"model": "PINHOLE", "width": 640, "height": 480}))
+    with pytest.raises(InputError, match="fx"):
+        load_intrinsics(cam, 640, 480)
+
+
+def test_cli_reports_na_and_exits_zero(scene, tmp_path, capsys):
+    import argparse
+
+    from subscene.reconstruct import configure_parser, run_cli
+
+    parser = argparse.ArgumentParser()
+    configure_parser(parser)
+    few = tmp_path / "few"
+    few.mkdir()
+    for name in sorted((scene / "images").iterdir())[:2]:
+        (few / name.name).write_bytes(name.read_bytes())
+    args = parser.parse_args([str(few), "--out", str(tmp_path / "r"), "--dense", "none"])
+    assert run_cli(args) == 0
+    assert capsys.readouterr().out.startswith("NA:")
+    assert json.loads((tmp_path / "r" / "status.json").read_text())["options"]["dense"] == "none"
+    with pytest.raises(InputError):
+        run_cli(parser.parse_args([str(tmp_path / "missing"), "--out", str(tmp_path / "r2")]))
