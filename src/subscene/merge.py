@@ -118,21 +118,22 @@ def parse_gaps(text: str) -> tuple[int, ...]:
     return tuple(gaps)
 
 
-def _iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise IoU of boxes ``a[i]`` and ``b[i]`` (left, top, width, height)."""
-    iw = np.minimum(a[:, 0] + a[:, 2], b[:, 0] + b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
-    ih = np.minimum(a[:, 1] + a[:, 3], b[:, 1] + b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+def _iou1(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    inter = iw * ih
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / union if union > 0 else 0.0
 
 
 class _State:
     """Union-find over track IDs plus, per current root, the row kept in each frame."""
 
     def __init__(self, df: pd.DataFrame) -> None:
-        self.boxes = df[["left", "top", "width", "height"]].to_numpy(dtype=float)
+        self.boxes = [tuple(b) for b in
+                      df[["left", "top", "width", "height"]].to_numpy(dtype=float).tolist()]
         frames = df["frame"].to_numpy(dtype=np.int64)
         ids = df["id"].to_numpy(dtype=np.int64)
         self.rows: dict[int, dict[int, int]] = defaultdict(dict)
@@ -164,19 +165,17 @@ class _State:
     def roots(self) -> list[int]:
         return sorted(self.rows)
 
-    def box(self, root: int, frame: int) -> np.ndarray:
+    def box(self, root: int, frame: int) -> tuple[float, ...]:
         return self.boxes[self.rows[root][frame]]
 
-    def common_ious(self, a: int, b: int) -> tuple[list[int], np.ndarray]:
+    def common(self, a: int, b: int) -> list[int]:
         ra, rb = self.rows[a], self.rows[b]
         if len(rb) < len(ra):
             ra, rb = rb, ra
-        common = sorted(f for f in ra if f in rb)
-        if not common:
-            return common, np.empty(0)
-        ia = [self.rows[a][f] for f in common]
-        ib = [self.rows[b][f] for f in common]
-        return common, _iou_pairs(self.boxes[ia], self.boxes[ib])
+        return sorted(f for f in ra if f in rb)
+
+    def ious(self, a: int, b: int, frames: list[int]) -> list[float]:
+        return [_iou1(self.box(a, f), self.box(b, f)) for f in frames]
 
     def union(self, a: int, b: int) -> tuple[int, int]:
         """Merge roots ``a`` and ``b``; return (survivor, absorbed)."""
@@ -193,11 +192,11 @@ def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
                           ) -> Iterator[tuple[int, float, int]]:
     others = {st.find(i) for f in st.rows[r] for i in st.frame_ids[f]} - {r}
     for x in sorted(others):
-        common, ious = st.common_ious(r, x)
+        common = st.common(r, x)
         shorter = min(len(st.rows[r]), len(st.rows[x]))
         if len(common) < opts.min_coexist_fraction * shorter:
             continue
-        yield x, float(ious.mean()), common[0]
+        yield x, sum(st.ious(r, x, common)) / len(common), common[0]
 
 
 def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
@@ -213,7 +212,7 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     fx = st.rows[x]
                     if x == r or any(t + k in fx for k in range(d)):
                         continue
-                    yield x, float(_iou_pairs(st.box(r, t)[None], st.box(x, s)[None])[0]), s
+                    yield x, _iou1(st.box(r, t), st.box(x, s)), s
         if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
             for d in range(1, g + 1):
                 s = t - d
@@ -224,7 +223,7 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     fx = st.rows[x]
                     if x == r or any(s + k in fx for k in range(1, d + 1)):
                         continue
-                    yield x, float(_iou_pairs(st.box(x, s)[None], st.box(r, t)[None])[0]), t
+                    yield x, _iou1(st.box(x, s), st.box(r, t)), t
 
 
 def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
@@ -234,12 +233,12 @@ def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]
             for i in st.frame_ids.get(t + g, ()):
                 x = st.find(i)
                 if x != r and t not in st.rows[x]:
-                    yield x, float(_iou_pairs(st.box(r, t)[None], st.box(x, t + g)[None])[0]), t + g
+                    yield x, _iou1(st.box(r, t), st.box(x, t + g)), t + g
         if t - g not in fr:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
             for i in st.frame_ids.get(t - g, ()):
                 x = st.find(i)
                 if x != r and t not in st.rows[x]:
-                    yield x, float(_iou_pairs(st.box(x, t - g)[None], st.box(r, t)[None])[0]), t
+                    yield x, _iou1(st.box(x, t - g), st.box(r, t)), t
 
 
 def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
@@ -253,8 +252,7 @@ def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
         iou, frame = best[x]
         if iou < opts.iou:
             continue
-        _, ious = st.common_ious(r, x)
-        if ious.size and ious.min() < opts.iou:
+        if any(v < opts.iou for v in st.ious(r, x, st.common(r, x))):
             continue  # they coexist on different objects somewhere: never one ID
         yield x, iou, frame
 

@@ -199,16 +199,20 @@ def table_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str) -> None:
+def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str,
+           xlim: tuple[float, float]) -> None:
     ids = sorted(int(i) for i in tracks["id"].unique())
+    frames_of = {int(i): f.to_numpy() for i, f in tracks.groupby("id")["frame"]}
+    # fixed limits: autoscaling after each of thousands of bars dominates the run time
+    ax.set_xlim(*xlim)
+    ax.set_ylim(max(len(ids), 1) - 0.2, -0.8)  # first ID on top
+    ax.set_autoscale_on(False)
     for y, tid in enumerate(ids):
-        runs = frame_runs(tracks.loc[tracks["id"] == tid, "frame"])
+        runs = frame_runs(frames_of[tid])
         ax.broken_barh([(s - 0.5, n) for s, n in runs], (y - 0.4, 0.8), facecolors=colours[tid])
-    ax.set_yticks(range(len(ids)))
     step = max(1, len(ids) // 40)  # keep tick labels readable with many IDs
-    ax.set_yticklabels([str(i) if k % step == 0 else "" for k, i in enumerate(ids)])
-    ax.set_ylim(-0.8, max(len(ids), 1) - 0.2)
-    ax.invert_yaxis()
+    ax.set_yticks(range(0, len(ids), step))
+    ax.set_yticklabels([str(i) for i in ids[::step]])
     ax.set_ylabel("track ID")
     ax.set_title(f"{title} ({len(ids)} IDs)")
     ax.grid(axis="x", alpha=0.3)
@@ -247,13 +251,12 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
     height = min(3.0 + 0.22 * n_rows, 30.0)
     fig, axes = plt.subplots(1, 2, figsize=(13, height), sharex=True)
     try:
-        _panel(axes[0], before, colour_sets[0], "(a) without correction")
-        _panel(axes[1], after, colour_sets[1], "(b) with correction")
+        frames = pd.concat([before["frame"], after["frame"]])
+        xlim = (float(frames.min()) - 1, float(frames.max()) + 1) if len(frames) else (0.0, 1.0)
+        _panel(axes[0], before, colour_sets[0], "(a) without correction", xlim)
+        _panel(axes[1], after, colour_sets[1], "(b) with correction", xlim)
         for ax in axes:
             ax.set_xlabel("frame")
-        frames = pd.concat([before["frame"], after["frame"]])
-        if not frames.empty:
-            axes[0].set_xlim(frames.min() - 1, frames.max() + 1)
         if handles:
             fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 6),
                        frameon=False)
