@@ -1,0 +1,90 @@
+"""subscene.densify: CPU stereo densification of a sparse model of a rendered turntable."""
+
+from __future__ import annotations
+
+import numpy as np
+import pycolmap
+import pytest
+from test_reconstruct import gt_alignment, render_turntable, surface_distance
+
+from subscene.colmap_io import camera_rows, points_arrays, write_cameras_csv
+from subscene.densify import (
+    DensifyOptions,
+    _scene_centre_and_extent,
+    _views,
+    densify,
+    select_pairs,
+    statistical_outliers,
+)
+from subscene.reconstruct import ReconstructOptions, reconstruct
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dense")
+    scene = render_turntable(root / "scene", n=20, seed=3)
+    out = root / "recon"
+    res = reconstruct(scene / "images", out, ReconstructOptions(dense="none"))
+    assert res.ok, res.reason
+    return scene, out, pycolmap.Reconstruction(str(out / "sparse"))
+
+
+def _to_object_frame(scene, out, xyz):
+    s, R, t, _ = gt_alignment(scene, out / "cameras.csv")
+    return (s * (R @ xyz.T)).T + t
+
+
+def test_dense_cloud_is_much_denser_and_on_the_surface(model):
+    scene, out, rec = model
+    sparse, _, _, _ = points_arrays(rec)
+    cloud = densify(rec, scene / "images", scene / "masks")
+    assert cloud.n_pairs >= 10
+    assert len(cloud.xyz) > 20 * len(sparse)
+    assert cloud.rgb.shape == cloud.xyz.shape and cloud.rgb.dtype == np.uint8
+    d = surface_distance(_to_object_frame(scene, out, cloud.xyz))
+    # object 150 mm across; rendered at 320x240
+    assert np.median(d) < 0.8 and np.mean(d < 2.0) > 0.95
+    # the box's top and sides are covered, not only the large plate
+    obj = _to_object_frame(scene, out, cloud.xyz)
+    on_top = np.abs(obj[:, 2] - 30.0) < 1.0
+    assert on_top.sum() > 1000
+
+
+def test_masks_restrict_the_dense_points(model, tmp_path):
+    scene, _, rec = model
+    import cv2
+
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for m in (scene / "masks").iterdir():
+        cv2.imwrite(str(masks / m.name), np.zeros((240, 320), np.uint8))
+    cloud = densify(rec, scene / "images", masks)
+    assert len(cloud.xyz) == 0
+
+
+def test_pairs_respect_the_angle_window(model):
+    _, _, rec = model
+    opts = DensifyOptions(min_angle_deg=10.0, max_angle_deg=30.0)
+    views = _views(rec, opts.max_image_size)
+    xyz, _, _, _ = points_arrays(rec)
+    centre, _ = _scene_centre_and_extent(xyz)
+    pairs = select_pairs(views, centre, opts)
+    assert pairs
+    for i, j in pairs:
+        a, b = views[i].centre - centre, views[j].centre - centre
+        ang = np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
+        assert 10.0 <= ang <= 30.0  # 20 views around: 18 degrees apart
+
+
+def test_statistical_outliers_drop_a_far_cluster():
+    rng = np.random.default_rng(0)
+    surface = rng.random((2000, 3)) * [1, 1, 0.01]
+    far = rng.random((5, 3)) + 10
+    keep = statistical_outliers(np.vstack([surface, far]), k=8, std_ratio=2.0)
+    assert keep[:2000].mean() > 0.97 and not keep[2000:].any()
+
+
+def test_cameras_table_round_trips(model, tmp_path):
+    _, _, rec = model
+    path = write_cameras_csv(camera_rows(rec), tmp_path / "cameras.csv")
+    assert len(path.read_text().splitlines()) == rec.num_reg_images() + 1
