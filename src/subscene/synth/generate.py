@@ -149,7 +149,7 @@ class _Renderer:
         cam = s.camera
         left, top, w, h = box
         for p in s.parts:
-            if p.obj_id == obj_id or p.occluder_box is None:
+            if p.obj_id == obj_id or p.carries == obj_id or p.occluder_box is None:
                 continue
             lo, hi = p.occluder_box
             corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])

@@ -56,6 +56,7 @@ class Part:
     # Local bounding box of movable parts (objects, turntables) that may hide another object;
     # None for table and walls, which are always behind or below the objects.
     occluder_box: np.ndarray | None = None
+    carries: int = 0  # a turntable never hides the object standing on it
 
 
 @dataclass
@@ -169,17 +170,19 @@ def _table_and_wall(seed: int, cam: Camera, n: int, x_half: float, y_front: floa
     wall = plane_mesh(np.array([-x_half, wall_y, wall_h]), np.array([2 * x_half, 0, 0]),
                       np.array([0, 0, -wall_h - DISC_MM]))
     return [
-        Part(Drawable(table, image=_clutter(seed, 11, t, t, 3.0, False), ambient=0.7), _static(n)),
-        Part(Drawable(wall, image=_clutter(seed, 12, t, t // 2, 3.0, False), ambient=0.7),
+        Part(Drawable(table, image=_clutter(seed, 11, t, t, 2.0, False), ambient=0.7), _static(n)),
+        Part(Drawable(wall, image=_clutter(seed, 12, t, t // 2, 2.0, False), ambient=0.7),
              _static(n)),
     ]
 
 
-def _disc_part(seed: int, salt: int, radius: float, models: np.ndarray, cam: Camera) -> Part:
+def _disc_part(seed: int, salt: int, radius: float, models: np.ndarray, cam: Camera,
+               carries: int) -> Part:
     t = max(256, _tex_px(cam) // 2)
     img = _clutter(seed, salt, t, t, 0.8, True)
     mesh = disc_mesh(radius)
-    return Part(Drawable(mesh, image=img, ambient=0.6), models, 0, np.stack(mesh.bounds))
+    return Part(Drawable(mesh, image=img, ambient=0.6), models, 0, np.stack(mesh.bounds),
+                carries)
 
 
 def _intrinsics(width: int, height: int, f: float, near: float, far: float) -> Camera:
@@ -211,7 +214,7 @@ def _single(kind: str, name: str, seed: int, n: int, width: int, height: int,
         models = np.stack([rot_z(2 * np.pi * revolutions * k / n) for k in t])
     obj = _scene_object(1, name, seed, models, dist / f)
     radius = 0.5 * diag + 8.0
-    parts = [_object_part(obj), _disc_part(seed, 21, radius, models, cam)]
+    parts = [_object_part(obj), _disc_part(seed, 21, radius, models, cam, 1)]
     if kind == "uncontrolled":
         parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                                  wall_y=radius + 0.4 * dist, wall_h=1.5 * dist)
@@ -290,7 +293,7 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     objs = [_scene_object(1, names[0], seed, m1, dist / f),
             _scene_object(2, names[1], seed, m2, dist / f)]
     parts = [_object_part(o) for o in objs]
-    parts += [_disc_part(seed, 21, radii[0], m1, cam), _disc_part(seed, 22, radii[1], m2, cam)]
+    parts += [_disc_part(seed, 21, radii[0], m1, cam, 1), _disc_part(seed, 22, radii[1], m2, cam, 2)]
     # Discs translate with their object but their models also spin, which is what a turntable does.
     parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                              wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
@@ -313,5 +316,7 @@ def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, heig
                       18.0 if elevation_deg is None else elevation_deg)
     if len(names) != 1:
         raise ConfigError(f"kind {kind!r} renders exactly one object, got {','.join(names)}")
+    # Orbit looks lower so the walls and boxes behind the object are in view (parallax).
+    default_elev = 15.0 if kind == "orbit" else 25.0
     return _single(kind, names[0], seed, n, width, height, revolutions, fill,
-                   25.0 if elevation_deg is None else elevation_deg)
+                   default_elev if elevation_deg is None else elevation_deg)

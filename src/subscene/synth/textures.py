@@ -87,8 +87,8 @@ def object_volume(mesh: Mesh, seed: int, salt: int = 0, voxel_mm: float = VOXEL_
     col = 0.55 * np.asarray(tint, np.float32) + 0.1 + 0.35 * base
     col = np.where((big > 0.9)[..., None], 0.15 + 0.85 * accent, col)
     col = np.where((big < -1.1)[..., None], 1.0 - 0.8 * base, col)
-    col = np.where((small > 1.3)[..., None], 0.06, col)
-    col = np.where((small < -1.5)[..., None], 0.95, col)
+    col = np.where((small > 1.1)[..., None], 0.06, col)
+    col = np.where((small < -1.3)[..., None], 0.95, col)
     rgb = np.clip(col * 255.0, 0, 255).astype(np.uint8)
     return VolumeTexture(rgb=np.ascontiguousarray(rgb), origin=lo, extent=np.array([nx, ny, nz]) * voxel)
 
@@ -105,31 +105,33 @@ def clutter_image(seed: int, salt: int, size: tuple[int, int], n_shapes: int,
     """A busy, non-repeating RGB image (h, w, 3) uint8 of overlapping shapes and letters."""
     w, h = size
     rng = np.random.default_rng([seed, 104729, salt])
-    lo = 10 if dark else 40
-    hi = 70 if dark else 255
+    lo, hi = (10, 70) if dark else (40, 255)
     img = np.empty((h, w, 3), np.uint8)
-    base = rng.integers(lo, hi, size=3)
-    img[:] = base
-    noise = rng.integers(-12, 13, size=(h // 8 + 1, w // 8 + 1, 3))
-    img = np.clip(img + cv2.resize(noise.astype(np.float32), (w, h),
-                                   interpolation=cv2.INTER_LINEAR), 0, 255).astype(np.uint8)
-    scale = min(w, h)
-    for _ in range(n_shapes):
-        colour = tuple(int(c) for c in rng.integers(lo, hi, size=3))
-        kind = rng.random()
-        x, y = int(rng.integers(0, w)), int(rng.integers(0, h))
-        s = int(scale * rng.uniform(0.004, 0.06) ** 1.0)
-        if kind < 0.3:
-            x2, y2 = x + int(rng.integers(2, 3 * s + 3)), y + int(rng.integers(2, 3 * s + 3))
-            cv2.rectangle(img, (x, y), (x2, y2), colour, -1 if rng.random() < 0.7 else 2)
-        elif kind < 0.6:
-            cv2.circle(img, (x, y), max(1, s), colour, -1 if rng.random() < 0.7 else 2,
-                       lineType=cv2.LINE_AA)
-        elif kind < 0.8:
-            x2, y2 = x + int(rng.integers(-4 * s, 4 * s + 1)), y + int(rng.integers(-4 * s, 4 * s + 1))
-            cv2.line(img, (x, y), (x2, y2), colour, int(rng.integers(1, 4)), lineType=cv2.LINE_AA)
+    img[:] = rng.integers(lo, hi, size=3)
+    # All random draws up front (vectorised); the loop only calls OpenCV.
+    n = n_shapes
+    colours = rng.integers(lo, hi, size=(n, 3)).tolist()
+    kinds = rng.random(n)
+    xs, ys = rng.integers(0, w, n).tolist(), rng.integers(0, h, n).tolist()
+    # Log-uniform sizes: many small shapes (features at every scale), a few big ones.
+    sizes = (min(w, h) * np.exp(rng.uniform(np.log(0.003), np.log(0.04), n))).astype(int)
+    d1, d2 = rng.random((2, n))
+    filled = (rng.random(n) < 0.7).tolist()
+    thick = rng.integers(1, 4, n).tolist()
+    letters = rng.choice(list(_LETTERS), size=(n, 5))
+    n_letters = rng.integers(1, 6, n).tolist()
+    for k in range(n):
+        x, y, s, c = xs[k], ys[k], int(sizes[k]), colours[k]
+        if kinds[k] < 0.3:
+            x2, y2 = x + 2 + int(d1[k] * 3 * s), y + 2 + int(d2[k] * 3 * s)
+            cv2.rectangle(img, (x, y), (x2, y2), c, -1 if filled[k] else 2)
+        elif kinds[k] < 0.6:
+            cv2.circle(img, (x, y), max(1, s), c, -1 if filled[k] else 2)
+        elif kinds[k] < 0.8:
+            x2, y2 = x + int((d1[k] * 8 - 4) * s), y + int((d2[k] * 8 - 4) * s)
+            cv2.line(img, (x, y), (x2, y2), c, thick[k], lineType=cv2.LINE_AA)
         else:
-            text = "".join(rng.choice(list(_LETTERS), size=int(rng.integers(1, 6))))
-            cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, max(0.3, s / 25),
-                        colour, int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
+            text = "".join(letters[k, : n_letters[k]])
+            cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, max(0.3, s / 25), c,
+                        1 + thick[k] // 2, lineType=cv2.LINE_AA)
     return img
