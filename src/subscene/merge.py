@@ -48,7 +48,7 @@ from .atomic import atomic_path
 from .errors import ConfigError, InputError
 from .mot import MOT_COLUMNS, labels_path, read_mot, write_mot
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 LOG_COLUMNS = ["old_id", "new_id", "gap", "frame", "iou"]
 MODES = ("handoff", "paper")
@@ -146,7 +146,7 @@ class _State:
             self.rows[i][f] = row
             self.frame_ids[f].append(i)
         if n_dup:
-            log.warning("%d rows repeat an (frame, id) pair already seen; kept the first of each",
+            logger.warning("%d rows repeat an (frame, id) pair already seen; kept the first of each",
                         n_dup)
         self.rows = dict(self.rows)
         # Older = earlier first frame, then smaller ID: the one that survives a merge.
@@ -278,7 +278,7 @@ def _run_gap(st: _State, g: int, opts: MergeOptions, merges: list[tuple[int, int
             continue
         keep, drop = st.union(a, b)
         merges.append((drop, keep, g, frame, -neg))
-        log.debug("gap %d: id %d merged into %d at frame %d (IoU %.3f)", g, drop, keep, frame, -neg)
+        logger.debug("gap %d: id %d merged into %d at frame %d (IoU %.3f)", g, drop, keep, frame, -neg)
         push(keep)
 
 
@@ -311,7 +311,7 @@ def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
     for g in options.gaps:
         before = len(st.rows)
         _run_gap(st, g, options, merges)
-        log.info("gap %d: %d -> %d IDs", g, before, len(st.rows))
+        logger.info("gap %d: %d -> %d IDs", g, before, len(st.rows))
 
     keep_rows = sorted(row for rows in st.rows.values() for row in rows.values())
     new_id = {row: root for root, rows in st.rows.items() for row in rows.values()}
@@ -328,7 +328,7 @@ def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
     return out, log_df
 
 
-def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame, out: Path) -> Path | None:
+def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame) -> pd.DataFrame | None:
     """Carry the tracks' ``id,label,n_frames`` sidecar over to the merged IDs."""
     if not src.is_file():
         return None
@@ -354,13 +354,11 @@ def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame, out: Pa
         weights = grp.groupby("label", sort=False)["weight"].sum()
         label = weights.sort_values(ascending=False, kind="stable").index[0]
         rows.append({"id": int(nid), "label": label, "n_frames": int(counts[nid])})
-    with atomic_path(out) as tmp:
-        pd.DataFrame(rows, columns=["id", "label", "n_frames"]).to_csv(tmp, index=False)
-    return out
+    return pd.DataFrame(rows, columns=["id", "label", "n_frames"])
 
 
 def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | None = None,
-                 log_path: str | Path | None = None) -> MergeResult:
+                 log: str | Path | None = None) -> MergeResult:
     """Read MOT tracks, apply the correction, write merged MOT tracks (and the merge log).
 
     A ``<tracks>.labels.csv`` sidecar, when present, is carried over to ``<out>.labels.csv``.
@@ -369,15 +367,19 @@ def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | No
     tracks, out = Path(tracks), Path(out)
     df = read_mot(tracks)
     merged, log_df = merge_dataframe(df, options, source=str(tracks))
+    labels_df = _merge_labels(labels_path(tracks), merged, log_df)  # fail before writing
     write_mot(merged, out)
-    written_log = None
-    if log_path is not None:
-        written_log = Path(log_path)
+    written_log = labels = None
+    if log is not None:
+        written_log = Path(log)
         with atomic_path(written_log) as tmp:
             log_df.to_csv(tmp, index=False, float_format="%.4f")
-    labels = _merge_labels(labels_path(tracks), merged, log_df, labels_path(out))
+    if labels_df is not None:
+        labels = labels_path(out)
+        with atomic_path(labels) as tmp:
+            labels_df.to_csv(tmp, index=False)
     n_before, n_after = int(df["id"].nunique()), int(merged["id"].nunique())
-    log.info("%s: %d IDs -> %d IDs after %d merges (gaps %s, IoU >= %g)", tracks, n_before,
+    logger.info("%s: %d IDs -> %d IDs after %d merges (gaps %s, IoU >= %g)", tracks, n_before,
              n_after, len(log_df), ",".join(map(str, options.gaps)), options.iou)
     return MergeResult(out, written_log, labels, n_before, n_after, len(log_df))
 

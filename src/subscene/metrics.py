@@ -28,7 +28,7 @@ import pandas as pd
 from .atomic import atomic_path
 from .errors import ConfigError, InputError
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 MOT_METRICS = ["idf1", "idp", "idr", "recall", "precision", "num_unique_objects",
                "mostly_tracked", "partially_tracked", "mostly_lost", "num_false_positives",
@@ -147,7 +147,7 @@ def tracking_metrics(gt: str | Path, tracks: dict[str, str | Path], out: str | P
     for name, path in tracks.items():
         values = compute_metrics(gt, path, options)
         rows += [{"name": name, "metric": m, "value": v} for m, v in values.items()]
-        log.info("%s: IDF1 %.3f, MOTA %.3f, %d IDs, %d switches", name, values["idf1"],
+        logger.info("%s: IDF1 %.3f, MOTA %.3f, %d IDs, %d switches", name, values["idf1"],
                  values["mota"], values["num_ids"], values["num_switches"])
     tidy = pd.DataFrame(rows, columns=["name", "metric", "value"])
     md = out.with_suffix(".md")

@@ -27,7 +27,7 @@ from .atomic import atomic_path
 from .errors import ConfigError, InputError
 from .mot import read_gt, read_mot
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 OTHER = "Other"
 TABLE_COLUMNS = ["object", "gt_id", "ids_before", "ids_after", "n_ids_before", "n_ids_after",
@@ -302,7 +302,7 @@ def track_profiles(before: str | Path, after: str | Path, out: str | Path,
         with atomic_path(md_path) as tmp:
             tmp.write_text(table_markdown(tab))
         for r in tab.loc[tab["object"] != OTHER].itertuples(index=False):
-            log.info("%s: IDs before %s, after %s; best merged ID %s covers %.1f %% of %d frames",
+            logger.info("%s: IDs before %s, after %s; best merged ID %s covers %.1f %% of %d frames",
                      r.object, r.ids_before or "-", r.ids_after or "-", r.best_id,
                      100 * r.best_id_coverage, r.frames_visible)
     return ProfileResult(png, csv_path, md_path)
