@@ -35,6 +35,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
     p.add_argument("--revolutions", type=float, default=1.0,
                    help="turntable/orbit turns over the video (default 1)")
+    p.add_argument("--fill", type=float, default=0.5,
+                   help="object length as a fraction of the image width (single-object kinds)")
+    p.add_argument("--elevation", type=float, default=None,
+                   help="camera elevation above the table in degrees (default 25; orbit 15, "
+                        "multi 18)")
     p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
 
 
@@ -47,7 +52,7 @@ def run_cli(args: argparse.Namespace) -> int:
         width, height = parse_size(args.size)
     opts = SynthOptions(objects=objects, seed=args.seed, frames=args.frames, width=width,
                         height=height, fps=args.fps, revolutions=args.revolutions,
-                        log_every=args.log_every)
+                        fill=args.fill, elevation_deg=args.elevation, log_every=args.log_every)
     files = generate(args.kind, args.out, opts)
     print(files.root)
     return 0

@@ -44,7 +44,7 @@ class SynthOptions:
     fps: float = 30.0
     revolutions: float = 1.0  # turntable (or orbit) turns over the whole video
     fill: float = 0.5  # object length / image width (single-object kinds)
-    elevation_deg: float | None = None  # camera above the table: 25 (multi: 18)
+    elevation_deg: float | None = None  # camera above the table: 25 (orbit 15, multi 18)
     log_every: int = 30
 
     def resolved(self, kind: str) -> SynthOptions:
@@ -66,6 +66,8 @@ class SynthOptions:
             raise ConfigError(f"fps must be positive, got {out.fps}")
         if not 0 < out.fill <= 1.5:
             raise ConfigError(f"fill must be in (0, 1.5], got {out.fill}")
+        if out.elevation_deg is not None and not 0 <= out.elevation_deg < 90:
+            raise ConfigError(f"elevation must be in [0, 90) degrees, got {out.elevation_deg}")
         return out
 
 
@@ -177,8 +179,11 @@ class _Renderer:
 def iter_frames(scene: Scene) -> Iterator[tuple[int, Frame]]:
     """Rendered frames (1-based number, colour/depth/ids) before any encoding."""
     rr = _Renderer(scene)
-    for t in range(scene.n_frames):
-        yield t + 1, rr.frame(t)
+    try:
+        for t in range(scene.n_frames):
+            yield t + 1, rr.frame(t)
+    finally:
+        rr.r.release()
 
 
 def _check_out(out: Path) -> None:
@@ -253,6 +258,7 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
                 log.info("synth %s: frame %d/%d", scene.kind, t + 1, scene.n_frames)
     finally:
         writer.release()
+        rr.r.release()
     cols = ["frame", "id", "left", "top", "width", "height", "flag", "class", "visibility"]
     write_gt(pd.DataFrame(rows, columns=cols), gt / "gt.txt")
 

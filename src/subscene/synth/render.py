@@ -204,6 +204,13 @@ class Renderer:
         self._fbos: dict[tuple[int, int], object] = {}
         self.light = np.asarray(light_dir, float) / np.linalg.norm(light_dir)
 
+    def release(self) -> None:
+        for fbo in self._fbos.values():
+            for att in (*fbo.color_attachments, fbo.depth_attachment):
+                att.release()
+            fbo.release()
+        self._fbos.clear()
+
     def _fbo(self, w: int, h: int):
         key = (w, h)
         if key not in self._fbos:
