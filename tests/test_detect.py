@@ -102,6 +102,20 @@ def test_motion_finds_each_moving_object(scene, tmp_path):
     assert best_iou_per_gt(gt, df).min() > 0.5
 
 
+def test_motion_on_generated_turntable_scene(tmp_path):
+    """The rendered turntable object (static camera, cluttered wall) is boxed in every frame."""
+    from subscene.mot import read_gt
+    from subscene.synth import SynthOptions, generate
+
+    files = generate("uncontrolled", tmp_path / "scene",
+                     SynthOptions(frames=24, width=240, height=180, revolutions=0.4))
+    res = run_detect(files.video, tmp_path / "det.txt", DetectOptions(backend="motion"))
+    df = check_well_formed(res.detections)
+    gt = read_gt(files.gt_txt)
+    assert (df.groupby("frame").size() == 1).all() and df["frame"].nunique() == 24
+    assert best_iou_per_gt(gt, df).min() > 0.5
+
+
 def test_motion_ignores_a_static_scene(tmp_path):
     make_scene(tmp_path / "still.mp4", n=8, objects=())
     res = run_detect(tmp_path / "still.mp4", tmp_path / "det.txt", DetectOptions(backend="motion"))

@@ -124,7 +124,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--motion-threshold", type=float, default=d.motion_threshold,
                    help="motion: grey-level change that counts as moving (default %(default)s)")
     p.add_argument("--motion-gap", type=int, default=d.motion_gap,
-                   help="motion: frame offset of the difference images (default %(default)s)")
+                   help="motion: frame offset of the difference images, 0 = from the video (default 0)")
+    p.add_argument("--motion-min-area", type=float, default=d.motion_min_area,
+                   help="motion: smallest blob kept, fraction of the image (default %(default)s)")
 
 
 def options_from_args(args: argparse.Namespace) -> DetectOptions:
@@ -135,7 +137,7 @@ def options_from_args(args: argparse.Namespace) -> DetectOptions:
         class_agnostic_nms=args.class_agnostic_nms, stride=args.stride, min_size=args.min_size,
         max_detections=args.max_detections, input_size=args.input_size,
         onnx_layout=args.onnx_layout, motion_threshold=args.motion_threshold,
-        motion_gap=args.motion_gap,
+        motion_gap=args.motion_gap, motion_min_area=args.motion_min_area,
     )
 
 

@@ -72,8 +72,11 @@ class DetectOptions:
     """onnx output layout: auto, yolov5 ([1,N,5+C], objectness) or yolov8 ([1,4+C,N])"""
     motion_threshold: float = 18.0
     """motion: grey-level change (0-255) that counts as moving"""
-    motion_gap: int = 3
-    """motion: compare each frame with the frames this many frames before and after"""
+    motion_gap: int = 0
+    """motion: compare each frame with the frames this many frames before and after
+    (0: choose from the video, where the moving area stops growing with the gap)"""
+    motion_min_area: float = 0.0025
+    """motion: smallest moving blob kept, as a fraction of the image area"""
     log_every: int = 50
     """log progress every N processed frames"""
 
@@ -88,8 +91,8 @@ class DetectOptions:
             raise ConfigError(f"--max-detections must be >= 1, got {self.max_detections}")
         if self.onnx_layout not in ("auto", "yolov5", "yolov8"):
             raise ConfigError(f"--onnx-layout must be auto, yolov5 or yolov8, got {self.onnx_layout!r}")
-        if self.motion_gap < 1:
-            raise ConfigError(f"--motion-gap must be >= 1, got {self.motion_gap}")
+        if self.motion_gap < 0:
+            raise ConfigError(f"--motion-gap must be >= 0 (0 = automatic), got {self.motion_gap}")
 
 
 @dataclass

@@ -13,6 +13,7 @@ moving camera (orbit footage) makes everything move, so use a network backend th
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,10 +21,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..video import iter_frames, probe
+from ..video import iter_frames, probe, read_frames
 from .common import Backend, DetectOptions, FrameDetections
 
+logger = logging.getLogger(__name__)
+
 WORK_SIDE = 640  # pixels: long side the difference images are computed at (speed, noise)
+GAP_CANDIDATES = (2, 3, 4, 6, 8, 12, 16)
 
 
 def merge_touching(boxes: list[list[float]], margin: float) -> list[list[float]]:
@@ -78,9 +82,9 @@ class MotionBackend(Backend):
         filled = np.zeros_like(fg)
         cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
         n, _, stats, _ = cv2.connectedComponentsWithStats(filled, connectivity=8)
-        min_area = 0.001 * h * w
+        min_area = self.opts.motion_min_area * h * w
         raw = [[s[0], s[1], s[0] + s[2], s[1] + s[3]] for s in stats[1:n] if s[4] >= min_area]
-        merged = merge_touching(raw, margin=k / 2)
+        merged = merge_touching(raw, margin=k)
         out_boxes, scores = [], []
         for x1, y1, x2, y2 in merged:
             area = max(1.0, (x2 - x1) * (y2 - y1))
@@ -92,10 +96,34 @@ class MotionBackend(Backend):
         return FrameDetections(np.asarray(out_boxes, float), np.asarray(scores, float),
                                np.zeros(len(scores), dtype=int), ["object"] * len(scores))
 
+    def choose_gap(self, video: Path, n_frames: int, scale: float) -> int:
+        """Smallest frame gap at which the moving area has (nearly) stopped growing.
+
+        A slowly turning object changes little between neighbouring frames, so its blob is
+        only its rim; far-apart frames see the whole object changed. The changed fraction
+        grows with the gap and saturates once the object has turned or moved enough: take
+        the knee, measured on a few frames spread over the video.
+        """
+        cands = [g for g in GAP_CANDIDATES if g < n_frames] or [1]
+        starts = np.linspace(1, max(1, n_frames - cands[-1]), num=min(5, n_frames)).astype(int)
+        wanted = {int(t) + g for t in starts for g in [0, *cands] if int(t) + g <= n_frames}
+        frames = {f: self._prep(img, scale) for f, img in read_frames(video, wanted).items()}
+        changed = []
+        for g in cands:
+            vals = [float(np.mean(np.abs(frames[t] - frames[t + g]) > self.opts.motion_threshold))
+                    for t in map(int, starts) if t + g in frames]
+            changed.append(float(np.mean(vals)) if vals else 0.0)
+        best = max(changed)
+        gap = next(g for g, c in zip(cands, changed, strict=True) if c >= 0.8 * best)
+        logger.info("motion: frame gap %d (changed fraction by gap %s)", gap,
+                    ", ".join(f"{g}:{c:.3f}" for g, c in zip(cands, changed, strict=True)))
+        return gap
+
     def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
         info = probe(video)
         scale = min(1.0, WORK_SIDE / max(info.width, info.height))
-        g, stride = self.opts.motion_gap, self.opts.stride
+        stride = self.opts.stride
+        g = self.opts.motion_gap or self.choose_gap(video, info.n_frames, scale)
         window: deque[tuple[int, np.ndarray]] = deque(maxlen=4 * g + 1)
 
         def decide(center: int, off_a: int, off_b: int) -> tuple[int, FrameDetections]:
