@@ -235,3 +235,13 @@ def test_cli_writes_a_scene(tmp_path: Path, capsys):
     scene = json.loads((tmp_path / "b" / "scene.json").read_text())
     assert scene["objects"] == ["banana"] and scene["frames"] == 4
     assert str(tmp_path / "b") in capsys.readouterr().out
+
+
+def test_visibility_counts_the_part_outside_the_image(tmp_path: Path):
+    """A truck too big for the frame: boxes clip to the image, visibility drops below 1."""
+    f = generate("controlled", tmp_path / "big", SynthOptions(fill=1.3, **TINY))
+    gt = read_gt(f.gt_txt)
+    assert len(gt) == 12
+    assert (gt.left >= 0).all() and (gt.left + gt.width <= 160).all()
+    clipped = gt[(gt.left == 0) | (gt.left + gt.width == 160)]
+    assert len(clipped) and (clipped.visibility < 0.95).all()
