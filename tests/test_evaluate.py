@@ -96,10 +96,10 @@ def test_ground_truth_mesh(tmp_path: Path) -> None:
                                      o3d.utility.Vector3iVector(np.concatenate(faces)))
     o3d.io.write_triangle_mesh(str(tmp_path / "gt.ply"), mesh)
     rng = np.random.default_rng(3)
-    cloud = toy_truck(8000, rng)
-    write_ply(tmp_path / "ref.ply", toy_truck(15000, rng))
+    cloud = toy_truck(6000, rng)
+    write_ply(tmp_path / "ref.ply", toy_truck(8000, rng))
     write_ply(tmp_path / "cloud.ply", _moved(cloud, 2))
     out = evaluate_cloud(tmp_path / "cloud.ply", tmp_path / "ref.ply", tmp_path / "m.json",
-                         EvaluateOptions(mesh_samples=30000), mesh=tmp_path / "gt.ply")
+                         EvaluateOptions(mesh_samples=15000), mesh=tmp_path / "gt.ply")
     m = json.loads(out.read_text())
     assert m["status_gt"] == "ok" and m["mean_gt"] < 0.05 and m["sd_gt"] < 0.05

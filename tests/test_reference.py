@@ -70,9 +70,13 @@ def test_cameras_decide_up_and_cli(tmp_path: Path) -> None:
     assert rc == 0 and rep["status"] == "ok" and rep["up_from"] == "cameras"
     assert len(xyz) == rep["n_output"] and rgb is not None
     assert rep["up"][2] > 0.99
-    # cameras below the turntable flip "up": the object is then on the removed side
-    _, rep2 = clean_arrays(pts, ReferenceOptions(), camera_centres=cams * [1, 1, -1])
-    assert rep2["n_output"] < 0.2 * is_obj.sum() and rep2["up"][2] < -0.99
+    # no turntable in the cloud: the truck's flat top is the dominant plane, but the object
+    # lies below it, away from the cameras, so it is not taken for the turntable
+    truck = pts[is_obj]
+    keep, rep2 = clean_arrays(truck, ReferenceOptions(), camera_centres=cams)
+    assert "no turntable" in rep2["plane_note"] and keep.mean() > 0.97
+    assert rep2["up_from"] == "camera orbit axis" and rep2["up"][2] > 0.99
+    assert rep2["dimensions"]["height"] == pytest.approx(31, abs=1.5)
 
 
 def _box_points(size, n, rng):

@@ -38,6 +38,14 @@ class ReferenceOptions:
     """remove the dominant plane (turntable) and everything below it"""
     plane_dist: float | None = None
     """RANSAC inlier distance for the plane fit; default 2 x spacing"""
+    max_planes: int = 4
+    """dominant planes tried, largest first, before concluding there is no turntable"""
+    min_plane_fraction: float = 0.03
+    """a turntable candidate holds at least this fraction of the points"""
+    min_ring_fraction: float = 0.1
+    """a turntable candidate has at least this fraction of its points outside the object's shadow"""
+    max_axis_angle_deg: float = 20.0
+    """with cameras: max angle between the plane normal and the camera orbit's axis"""
     footprint: bool = True
     """remove points outside the turntable disc (needs the plane)"""
     footprint_margin: float = 1.05
@@ -87,6 +95,95 @@ def _fit_plane(xyz: np.ndarray, dist: float, seed: int) -> tuple[np.ndarray, np.
     return np.append(n, -n @ c), inl
 
 
+def _camera_axis(centres: np.ndarray | None) -> np.ndarray | None:
+    """Normal of the camera orbit (the turntable axis for a turntable capture), or None."""
+    if centres is None or len(centres) < 3:
+        return None
+    c = np.asarray(centres, dtype=np.float64)
+    _, sv, vt = np.linalg.svd(c - c.mean(0), full_matrices=False)
+    if sv[1] < 0.1 * sv[0]:  # cameras on a line: no orbit plane
+        return None
+    return vt[2]
+
+
+def _ring_fraction(xyz: np.ndarray, plane: np.ndarray, inl: np.ndarray, above: np.ndarray,
+                   gap: float) -> float:
+    """Fraction of plane inliers with no off-plane point above them (within ``gap``, in 2D)."""
+    if not above.any():
+        return 1.0
+    n = plane[:3]
+    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    basis = np.stack([e1, e2], 1)
+    d, _ = cKDTree(xyz[above] @ basis).query(xyz[inl] @ basis, k=1, workers=-1)
+    return float((d > gap).mean())
+
+
+def _find_turntable(
+    xyz: np.ndarray, spacing: float, opt: ReferenceOptions, centres: np.ndarray | None, rep: dict
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
+    """The turntable plane (oriented up), heights, radii, cut and disc radius; None if absent.
+
+    A large flat face of the object is also a dominant plane, so candidates are accepted only
+    when the object lies on one side of them (>= 90% of the off-plane points above the disc),
+    when part of the plane lies outside the object's shadow (the ring of the disc around the
+    object), and, with cameras, when the plane is normal to the camera orbit's axis with the
+    object on the cameras' side.
+    """
+    dist = opt.plane_dist or 2 * spacing
+    axis = _camera_axis(centres)
+    pool = np.arange(len(xyz))
+    rep["plane_candidates"] = []
+    for _ in range(opt.max_planes):
+        if len(pool) < max(10, opt.min_plane_fraction * len(xyz)):
+            break
+        plane, inl_local = _fit_plane(xyz[pool], dist, opt.seed)
+        inl = pool[inl_local]
+        if len(inl) < opt.min_plane_fraction * len(xyz):
+            break
+        pool = np.setdiff1d(pool, inl, assume_unique=True)
+        h = xyz @ plane[:3] + plane[3]
+        # removal threshold from the inliers' own spread, so that a clean turntable does not eat
+        # the object's lowest millimetres
+        mad = float(np.median(np.abs(h[inl] - np.median(h[inl]))))
+        cut = max(3 * 1.4826 * mad, 0.5 * spacing)
+        centre = xyz[inl].mean(0)
+        r = np.linalg.norm(xyz - centre - np.outer(h - (centre @ plane[:3] + plane[3]), plane[:3]), axis=1)
+        disc_r = float(np.percentile(r[inl], 99)) * opt.footprint_margin
+        inside = r <= disc_r
+        above, below = int((inside & (h > cut)).sum()), int((inside & (h < -cut)).sum())
+        cand = {"n_inliers": int(len(inl)), "normal": plane[:3].tolist(), "above": above,
+                "below": below}
+        rep["plane_candidates"].append(cand)
+        side = 1.0 if above >= below else -1.0
+        one_sided = max(above, below) >= 0.9 * max(above + below, 1)
+        ring = _ring_fraction(xyz, plane, inl, inside & (h * side > cut), 4 * spacing)
+        cand["ring_fraction"] = ring
+        # a turntable reaches beyond the object's footprint; an object's flat bottom does not
+        one_sided &= ring >= opt.min_ring_fraction
+        if axis is not None:
+            aligned = abs(float(plane[:3] @ axis)) >= np.cos(np.radians(opt.max_axis_angle_deg))
+            cam_side = np.sign(np.median(np.asarray(centres) @ plane[:3] + plane[3]))
+            cand["aligned_with_cameras"] = bool(aligned)
+            if not (aligned and one_sided and cam_side == side):
+                cand["accepted"] = False
+                continue
+            rep["up_from"] = "cameras"
+        else:
+            if not one_sided:
+                cand["accepted"] = False
+                continue
+            rep["up_from"] = "points above the disc"
+        cand["accepted"] = True
+        plane = plane * side
+        rep["n_plane_inliers"] = int(len(inl))
+        return plane, h * side, r, cut, disc_r
+    rep["plane_note"] = "no turntable plane found; plane and footprint steps skipped"
+    return None
+
+
 def clean_arrays(
     xyz: np.ndarray, options: ReferenceOptions | None = None, camera_centres: np.ndarray | None = None
 ) -> tuple[np.ndarray, dict]:
@@ -102,33 +199,23 @@ def clean_arrays(
     rep["spacing"] = spacing
     up = None
     if opt.plane:
-        dist = opt.plane_dist or 2 * spacing
-        plane, inl = _fit_plane(xyz, dist, opt.seed)
-        h = xyz @ plane[:3] + plane[3]
-        # removal threshold from the inliers' own spread, so that a clean turntable does not eat
-        # the object's lowest millimetres
-        mad = float(np.median(np.abs(h[inl] - np.median(h[inl]))))
-        cut = max(3 * 1.4826 * mad, 0.5 * spacing)
-        centre = xyz[inl].mean(0)
-        radial = xyz - centre - np.outer(h, plane[:3])
-        r = np.linalg.norm(radial, axis=1)
-        disc_r = float(np.percentile(r[inl], 99)) * opt.footprint_margin
-        if camera_centres is not None and len(camera_centres):
-            side = np.sign(np.median(np.asarray(camera_centres) @ plane[:3] + plane[3]))
-            rep["up_from"] = "cameras"
+        found = _find_turntable(xyz, spacing, opt, camera_centres, rep)
+        if found is None:
+            rep["n_after_plane"] = int(keep.sum())
+            axis = _camera_axis(camera_centres)
+            if axis is not None:  # still the best "up" for the dimensions
+                side = np.sign((np.asarray(camera_centres).mean(0) - xyz.mean(0)) @ axis) or 1.0
+                up = axis * side
+                rep.update(up=up.tolist(), up_from="camera orbit axis")
         else:
-            inside = r <= disc_r
-            side = 1.0 if (inside & (h > cut)).sum() >= (inside & (h < -cut)).sum() else -1.0
-            rep["up_from"] = "points above the disc"
-        side = side or 1.0
-        up = plane[:3] * side
-        h = h * side
-        keep &= h > cut
-        rep.update(n_plane_inliers=int(len(inl)), plane=(plane * side).tolist(), up=up.tolist(),
-                   plane_cut=cut, disc_radius=disc_r, n_after_plane=int(keep.sum()))
-        if opt.footprint:
-            keep &= r <= disc_r
-            rep["n_after_footprint"] = int(keep.sum())
+            plane, h, r, cut, disc_r = found
+            up = plane[:3]
+            keep &= h > cut
+            rep.update(plane=plane.tolist(), up=up.tolist(), plane_cut=cut, disc_radius=disc_r,
+                       n_after_plane=int(keep.sum()))
+            if opt.footprint:
+                keep &= r <= disc_r
+                rep["n_after_footprint"] = int(keep.sum())
     if opt.sor_neighbors > 0 and keep.sum() > opt.sor_neighbors:
         idx = np.flatnonzero(keep)
         _, kept = _pcd(xyz[idx]).remove_statistical_outlier(opt.sor_neighbors, opt.sor_std)

@@ -35,6 +35,8 @@ class RegisterOptions:
     """NA when either cloud has fewer points than this"""
     with_scale: bool = False
     """also estimate a uniform scale in the last ICP stage"""
+    full_resolution_points: int = 200_000
+    """last ICP pass on (a random subset of at most this many of) the original points; 0: skip"""
     seed: int = 0
     """RANSAC seed (results are deterministic for a given seed)"""
 
@@ -151,6 +153,17 @@ def _two_way(src, tgt, t: np.ndarray, dist: float) -> tuple[float, float, float]
     return float(a.fitness), float(b.fitness), float(a.inlier_rmse)
 
 
+def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, fine: float,
+                         dist: float, opt: RegisterOptions) -> np.ndarray:
+    o3d = _o3d()
+    rng = np.random.default_rng(opt.seed)
+    cap = opt.full_resolution_points
+    src = source if len(source) <= cap else source[rng.choice(len(source), cap, replace=False)]
+    tgt_p = _pcd(target)
+    tgt_p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * fine, max_nn=30))
+    return np.asarray(_icp(_pcd(src), tgt_p, t, dist, 30).transformation)
+
+
 def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None) -> Registration:
     """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``."""
     opt = options or RegisterOptions()
@@ -197,6 +210,10 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     src_f, tgt_f = _prepare(source, fine), _prepare(target, fine)
     for dist in (2 * voxel, voxel, voxel / 2):
         t = np.asarray(_icp(src_f, tgt_f, t, dist, 60).transformation)
+    if opt.full_resolution_points:
+        # Voxel centroids of two different samplings of one surface do not coincide, which
+        # biases ICP by a fraction of the voxel; finish on the original points.
+        t = _full_resolution_icp(source, target, t, fine, voxel / 2, opt)
     scale = 1.0
     if opt.with_scale:
         t = np.asarray(_icp(src_f, tgt_f, t, voxel / 2, 100, scale=True).transformation)
