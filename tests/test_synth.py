@@ -180,7 +180,7 @@ def test_multi_has_exit_reentry_and_occlusion(multi: SceneFiles):
     assert len(truck) == n
     # The truck never touches the border, so its visibility < 1 comes from the car in front.
     inner = truck[(truck.left > 0) & (truck.left + truck.width < 320)]
-    assert (inner.visibility < 0.95).any()
+    assert inner.visibility.min() < 0.7
 
 
 def test_orbit_moves_the_camera_and_uncontrolled_has_a_background(tmp_path: Path):

@@ -39,7 +39,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="object length as a fraction of the image width (single-object kinds)")
     p.add_argument("--elevation", type=float, default=None,
                    help="camera elevation above the table in degrees (default 25; orbit 15, "
-                        "multi 18)")
+                        "multi 12)")
     p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
 
 

@@ -44,7 +44,7 @@ class SynthOptions:
     fps: float = 30.0
     revolutions: float = 1.0  # turntable (or orbit) turns over the whole video
     fill: float = 0.5  # object length / image width (single-object kinds)
-    elevation_deg: float | None = None  # camera above the table: 25 (orbit 15, multi 18)
+    elevation_deg: float | None = None  # camera above the table: 25 (orbit 15, multi 12)
     log_every: int = 30
 
     def resolved(self, kind: str) -> SynthOptions:

@@ -312,8 +312,9 @@ def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, heig
         if len(names) != 2:
             raise ConfigError(f"kind 'multi' needs exactly two objects (e.g. truck,car), got "
                               f"{','.join(names) or 'none'}")
+        # Low camera: the car passing in front hides up to half of the truck, not just its wheels.
         return _multi(names, seed, n, width, height, revolutions,
-                      18.0 if elevation_deg is None else elevation_deg)
+                      12.0 if elevation_deg is None else elevation_deg)
     if len(names) != 1:
         raise ConfigError(f"kind {kind!r} renders exactly one object, got {','.join(names)}")
     # Orbit looks lower so the walls and boxes behind the object are in view (parallax).
