@@ -273,3 +273,24 @@ def test_many_ids_stay_fast_and_consistent() -> None:
     assert merged["id"].nunique() == 40
     assert len(log) == 120
     assert not merged.duplicated(["frame", "id"]).any()
+
+
+@pytest.mark.parametrize("mode", ["handoff", "paper"])
+def test_handoff_with_a_short_overlap_merges(mode: str) -> None:
+    # 9 starts 2 frames before 4 ends, on top of it (duplicate or coasting track)
+    df = frame_of(track(4, range(1, 51)), track(9, range(49, 101), x0=1))
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(1, 2, 5), mode=mode))
+    assert final_ids(merged) == {4}
+    assert merged.groupby("frame").size().max() == 1
+    assert merged.loc[merged["frame"] == 50, "left"].item() == pytest.approx(100.0)  # 4's box
+    assert log[["old_id", "new_id"]].values.tolist() == [[9, 4]]
+
+
+def test_occluder_passing_over_a_vanishing_object_is_not_merged() -> None:
+    # 4 stands still; 9 drives over it from the left and 4 is lost under it at frame 50;
+    # they coexisted with little overlap while 9 approached, so they are two objects
+    still = track(4, range(1, 51), x0=200, vx=0)
+    mover = track(9, range(1, 101), x0=100, vx=2)
+    merged, log = merge_dataframe(frame_of(still, mover), MergeOptions(gaps=(0, 1, 2, 5, 10)))
+    assert final_ids(merged) == {4, 9}
+    assert log.empty

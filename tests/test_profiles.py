@@ -153,3 +153,34 @@ def test_coverage_counts_only_the_objects_own_ids() -> None:
     tab = id_table(tracks, tracks, gt)
     assert tab["ids_after"].tolist() == ["7", "", ""]
     assert tab["best_id_coverage"].tolist()[:2] == [1.0, 0.0]
+
+
+def test_merging_a_fragmented_tracker_output_reaches_90_percent_coverage() -> None:
+    import numpy as np
+
+    from subscene.merge import MergeOptions, merge_dataframe
+
+    rng = np.random.default_rng(7)
+    gt = df_of(track(1, range(1, 201), vx=2), track(2, range(1, 201), x0=600, y=150, vx=-2.5)
+               ).assign(flag=1, **{"class": 1}, visibility=1.0)
+    t = gt[["frame", "id", "left", "top", "width", "height"]].copy()
+    t[["left", "top"]] += rng.normal(0, 1.0, (len(t), 2))
+    t = t.loc[rng.random(len(t)) > 0.04].copy()  # missed detections
+    # the tracker gives a new ID after every miss (worst case re-identification)
+    ids, nid = [], 100
+    for _, g in t.groupby("id", sort=True):
+        frames = g["frame"].to_numpy()
+        piece = np.r_[0, np.cumsum(np.diff(frames) > 1)]
+        ids.append(pd.Series(nid + piece, index=g.index))
+        nid += int(piece[-1]) + 1
+    t["id"] = pd.concat(ids)
+    # and a duplicate detection of object 1 for 30 frames
+    dup = t.loc[(t["frame"].between(60, 90)) & (t["top"] < 100)].assign(id=999)
+    dup["left"] += 2.0
+    before = pd.concat([t, dup]).assign(conf=1.0, x=-1.0, y=-1.0, z=-1.0)
+    after, _ = merge_dataframe(before, MergeOptions(gaps=(0, 1, 2, 5)))
+    tab = id_table(before, after, gt).set_index("gt_id")
+    assert before["id"].nunique() > 10 and after["id"].nunique() == 2
+    for gid in (1, 2):
+        assert tab.loc[gid, "best_id_coverage_before"] < 0.5
+        assert tab.loc[gid, "best_id_coverage"] >= 0.9

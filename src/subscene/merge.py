@@ -6,8 +6,12 @@ For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
   roughly where ``A`` was. In the default ``"handoff"`` mode a candidate pair is ``A`` seen
   at frame ``t`` and absent on ``(t, t+d]``, ``B`` seen at ``t+d`` and absent on ``[t, t+d)``,
   for ``1 <= d <= g``; their score is the IoU of ``A``'s box at ``t`` with ``B``'s box at
-  ``t+d`` (the two closest views). For ``g = 1`` this is exactly the paper's
-  ``Γ = O_t − O_{t+1}``, ``Ω = O_{t+1} − O_t``. Taking every ``d`` up to ``g`` makes a gap
+  ``t+d`` (the two closest views). For ``g = 1`` this is the paper's ``Γ = O_t − O_{t+1}``,
+  ``Ω = O_{t+1} − O_t``. A handoff with overlap is also one: ``B`` appears up to ``g − 1``
+  frames before ``A``'s last frame ``t``, is there at ``t`` and goes on after it (a
+  duplicate detection, or a tracker that coasts ``A`` on for a few frames); the score is
+  the IoU of both boxes at ``t`` (the literal formula also finds these, for overlaps shorter
+  than ``g``). Taking every ``d`` up to ``g`` makes a gap
   list such as ``1,2,5,10`` a sequence of ever more tolerant passes (the shortest gaps get
   merged first) instead of a set of exact distances with holes between them. ``"paper"``
   mode is the literal formula for every ``g``: ``Γ = O_t − O_{t+g}``, ``Ω = O_{t+g} − O_t``,
@@ -153,6 +157,7 @@ class _State:
         self.rank = {i: (min(r), i) for i, r in self.rows.items()}
         self.parent = {i: i for i in self.rows}
         self.stamp = dict.fromkeys(self.rows, 0)
+        self.last = {i: max(r) for i, r in self.rows.items()}
 
     def find(self, i: int) -> int:
         root = i
@@ -184,6 +189,7 @@ class _State:
         merged.update(self.rows[keep])  # the survivor's box wins where both have one
         self.rows[keep] = merged
         self.parent[drop] = keep
+        self.last[keep] = max(self.last[keep], self.last[drop])
         self.stamp[keep] += 1
         return keep, drop
 
@@ -213,6 +219,13 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     if x == r or any(t + k in fx for k in range(d)):
                         continue
                     yield x, _iou1(st.box(r, t), st.box(x, s)), s
+            # ... or appeared up to g - 1 frames before r vanished, on top of it, and goes on
+            for s in range(t - g + 1, t + 1):
+                for i in st.frame_ids.get(s, ()):
+                    x = st.find(i)
+                    fx = st.rows[x]
+                    if x != r and s - 1 not in fx and t in fx and st.last[x] > t:
+                        yield x, _iou1(st.box(r, t), st.box(x, t)), s
         if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
             for d in range(1, g + 1):
                 s = t - d
@@ -224,6 +237,16 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     if x == r or any(s + k in fx for k in range(1, d + 1)):
                         continue
                     yield x, _iou1(st.box(x, s), st.box(r, t)), t
+            # ... or vanishes up to g - 1 frames after r appeared on top of it
+            for e in range(t, t + g):
+                if st.last[r] <= e:
+                    break
+                if e not in fr:
+                    continue
+                for i in st.frame_ids.get(e, ()):
+                    x = st.find(i)
+                    if x != r and e + 1 not in st.rows[x]:
+                        yield x, _iou1(st.box(x, e), st.box(r, e)), t
 
 
 def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
