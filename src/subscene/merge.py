@@ -411,19 +411,20 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     d = MergeOptions()
     p.add_argument("tracks", type=Path, help="tracks to correct (MOT text)")
     p.add_argument("--out", type=Path, required=True, help="merged tracks (MOT text)")
-    p.add_argument("--gaps", default=",".join(map(str, d.gaps)),
+    p.add_argument("--gaps", default=",".join(map(str, d.gaps)), metavar="G,G,...",
                    help="frame gaps, run in this order; 0 merges duplicate detections "
                         "(default: %(default)s)")
     p.add_argument("--iou", type=float, default=d.iou,
                    help="overlap threshold in (0,1] (default: %(default)s)")
     p.add_argument("--mode", choices=MODES, default=d.mode,
-                   help="handoff: gap g covers reappearances 1..g frames later; paper: literal "
-                        "Γ = O_t − O_{t+g} (default: %(default)s)")
+                   help="handoff: gap g covers an ID reappearing up to g frames later (or "
+                        "overlapping its end by < g frames); paper: the literal "
+                        "Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t (default: %(default)s)")
     p.add_argument("--min-coexist", type=float, default=d.min_coexist_fraction,
-                   dest="min_coexist_fraction",
+                   dest="min_coexist_fraction", metavar="FRACTION",
                    help="gap 0: fraction of the shorter ID's frames the two must share "
                         "(default: %(default)s)")
-    p.add_argument("--log", type=Path, default=None, dest="log_path",
+    p.add_argument("--log", type=Path, default=None, dest="log_path", metavar="CSV",
                    help="merge log CSV: old_id,new_id,gap,frame,iou")
 
 

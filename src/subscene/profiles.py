@@ -240,8 +240,10 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
         for a in assignment:
             colour_sets.append({i: obj_colour.get(g, grey) if g is not None else grey
                                 for i, g in a.items()})
-        handles = [Patch(color=obj_colour[g], label=names.get(g, f"object {g}")) for g in objs]
-        handles.append(Patch(color=grey, label=OTHER))
+        if len(objs) <= 10:  # beyond that colours repeat and a legend would mislead
+            handles = [Patch(color=obj_colour[g], label=names.get(g, f"object {g}"))
+                       for g in objs]
+            handles.append(Patch(color=grey, label=OTHER))
     else:
         tab20 = plt.get_cmap("tab20")
         for df in (before, after):
