@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import pandas as pd
 import pytest
 
 from subscene import merge
 from subscene.errors import ConfigError, InputError
-from subscene.merge import MergeOptions, merge_dataframe, merge_tracks, parse_gaps
+from subscene.merge import MODES, MergeOptions, merge_dataframe, merge_tracks, parse_gaps
 from subscene.mot import read_mot
 
 
@@ -59,17 +60,19 @@ def test_reappearance_beyond_every_gap_stays_apart(mode: str) -> None:
     assert list(log.columns) == ["old_id", "new_id", "gap", "frame", "iou"]
 
 
-def test_reappearance_far_away_is_not_merged() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_reappearance_far_away_is_not_merged(mode: str) -> None:
     # 9 appears right after 4 vanished, but 200 px away: not the same object.
     df = frame_of(track(4, range(1, 51)), track(9, range(51, 101), x0=200))
-    merged, _ = merge_dataframe(df, GAPS)
+    merged, _ = merge_dataframe(df, replace(GAPS, mode=mode))
     assert final_ids(merged) == {4, 9}
 
 
-def test_hole_inside_one_track_is_kept_and_not_merged_with_a_neighbour() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_hole_inside_one_track_is_kept_and_not_merged_with_a_neighbour(mode: str) -> None:
     # 4 misses frames 51-52 but comes back itself; 8 runs beside it all along.
     df = frame_of(track(4, [*range(1, 51), *range(53, 101)]), track(8, range(1, 101), y=60))
-    merged, log = merge_dataframe(df, GAPS)
+    merged, log = merge_dataframe(df, replace(GAPS, mode=mode))
     assert log.empty
     assert sorted(merged.loc[merged["id"] == 4, "frame"]) == [*range(1, 51), *range(53, 101)]
 
@@ -93,49 +96,54 @@ def test_duplicates_need_gap_zero() -> None:
     assert final_ids(merged) == {3, 5}
 
 
-def test_neighbouring_objects_stay_apart() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_neighbouring_objects_stay_apart(mode: str) -> None:
     # Two objects side by side (boxes touch, IoU 0); 1 ends, and 7 starts between 1 and 2:
     # IoU(1 at its end, 7 at its start) is low, and 7 coexists with 2 on another place.
     a = track(1, range(1, 51), x0=0, vx=0)
     b = track(2, range(1, 101), x0=45, vx=0)
     c = track(7, range(51, 101), x0=30, vx=0)
-    merged, log = merge_dataframe(frame_of(a, b, c), MergeOptions(gaps=(0, 1, 2, 5, 10)))
+    merged, log = merge_dataframe(frame_of(a, b, c), MergeOptions(gaps=(0, 1, 2, 5, 10), mode=mode))
     assert final_ids(merged) == {1, 2, 7}
     assert log.empty
 
 
-def test_crossing_objects_are_not_duplicates() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_crossing_objects_are_not_duplicates(mode: str) -> None:
     # 1 moves right, 2 moves left: their boxes overlap strongly for a few frames only.
     a = track(1, range(1, 101), x0=0, vx=4)
     b = track(2, range(1, 101), x0=400, vx=-4)
-    merged, _ = merge_dataframe(frame_of(a, b), GAPS)
+    merged, _ = merge_dataframe(frame_of(a, b), replace(GAPS, mode=mode))
     assert final_ids(merged) == {1, 2}
 
 
-def test_merge_never_puts_one_id_on_two_objects_in_a_frame() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_merge_never_puts_one_id_on_two_objects_in_a_frame(mode: str) -> None:
     # 9 starts where 4 ended, but 9 also has a stray early box far from 4 while 4 is alive.
     stray = track(9, [10], x0=500)
     df = frame_of(track(4, range(1, 51)), track(9, range(51, 101)), stray)
-    merged, log = merge_dataframe(df, GAPS)
+    merged, log = merge_dataframe(df, replace(GAPS, mode=mode))
     assert final_ids(merged) == {4, 9}
     assert log.empty
 
 
-def test_chains_merge_transitively() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_chains_merge_transitively(mode: str) -> None:
     a = track(10, range(1, 31))
     b = track(11, range(32, 61))  # 1 missing frame after a
     c = track(12, range(65, 91))  # 3 missing frames after b
-    merged, log = merge_dataframe(frame_of(a, b, c), GAPS)
+    merged, log = merge_dataframe(frame_of(a, b, c), replace(GAPS, mode=mode))
     assert final_ids(merged) == {10}
     assert sorted(log["old_id"]) == [11, 12]
     assert set(log["new_id"]) == {10}
 
 
-def test_the_older_id_survives_even_with_the_larger_number() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_the_older_id_survives_even_with_the_larger_number(mode: str) -> None:
     old = track(42, range(1, 51))
     young = track(3, range(51, 101))
     dup_of_old = track(1, range(10, 30), x0=0.5)  # younger than 42 although numbered 1
-    merged, log = merge_dataframe(frame_of(old, young, dup_of_old), GAPS)
+    merged, log = merge_dataframe(frame_of(old, young, dup_of_old), replace(GAPS, mode=mode))
     assert final_ids(merged) == {42}
     assert dict(zip(log["old_id"], log["new_id"], strict=True)) == {1: 42, 3: 42}
 
@@ -147,11 +155,12 @@ def test_first_frame_tie_keeps_the_smaller_id() -> None:
     assert log[["old_id", "new_id"]].values.tolist() == [[8, 6]]
 
 
-def test_best_candidate_wins_when_two_ids_appear() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_best_candidate_wins_when_two_ids_appear(mode: str) -> None:
     # 4 vanishes; 5 appears exactly there, 6 appears 15 px off: 5 takes 4's ID, 6 stays.
     df = frame_of(track(4, range(1, 51)), track(5, range(51, 101)),
                   track(6, range(51, 101), x0=15, y=200))
-    merged, log = merge_dataframe(df, GAPS)
+    merged, log = merge_dataframe(df, replace(GAPS, mode=mode))
     assert final_ids(merged) == {4, 6}
     assert log[["old_id", "new_id"]].values.tolist() == [[5, 4]]
 
@@ -257,7 +266,8 @@ def test_merge_tracks_on_an_empty_file(tmp_path) -> None:
         "old_id", "new_id", "gap", "frame", "iou"]
 
 
-def test_many_ids_stay_fast_and_consistent() -> None:
+@pytest.mark.parametrize("mode", MODES)
+def test_many_ids_stay_fast_and_consistent(mode: str) -> None:
     # 40 objects on a grid, each broken into 4 pieces with 1-3 frame holes: 160 -> 40 IDs.
     rows, nid = [], 1
     for k in range(40):
@@ -269,7 +279,7 @@ def test_many_ids_stay_fast_and_consistent() -> None:
             nid += 1
             start = end + 1 + piece % 3
     df = frame_of(rows)
-    merged, log = merge_dataframe(df, GAPS)
+    merged, log = merge_dataframe(df, replace(GAPS, mode=mode))
     assert merged["id"].nunique() == 40
     assert len(log) == 120
     assert not merged.duplicated(["frame", "id"]).any()
