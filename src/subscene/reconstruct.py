@@ -35,7 +35,7 @@ from .colmap_io import (
 )
 from .densify import DensifyOptions, densify
 from .errors import ConfigError, InputError
-from .plyio import read_ply, write_ply
+from .plyio import write_ply
 
 logger = logging.getLogger(__name__)
 
@@ -62,6 +62,11 @@ class ReconstructOptions:
     sequential_overlap: int = 10
     """sequential matching: each image is matched to this many following images, plus images
     at quadratic offsets (1, 2, 4, 8, ...)"""
+    filter_stationary: bool = False
+    """drop matches that do not move between two images (COLMAP's filter_stationary_matches;
+    off by default, like the SfM defaults the paper used): with a fixed camera (turntable),
+    background left inside the object's box stays put while the object turns, and those
+    matches tie the object's motion to the background"""
     camera_model: str = "SIMPLE_RADIAL"
     """COLMAP camera model, one camera shared by all images; focal length and distortion are
     estimated (unknown intrinsics, as in the paper)"""
@@ -80,6 +85,9 @@ class ReconstructOptions:
     'none', or 'auto' (cuda when pycolmap has it, else cpu)"""
     min_registered: int | None = None
     """fewest registered images for status ok; default max(5, half the images)"""
+    max_map_seconds: int | None = None
+    """stop incremental mapping after this long and keep what it has (a struggling mapper on
+    a bad subscene can take many minutes); None = no limit"""
     num_threads: int = -1
     seed: int = 0
     densify: DensifyOptions = field(default_factory=DensifyOptions)
@@ -248,6 +256,7 @@ def _match(db: Path, matcher: str, opts: ReconstructOptions) -> None:
     matching.num_threads = opts.num_threads
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = opts.seed
+    verification.filter_stationary_matches = opts.filter_stationary
     if matcher == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=matching,
                                   verification_options=verification, device=pycolmap.Device.cpu)
@@ -272,6 +281,8 @@ def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
         inc.random_seed = opts.seed
         inc.mapper.random_seed = opts.seed
         inc.triangulation.random_seed = opts.seed
+        if opts.max_map_seconds:
+            inc.max_runtime_seconds = int(math.ceil(opts.max_map_seconds))
         if fixed_intrinsics:
             inc.ba_refine_focal_length = False
             inc.ba_refine_principal_point = False
@@ -328,11 +339,11 @@ def _dense_cuda(model_dir: Path, images: Path, masks: Path | None, work: Path,
         # undistortion changes the geometry, so masks would need undistorting as well; black
         # pixels (already masked images) carry no photo-consistency anyway
         logger.info("MVS fusion ignores mask_path; masked (black) pixels stay unmatched")
-    fused = mvs / "fused.ply"
-    pycolmap.stereo_fusion(fused, mvs, input_type="geometric", options=fusion, output_type="PLY")
-    xyz, rgb = read_ply(fused)
-    if rgb is None:
-        rgb = np.full((len(xyz), 3), 128, np.uint8)
+    fused = mvs / "fused"
+    fused.mkdir()
+    # stereo_fusion returns the fused points as a Reconstruction (and writes it as binary)
+    fused_rec = pycolmap.stereo_fusion(fused, mvs, input_type="geometric", options=fusion)
+    xyz, rgb, _, _ = points_arrays(fused_rec)
     return xyz, rgb
 
 
@@ -517,6 +528,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exhaustive-max-images", type=int, default=d.exhaustive_max_images)
     p.add_argument("--overlap", type=int, default=d.sequential_overlap,
                    help="sequential matching overlap (default %(default)s)")
+    p.add_argument("--filter-stationary", action="store_true",
+                   help="drop matches that do not move between images (static background "
+                        "seen by a fixed camera)")
     p.add_argument("--camera-model", choices=CAMERA_MODELS, default=d.camera_model,
                    help="camera model with estimated intrinsics (default %(default)s)")
     p.add_argument("--intrinsics", type=Path,
@@ -528,6 +542,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="densification: cuda MVS, cpu stereo, none, or auto (default %(default)s)")
     p.add_argument("--min-registered", type=int,
                    help="fewest registered images for status ok (default max(5, half))")
+    p.add_argument("--max-map-seconds", type=int,
+                   help="time limit for incremental mapping (keeps the model so far)")
     p.add_argument("--threads", type=int, default=d.num_threads, help="-1 = all cores")
     p.add_argument("--seed", type=int, default=d.seed)
 
@@ -536,9 +552,11 @@ def run_cli(args: argparse.Namespace) -> int:
     opts = ReconstructOptions(
         engine=args.engine, matcher=args.matcher,
         exhaustive_max_images=args.exhaustive_max_images, sequential_overlap=args.overlap,
+        filter_stationary=args.filter_stationary,
         camera_model=args.camera_model, intrinsics=args.intrinsics,
         max_features=args.max_features, max_image_size=args.max_image_size, dense=args.dense,
-        min_registered=args.min_registered, num_threads=args.threads, seed=args.seed)
+        min_registered=args.min_registered, max_map_seconds=args.max_map_seconds,
+        num_threads=args.threads, seed=args.seed)
     result = reconstruct(args.images, args.out, opts, masks=args.masks)
     print(f"{result.status}: {result.n_registered}/{result.n_images} images registered, "
           f"{result.n_points} points ({result.dense}) -> {result.recon_dir}"
