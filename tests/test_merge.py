@@ -304,3 +304,37 @@ def test_occluder_passing_over_a_vanishing_object_is_not_merged() -> None:
     merged, log = merge_dataframe(frame_of(still, mover), MergeOptions(gaps=(0, 1, 2, 5, 10)))
     assert final_ids(merged) == {4, 9}
     assert log.empty
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_invariants_on_random_tracks(mode: str, seed: int) -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for tid in range(1, 41):
+        first = int(rng.integers(1, 80))
+        frames = sorted(set(rng.integers(first, first + 40, size=25).tolist()))
+        x, y = rng.uniform(0, 80, 2)  # crowded: many candidates, many conflicts
+        rows += [dict(frame=f, id=tid, left=x + rng.normal(0, 3), top=y + rng.normal(0, 3),
+                      width=40.0, height=30.0, conf=float(rng.uniform()), x=-1.0, y=-1.0,
+                      z=-1.0) for f in frames]
+    df = frame_of(rows)
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(0, 1, 2, 5), mode=mode))
+    assert not merged.duplicated(["frame", "id"]).any()
+    assert set(merged["id"]) <= set(df["id"])
+    assert set(log["old_id"]).isdisjoint(merged["id"]) and set(log["new_id"]) <= set(merged["id"])
+    assert len(set(merged["id"])) + len(log) == df["id"].nunique()
+    # every output row is an input row (boxes and conf untouched), under its final ID
+    final = dict(zip(log["old_id"], log["new_id"], strict=True))
+    key = ["frame", "left", "top", "conf"]
+    src = df.assign(id=[final.get(i, i) for i in df["id"]])
+    both = merged.merge(src, on=["frame", "id", *key[1:]], how="left", indicator=True)
+    assert (both["_merge"] == "both").all()
+    # survivors are the oldest of their group
+    first = df.groupby("id")["frame"].min()
+    for old, new in final.items():
+        assert (first[new], new) < (first[old], old)
+    # the frames each true ID covers are preserved (one box per frame and final ID)
+    assert len(merged) == len(src.drop_duplicates(["frame", "id"]))
