@@ -154,6 +154,8 @@ def test_measurement_pairs_reproject_onto_the_object(scene_name: str, request):
         pairs = [p for p in meas["pairs"] if p["object_id"] == obj_id]
         assert len(pairs) >= 3
         assert sum(bool(p["observations"]) for p in pairs) >= 3
+        ends = [tuple(p[k]) for p in pairs for k in ("p1", "p2")]
+        assert len(set(ends)) == len(ends), "pairs share an endpoint: not independent checks"
         for p in pairs:
             p1, p2 = np.asarray(p["p1"]), np.asarray(p["p2"])
             assert p["distance_mm"] == pytest.approx(np.linalg.norm(p2 - p1), abs=1e-3)

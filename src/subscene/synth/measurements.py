@@ -73,16 +73,25 @@ class Tracker:
         pts = self.points[sel]
         covis = vis[:, sel].T @ vis[:, sel]
         allowed = covis >= need
-        out = []
+        used = np.zeros_like(allowed)
+        out: list[dict] = []
         diff = np.abs(pts[:, None, :] - pts[None, :, :])
         d3 = np.sqrt((diff ** 2).sum(-1))
         for label, axis in AXES:
             off = np.sqrt(np.maximum(d3 ** 2 - diff[..., axis] ** 2, 0.0))
             # Prefer axis-aligned pairs: a "length" is measured end to end, not across corners.
             score = diff[..., axis] - 0.25 * off
-            out.append(self._pair(f"{name}_{label}", score, allowed, axis, sel))
-        out.append(self._pair(f"{name}_diagonal", d3, allowed, None, sel))
+            out.append(self._pair(f"{name}_{label}", score, allowed & ~used, axis, sel))
+            self._mark(out[-1], sel, used)
+        out.append(self._pair(f"{name}_diagonal", d3, allowed & ~used, None, sel))
         return out
+
+    def _mark(self, pair: dict, sel: np.ndarray, used: np.ndarray) -> None:
+        """Forbid reusing an endpoint: every pair must be an independent check of the scale."""
+        for key in ("p1", "p2"):
+            hit = np.flatnonzero(np.all(np.abs(self.points[sel] - pair[key]) < 1e-4, axis=1))
+            used[hit, :] = True
+            used[:, hit] = True
 
     def _shortlist(self, ok: np.ndarray) -> np.ndarray:
         """At most a few hundred well-seen candidates, always keeping the extremes per axis
