@@ -56,10 +56,19 @@ def _planned_jobs(res: subprocess.CompletedProcess) -> dict[str, int]:
     return jobs
 
 
+def _set_merge_iou(workdir: Path, value: float) -> None:
+    cfg = workdir / "config.yaml"
+    text, n = re.subn(r"(?m)^  iou: .*$", f"  iou: {value}", cfg.read_text())
+    assert n == 1
+    cfg.write_text(text)
+
+
 def test_bad_config_names_the_key(workdir: Path):
-    res = _smk(workdir, "-n", "--config", "merge={'gaps': [0, 1], 'iou': 1.5}", check=False)
+    _set_merge_iou(workdir, 1.5)
+    res = _smk(workdir, "-n", check=False)
     assert res.returncode != 0
-    assert "iou" in (res.stdout + res.stderr)
+    out = res.stdout + res.stderr
+    assert "iou" in out and "1.5" in out
 
 
 def test_bad_sample_sheet_names_the_video(workdir: Path):
@@ -86,7 +95,8 @@ def test_tracking_half_end_to_end_and_merge_iou_reruns_only_what_depends_on_it(w
     assert _planned_jobs(_smk(workdir, "-n", *targets)) == {}
 
     # A new merge IoU reruns merge and its descendants, never detection or tracking.
-    res = _smk(workdir, "-n", *targets, "--config", "merge={'gaps': [0, 1, 2, 5, 10], 'iou': 0.6}")
+    _set_merge_iou(workdir, 0.6)
+    res = _smk(workdir, "-n", *targets)
     jobs = _planned_jobs(res)
     assert "merge" in jobs, res.stdout
     assert {"gantt", "tracking_metrics", "objects"} <= set(jobs), jobs
