@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pycolmap
 import pytest
-from test_reconstruct import gt_alignment, render_turntable, surface_distance
+from test_reconstruct import gt_alignment, render_turntable, surface_distance, turntable_pose
 
 from subscene.colmap_io import camera_rows, points_arrays, write_cameras_csv
 from subscene.densify import (
@@ -48,6 +48,19 @@ def test_dense_cloud_is_much_denser_and_on_the_surface(model):
     obj = _to_object_frame(scene, out, cloud.xyz)
     on_top = np.abs(obj[:, 2] - 30.0) < 1.0
     assert on_top.sum() > 1000
+
+
+def test_vertical_pairs_are_matched_too(tmp_path):
+    """Views stacked by elevation rectify one above the other: same accuracy as side by side."""
+    poses = {k: turntable_pose(k % 4, 18, elev_deg=20 + 10 * (k // 4)) for k in range(16)}
+    scene = render_turntable(tmp_path / "scene", n=16, seed=5, pose=lambda k, n: poses[k])
+    out = tmp_path / "recon"
+    res = reconstruct(scene / "images", out, ReconstructOptions(dense="none"))
+    assert res.ok, res.reason
+    cloud = densify(pycolmap.Reconstruction(str(out / "sparse")), scene / "images")
+    assert cloud.n_vertical >= 3
+    d = surface_distance(_to_object_frame(scene, out, cloud.xyz))
+    assert len(d) > 20000 and np.median(d) < 0.8 and np.mean(d < 2.0) > 0.95
 
 
 def test_masks_restrict_the_dense_points(model, tmp_path):

@@ -66,8 +66,9 @@ def turntable_pose(k: int, n: int, dist: float = 220.0, elev_deg: float = 35.0) 
 
 
 def render_turntable(out: Path, n: int = 20, width: int = 320, height: int = 240,
-                     seed: int = 0) -> Path:
-    """images/, masks/ and gt/ (camera.json, poses.json as `subscene synth` writes them)."""
+                     seed: int = 0, pose=turntable_pose) -> Path:
+    """images/, masks/ and gt/ (camera.json, poses.json as `subscene synth` writes them);
+    ``pose(k, n)`` gives T_cam_obj of frame k."""
     rng = np.random.default_rng(seed)
     for d in ("images", "masks", "gt"):
         (out / d).mkdir(parents=True, exist_ok=True)
@@ -76,7 +77,7 @@ def render_turntable(out: Path, n: int = 20, width: int = 320, height: int = 240
     textures = [_texture(rng) for _ in _faces()]
     frames = []
     for k in range(n):
-        T = turntable_pose(k, n)
+        T = pose(k, n)
         R, t = T[:3, :3], T[:3, 3]
         cam_centre = -R.T @ t
         img = np.zeros((height, width, 3), np.uint8)

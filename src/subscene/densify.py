@@ -65,6 +65,7 @@ class DenseCloud:
     n_pairs: int
     n_raw: int
     seconds: float
+    n_vertical: int = 0  # pairs rectified one above the other (matched on transposed images)
 
 
 @dataclass
@@ -341,6 +342,7 @@ def densify(rec, images: Path, masks: Path | None = None,
 
     clouds: list[tuple[np.ndarray, np.ndarray]] = []
     depth_maps: list[_DepthMap] = []
+    n_vertical = 0
     for i, j in pairs:
         rect = _rectify(views[i], views[j])
         a, b = i, j
@@ -357,6 +359,7 @@ def densify(rec, images: Path, masks: Path | None = None,
         if res is None:
             continue
         world, rgb, dm = res
+        n_vertical += int(rect.vertical)
         clouds.append((world, rgb))
         depth_maps.append(dm)
     cache.clear()
@@ -377,11 +380,12 @@ def densify(rec, images: Path, masks: Path | None = None,
     xyz = np.concatenate(kept_xyz)
     rgb = np.concatenate(kept_rgb)
     if len(xyz) == 0:
-        return DenseCloud(xyz, rgb.astype(np.uint8), len(clouds), n_raw, time.perf_counter() - t0)
+        return DenseCloud(xyz, rgb.astype(np.uint8), len(clouds), n_raw,
+                          time.perf_counter() - t0, n_vertical)
     xyz, rgb = _voxel_mean(xyz, rgb, max(opts.voxel_fraction * extent, 1e-9))
     keep = statistical_outliers(xyz, opts.outlier_k, opts.outlier_std)
     xyz, rgb = xyz[keep], rgb[keep]
     seconds = time.perf_counter() - t0
     logger.info("CPU stereo: %d raw -> %d fused points from %d pairs in %.1f s",
                 n_raw, len(xyz), len(clouds), seconds)
-    return DenseCloud(xyz, rgb, len(clouds), n_raw, seconds)
+    return DenseCloud(xyz, rgb, len(clouds), n_raw, seconds, n_vertical)
