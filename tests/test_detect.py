@@ -116,11 +116,14 @@ def test_motion_on_generated_turntable_scene(tmp_path):
     assert best_iou_per_gt(gt, df).min() > 0.5
 
 
-def test_motion_ignores_a_static_scene(tmp_path):
+def test_static_scene_gives_empty_files_and_a_warning(tmp_path, caplog):
     make_scene(tmp_path / "still.mp4", n=8, objects=())
-    res = run_detect(tmp_path / "still.mp4", tmp_path / "det.txt", DetectOptions(backend="motion"))
-    assert res.n_detections == 0
-    assert read_mot(res.detections).empty
+    with caplog.at_level(logging.WARNING):
+        res = run_detect(tmp_path / "still.mp4", tmp_path / "det.txt", DetectOptions(backend="motion"))
+    assert res.n_detections == 0 and res.n_frames == 8
+    assert res.detections.read_text() == ""
+    assert pd.read_csv(res.labels).empty
+    assert "no detections" in caplog.text
 
 
 def test_stride_processes_every_nth_frame(scene, tmp_path):
@@ -129,7 +132,7 @@ def test_stride_processes_every_nth_frame(scene, tmp_path):
     assert sorted(read_mot(res.detections)["frame"].unique()) == [1, 6, 11, 16, 21]
 
 
-def test_coco_ssd_runs_and_filters(short_scene, tmp_path):
+def test_coco_ssd_runs_with_coco_labels_and_class_filter(short_scene, tmp_path):
     low = run_detect(short_scene, tmp_path / "low.txt",
                      DetectOptions(backend="coco-ssd", score_threshold=0.05, nms_iou=1.0))
     df = check_well_formed(low.detections)
@@ -137,31 +140,39 @@ def test_coco_ssd_runs_and_filters(short_scene, tmp_path):
     assert len(df) > 0, "SSD always has low-score candidates on a textured frame"
     assert set(df["label"]) <= set(COCO90.values())
     assert (df["conf"] >= 0.05).all()
-
-    high = check_well_formed(run_detect(short_scene, tmp_path / "high.txt", DetectOptions(
-        backend="coco-ssd", score_threshold=0.3, nms_iou=1.0)).detections)
-    assert (high["conf"] >= 0.3).all()
-    assert len(high) == int((df["conf"] >= 0.3).sum())
-
     wanted = df["label"].value_counts().index[0]
     only = check_well_formed(run_detect(short_scene, tmp_path / "only.txt", DetectOptions(
         backend="coco-ssd", score_threshold=0.05, nms_iou=1.0, classes=[wanted])).detections)
     assert set(only["label"]) == {wanted}
     assert len(only) == int((df["label"] == wanted).sum())
 
-    nms = check_well_formed(run_detect(short_scene, tmp_path / "nms.txt", DetectOptions(
-        backend="coco-ssd", score_threshold=0.05, nms_iou=0.3, class_agnostic_nms=True)).detections)
-    assert len(nms) <= len(df)
-    for _, g in nms.groupby("frame"):
-        boxes = g[["left", "top", "width", "height"]].to_numpy()
-        iou = iou_xywh(boxes, boxes)
-        np.fill_diagonal(iou, 0)
-        assert iou.max(initial=0) <= 0.3 + 1e-6
+
+def test_threshold_class_filter_nms_and_top_k(scene, tmp_path):
+    """The shared post-processing, through the file backend (same code path for every backend)."""
+    video, _ = scene
+    src = tmp_path / "src.txt"
+    src.write_text("1,-1,10,10,40,40,0.9,-1,-1,-1\n1,-1,12,12,40,40,0.8,-1,-1,-1\n"
+                   "1,-1,100,100,40,40,0.4,-1,-1,-1\n1,-1,200,100,4,4,0.95,-1,-1,-1\n")
+    pd.DataFrame({"frame": [1] * 4, "det": range(4), "label": ["car", "truck", "car", "car"],
+                  "score": [0.9, 0.8, 0.4, 0.95]}).to_csv(labels_path(src), index=False)
+
+    def boxes(**kw) -> list[tuple[float, str]]:
+        out = run_detect(video, tmp_path / "out.txt", DetectOptions(backend="file", detections=src, **kw))
+        df = check_well_formed(out.detections)
+        return list(zip(df["conf"].round(2), df["label"], strict=True))
+
+    # per-class NMS keeps the overlapping car and truck; the 4 px box is below min_size
+    assert boxes() == [(0.9, "car"), (0.8, "truck"), (0.4, "car")]
+    assert boxes(class_agnostic_nms=True) == [(0.9, "car"), (0.4, "car")]
+    assert boxes(score_threshold=0.5) == [(0.9, "car"), (0.8, "truck")]
+    assert boxes(classes=["truck"]) == [(0.8, "truck")]
+    assert boxes(max_detections=1) == [(0.9, "car")]
+    assert boxes(min_size=1, nms_iou=1.0)[0] == (0.95, "car")
 
 
 def test_tf_zoo_with_user_files_matches_bundled(short_scene, tmp_path):
     graph, config = bundled_model_files()
-    opts = dict(score_threshold=0.05)
+    opts = dict(score_threshold=0.05, stride=3)
     a = read_mot(run_detect(short_scene, tmp_path / "a.txt", DetectOptions(backend="coco-ssd", **opts)).detections)
     b = read_mot(run_detect(short_scene, tmp_path / "b.txt", DetectOptions(
         backend="tf-zoo", model=graph, config=config, **opts)).detections)
@@ -301,6 +312,11 @@ def test_bad_inputs_give_clear_errors_and_no_output(scene, tmp_path):
     with pytest.raises(InputError, match="nope.pb"):
         run_detect(video, out, DetectOptions(backend="tf-zoo", model=tmp_path / "nope.pb",
                                              config=tmp_path / "nope.pbtxt"))
+    (tmp_path / "junk.pb").write_text("not a graph")
+    (tmp_path / "junk.pbtxt").write_text("not a graph")
+    with pytest.raises(InputError, match="junk.pb"):
+        run_detect(video, out, DetectOptions(backend="tf-zoo", model=tmp_path / "junk.pb",
+                                             config=tmp_path / "junk.pbtxt"))
     with pytest.raises(InputError, match="missing.onnx"):
         run_detect(video, out, DetectOptions(backend="onnx", model=tmp_path / "missing.onnx"))
     with pytest.raises(ConfigError, match="--model"):
@@ -313,16 +329,6 @@ def test_bad_inputs_give_clear_errors_and_no_output(scene, tmp_path):
         run_detect(video, out, DetectOptions(backend="motion", stride=0))
     assert not out.exists() and not labels_path(out).exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
-
-
-def test_no_detections_writes_empty_files_and_warns(short_scene, tmp_path, caplog):
-    with caplog.at_level(logging.WARNING):
-        res = run_detect(short_scene, tmp_path / "det.txt", DetectOptions(backend="coco-ssd", classes=["giraffe"],
-                                                                           score_threshold=0.99))
-    assert res.n_detections == 0
-    assert res.detections.read_text() == ""
-    assert pd.read_csv(res.labels).empty
-    assert "no detections" in caplog.text
 
 
 def test_cli_parses_options(scene, tmp_path):

@@ -162,7 +162,10 @@ def postprocess(
         if opts.class_agnostic_nms:
             idx = cv2.dnn.NMSBoxes(boxes_l, scores_l, 0.0, opts.nms_iou)
         else:
-            idx = cv2.dnn.NMSBoxesBatched(boxes_l, scores_l, dets.class_ids.tolist(), 0.0, opts.nms_iou)
+            # Group by label, not id: the file backend knows labels only (all ids 0).
+            codes = {lab: i for i, lab in enumerate(dict.fromkeys(dets.labels))}
+            idx = cv2.dnn.NMSBoxesBatched(boxes_l, scores_l, [codes[lb] for lb in dets.labels],
+                                          0.0, opts.nms_iou)
         dets = dets.take(np.asarray(idx, dtype=int).reshape(-1))
     order = np.argsort(-dets.scores, kind="stable")[: opts.max_detections]
     return dets.take(order)
