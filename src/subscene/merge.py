@@ -132,6 +132,9 @@ def _iou1(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     return inter / union if union > 0 else 0.0
 
 
+_EMPTY: frozenset[int] = frozenset()
+
+
 class _State:
     """Union-find over track IDs plus, per current root, the row kept in each frame."""
 
@@ -141,18 +144,20 @@ class _State:
         frames = df["frame"].to_numpy(dtype=np.int64)
         ids = df["id"].to_numpy(dtype=np.int64)
         self.rows: dict[int, dict[int, int]] = defaultdict(dict)
-        self.frame_ids: dict[int, list[int]] = defaultdict(list)
+        # frame -> current root IDs with a box there, kept up to date by union()
+        self.at: dict[int, set[int]] = defaultdict(set)
         n_dup = 0
         for row, (f, i) in enumerate(zip(frames.tolist(), ids.tolist(), strict=True)):
             if f in self.rows[i]:
                 n_dup += 1
                 continue
             self.rows[i][f] = row
-            self.frame_ids[f].append(i)
+            self.at[f].add(i)
         if n_dup:
             logger.warning("%d rows repeat an (frame, id) pair already seen; kept the first of each",
                         n_dup)
         self.rows = dict(self.rows)
+        self.at = dict(self.at)
         # Older = earlier first frame, then smaller ID: the one that survives a merge.
         self.rank = {i: (min(r), i) for i, r in self.rows.items()}
         self.parent = {i: i for i in self.rows}
@@ -166,6 +171,10 @@ class _State:
         while self.parent[i] != root:
             self.parent[i], i = root, self.parent[i]
         return root
+
+    def roots_at(self, frame: int) -> set[int]:
+        """Current roots present at ``frame`` (do not modify the returned set)."""
+        return self.at.get(frame, _EMPTY)
 
     def roots(self) -> list[int]:
         return sorted(self.rows)
@@ -186,6 +195,10 @@ class _State:
         """Merge roots ``a`` and ``b``; return (survivor, absorbed)."""
         keep, drop = (a, b) if self.rank[a] <= self.rank[b] else (b, a)
         merged = self.rows.pop(drop)
+        for f in merged:
+            here = self.at[f]
+            here.discard(drop)
+            here.add(keep)
         merged.update(self.rows[keep])  # the survivor's box wins where both have one
         self.rows[keep] = merged
         self.parent[drop] = keep
@@ -196,7 +209,7 @@ class _State:
 
 def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
                           ) -> Iterator[tuple[int, float, int]]:
-    others = {st.find(i) for f in st.rows[r] for i in st.frame_ids[f]} - {r}
+    others = set().union(*(st.roots_at(f) for f in st.rows[r])) - {r}
     for x in sorted(others):
         common = st.common(r, x)
         shorter = min(len(st.rows[r]), len(st.rows[x]))
@@ -209,42 +222,40 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
     fr = st.rows[r]
     for t in fr:
         if t + 1 not in fr:  # r's run ends at t: who appears within g frames?
+            seen = set(st.roots_at(t))  # IDs present somewhere in [t, s): not appearing at s
             for d in range(1, g + 1):
                 s = t + d
                 if s in fr:  # r itself comes back: a gap inside one track
                     break
-                for i in st.frame_ids.get(s, ()):
-                    x = st.find(i)
-                    fx = st.rows[x]
-                    if x == r or any(t + k in fx for k in range(d)):
-                        continue
+                here = st.roots_at(s)
+                for x in here - seen:
                     yield x, _iou1(st.box(r, t), st.box(x, s)), s
+                seen |= here
             # ... or appeared up to g - 1 frames before r vanished, on top of it, and goes on
-            for s in range(t - g + 1, t + 1):
-                for i in st.frame_ids.get(s, ()):
-                    x = st.find(i)
-                    fx = st.rows[x]
-                    if x != r and s - 1 not in fx and t in fx and st.last[x] > t:
-                        yield x, _iou1(st.box(r, t), st.box(x, t)), s
+            for x in st.roots_at(t):
+                if x == r or st.last[x] <= t:
+                    continue
+                fx = st.rows[x]
+                s = t
+                while s - 1 in fx and s > t - g + 1:
+                    s -= 1
+                if s - 1 not in fx:  # x's run through t starts at s, within the window
+                    yield x, _iou1(st.box(r, t), st.box(x, t)), s
         if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
+            seen = set(st.roots_at(t))  # IDs present somewhere in (s, t]: not vanishing at s
             for d in range(1, g + 1):
                 s = t - d
                 if s in fr:
                     break
-                for i in st.frame_ids.get(s, ()):
-                    x = st.find(i)
-                    fx = st.rows[x]
-                    if x == r or any(s + k in fx for k in range(1, d + 1)):
-                        continue
+                here = st.roots_at(s)
+                for x in here - seen:
                     yield x, _iou1(st.box(x, s), st.box(r, t)), t
+                seen |= here
             # ... or vanishes up to g - 1 frames after r appeared on top of it
             for e in range(t, t + g):
-                if st.last[r] <= e:
+                if e not in fr or st.last[r] <= e:
                     break
-                if e not in fr:
-                    continue
-                for i in st.frame_ids.get(e, ()):
-                    x = st.find(i)
+                for x in st.roots_at(e):
                     if x != r and e + 1 not in st.rows[x]:
                         yield x, _iou1(st.box(x, e), st.box(r, e)), t
 
@@ -253,13 +264,11 @@ def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]
     fr = st.rows[r]
     for t in fr:
         if t + g not in fr:  # r ∈ Γ_t = O_t − O_{t+g}; partners in Ω_t = O_{t+g} − O_t
-            for i in st.frame_ids.get(t + g, ()):
-                x = st.find(i)
+            for x in st.roots_at(t + g):
                 if x != r and t not in st.rows[x]:
                     yield x, _iou1(st.box(r, t), st.box(x, t + g)), t + g
         if t - g not in fr:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
-            for i in st.frame_ids.get(t - g, ()):
-                x = st.find(i)
+            for x in st.roots_at(t - g):
                 if x != r and t not in st.rows[x]:
                     yield x, _iou1(st.box(x, t - g), st.box(r, t)), t
 
