@@ -9,7 +9,6 @@ import pandas as pd
 import pytest
 
 from subscene import profiles
-from subscene.errors import ConfigError
 from subscene.mot import write_gt, write_mot
 from subscene.profiles import (
     ProfileOptions,
@@ -136,13 +135,19 @@ def test_cli_writes_png_csv_markdown_with_names_beside_gt(tmp_path) -> None:
     assert (tmp_path / "ids.md").read_text().startswith("| Object | Correct IDs | Merged IDs |")
 
 
-def test_table_needs_gt(tmp_path) -> None:
+def test_table_without_gt_lists_the_ids_each_merged_id_gathers(tmp_path) -> None:
     _, before, after = scene()
     write_mot(before, tmp_path / "t.txt")
-    with pytest.raises(ConfigError, match="--gt"):
-        track_profiles(tmp_path / "t.txt", tmp_path / "t.txt", tmp_path / "g.png",
-                       table=tmp_path / "ids.csv")
-    assert not (tmp_path / "g.png").exists()
+    write_mot(after, tmp_path / "m.txt")
+    res = track_profiles(tmp_path / "t.txt", tmp_path / "m.txt", tmp_path / "g.png",
+                         table=tmp_path / "ids.csv")
+    tab = pd.read_csv(res.table)
+    got = dict(zip(tab["object"], tab["ids_before"].fillna(""), strict=True))
+    assert got == {"id4": "4, 5", "id7": "3, 7", "id8": "8", "id9": "9", "Other": ""}
+    assert tab["best_id_coverage"].isna().all()
+    md = res.markdown.read_text()
+    assert "| id7 | 3, 7 | 7 |" in md and "Coverage" not in md
+    assert res.gantt.read_bytes()[:8] == PNG_MAGIC
 
 
 def test_coverage_counts_only_the_objects_own_ids() -> None:

@@ -179,11 +179,27 @@ def id_table(before: pd.DataFrame, after: pd.DataFrame, gt: pd.DataFrame,
     return df
 
 
+def merged_id_table(before: pd.DataFrame, after: pd.DataFrame,
+                    options: ProfileOptions | None = None) -> pd.DataFrame:
+    """Table 9 without ground truth: each merged ID is an object; which IDs did it gather?"""
+    pseudo_gt = after[["frame", "id", "left", "top", "width", "height"]]
+    tab = id_table(before, after, pseudo_gt, {int(i): f"id{int(i)}" for i in after["id"].unique()},
+                   options)
+    n = len(tab)
+    # a merged ID covers itself completely: coverage says nothing without ground truth
+    return tab.assign(best_id_before=pd.array([pd.NA] * n, dtype="Int64"),
+                      best_id_coverage_before=pd.array([pd.NA] * n, dtype="Float64"),
+                      best_id=pd.array([pd.NA] * n, dtype="Int64"),
+                      best_id_coverage=pd.array([pd.NA] * n, dtype="Float64"))
+
+
 def table_markdown(table: pd.DataFrame) -> str:
     """The paper's Table 9 layout, then the coverage of each object by its best merged ID."""
     lines = ["| Object | Correct IDs | Merged IDs |", "|---|---|---|"]
     for r in table.itertuples(index=False):
         lines.append(f"| {r.object} | {r.ids_before or '–'} | {r.ids_after or '–'} |")
+    if table["best_id_coverage"].isna().all():
+        return "\n".join(lines) + "\n"
     lines += ["", "| Object | Visible frames | Best ID before | Coverage before "
               "| Best merged ID | Coverage after |", "|---|---|---|---|---|---|"]
     for r in table.loc[table["object"] != OTHER].itertuples(index=False):
@@ -220,8 +236,14 @@ def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str,
 
 def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
           assignment: tuple[dict[int, int | None], dict[int, int | None]] | None = None,
-          names: dict[int, str] | None = None, dpi: int = 120) -> Path:
-    """Write the two-panel Gantt chart (paper Figure 10 a/b) as PNG."""
+          names: dict[int, str] | None = None, dpi: int = 120,
+          merged_into: dict[int, int | None] | None = None) -> Path:
+    """Write the two-panel Gantt chart (paper Figure 10 a/b) as PNG.
+
+    Bars are coloured by true object when ``assignment`` (before, after: ID -> gt ID) is
+    given, else by ID; ``merged_into`` (before ID -> merged ID) then gives each original ID
+    the colour of the merged ID that absorbed it.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -246,8 +268,13 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
             handles.append(Patch(color=grey, label=OTHER))
     else:
         tab20 = plt.get_cmap("tab20")
-        for df in (before, after):
-            colour_sets.append({int(i): tab20(int(i) % 20) for i in df["id"].unique()})
+        grey = (0.6, 0.6, 0.6, 1.0)
+        into = merged_into or {}
+        colour_sets.append({
+            int(i): (tab20(int(into[int(i)]) % 20) if into.get(int(i)) is not None
+                     else grey if int(i) in into else tab20(int(i) % 20))
+            for i in before["id"].unique()})
+        colour_sets.append({int(i): tab20(int(i) % 20) for i in after["id"].unique()})
 
     n_rows = max(before["id"].nunique(), after["id"].nunique(), 1)
     height = min(3.0 + 0.22 * n_rows, 30.0)
@@ -282,28 +309,36 @@ def track_profiles(before: str | Path, after: str | Path, out: str | Path,
                    options: ProfileOptions | None = None, gt: str | Path | None = None,
                    table: str | Path | None = None, names: str | Path | None = None
                    ) -> ProfileResult:
-    """Gantt chart of ``before``/``after`` tracks; with ``gt`` and ``table`` also Table 9
-    (CSV at ``table``, Markdown beside it with suffix ``.md``)."""
+    """Gantt chart of ``before``/``after`` tracks and, with ``table``, Table 9 (CSV at
+    ``table``, Markdown beside it with suffix ``.md``).
+
+    Without ``gt`` the table's objects are the merged IDs themselves (``id<N>``): it lists the
+    original IDs each merged ID gathers, and its coverage columns are empty.
+    """
     options = options or ProfileOptions()
-    if table is not None and gt is None:
-        raise ConfigError("gantt --table needs --gt: the ID table matches IDs to true objects")
     before_df, after_df = read_mot(before), read_mot(after)
     gt_df = _read_gt(Path(gt)) if gt is not None else None
     name_map = object_names(Path(gt) if gt else None, Path(names) if names else None)
-    assignment = None
+    assignment = merged_into = None
     if gt_df is not None:
         assignment = (assign_ids(before_df, gt_df, options), assign_ids(after_df, gt_df, options))
-    png = gantt(before_df, after_df, out, assignment, name_map, options.dpi)
+    else:
+        merged_into = assign_ids(before_df, after_df, options)
+    png = gantt(before_df, after_df, out, assignment, name_map, options.dpi, merged_into)
     csv_path = md_path = None
-    if table is not None and gt_df is not None:
-        tab = id_table(before_df, after_df, gt_df, name_map, options)
+    if table is not None:
+        if gt_df is not None:
+            tab = id_table(before_df, after_df, gt_df, name_map, options)
+        else:
+            tab = merged_id_table(before_df, after_df, options)
         csv_path = Path(table)
         md_path = csv_path.with_suffix(".md")
         with atomic_path(csv_path) as tmp:
             tab.to_csv(tmp, index=False, float_format="%.4f")
         with atomic_path(md_path) as tmp:
             tmp.write_text(table_markdown(tab))
-        for r in tab.loc[tab["object"] != OTHER].itertuples(index=False):
+        for r in tab.loc[(tab["object"] != OTHER) & tab["best_id_coverage"].notna()].itertuples(
+                index=False):
             logger.info("%s: IDs before %s, after %s; best merged ID %s covers %.1f %% of %d frames",
                      r.object, r.ids_before or "-", r.ids_after or "-", r.best_id,
                      100 * r.best_id_coverage, r.frames_visible)
@@ -317,7 +352,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="Gantt chart PNG")
     p.add_argument("--gt", type=Path, default=None, help="ground truth (MOTChallenge gt.txt)")
     p.add_argument("--table", type=Path, default=None,
-                   help="ID table CSV (paper Table 9; needs --gt); Markdown written beside it")
+                   help="ID table CSV (paper Table 9; objects = merged IDs without --gt); Markdown "
+                        "written beside it")
     p.add_argument("--names", type=Path, default=None,
                    help="objects.json naming the gt IDs (default: objects.json beside --gt)")
     p.add_argument("--iou", type=float, default=d.iou,
