@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 import cv2
+import motmetrics as mm
 import numpy as np
 import pandas as pd
 import pytest
@@ -57,6 +58,7 @@ def test_single_object_keeps_one_id(tmp_path):
                                   dets[["frame", "left", "top", "width", "height", "conf"]])
     lab = pd.read_csv(res.labels)
     assert lab.to_dict("records") == [{"id": 1, "label": "object", "n_frames": 20}]
+    assert len(mm.io.loadtxt(str(res.tracks), fmt="mot15-2D")) == 20  # evaluation reads it as is
 
 
 @pytest.mark.parametrize("appearance", [True, False])
