@@ -39,7 +39,7 @@ reconstruct:
   max_features: 8192
   dense: cpu
 scale:
-  holdout: height
+  holdout: ""
 evaluate:
   model: ls
   k: 12

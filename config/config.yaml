@@ -50,7 +50,7 @@ reconstruct:
   dense: auto          # auto | cuda | cpu | none
 
 scale:
-  holdout: height      # measurement pair held out to verify the scale
+  holdout: ""          # measured pair(s) held out to verify the scale; "" = the last usable one
 
 evaluate:
   model: ls            # ls | quadric | none

@@ -22,15 +22,15 @@ rule scale:
     params:
         measurements=lambda wc: measurements_file(wc.video),
         object_id=lambda wc: gt_id_of(wc.video, wc.object),
-        holdout=config["scale"]["holdout"],
+        holdout=f"--holdout {config['scale']['holdout']}" if config["scale"]["holdout"] else "",
     conda:
         CONDA_ENV
     log:
         "logs/scale/{video}/{object}/{variant}/{engine}.log",
     shell:
-        "subscene scale {input.cloud} --model {input.sparse} --status {input.status}"
-        " --measurements '{params.measurements}' --object-id {params.object_id}"
-        " --holdout {params.holdout} --out {output.cloud} --report {output.report} > {log} 2>&1"
+        "subscene scale {input.cloud} --model {input.sparse} --measurements '{params.measurements}'"
+        " --object-id {params.object_id} {params.holdout} --out {output.cloud}"
+        " --report {output.report} > {log} 2>&1"
 
 
 def reference_source(wildcards):
@@ -65,8 +65,10 @@ rule reference:
         mem_mb=4000,
         runtime=30,
     shell:
-        "subscene reference {input.cloud} --cameras {input.cameras} --out {output.cloud}"
-        " --report {output.report} > {log} 2>&1"
+        # Camera centres are in SfM units; the cloud is already in mm.
+        "subscene reference {input.cloud} --cameras {input.cameras}"
+        " --camera-scale $(python -c \"import json,sys; print(json.load(open(sys.argv[1])).get('scale_factor') or 1)\" {input.scale})"
+        " --out {output.cloud} --report {output.report} > {log} 2>&1"
 
 
 def evaluate_inputs(wildcards):
