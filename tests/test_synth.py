@@ -247,3 +247,17 @@ def test_visibility_counts_the_part_outside_the_image(tmp_path: Path):
     assert (gt.left >= 0).all() and (gt.left + gt.width <= 160).all()
     clipped = gt[(gt.left == 0) | (gt.left + gt.width == 160)]
     assert len(clipped) and (clipped.visibility < 0.95).all()
+
+
+def test_gt_surface_drops_faces_buried_between_primitives():
+    spec = OBJECTS["truck"]
+    surface, drawn = spec.mesh(), spec.render_mesh()
+    np.testing.assert_allclose(surface.size, drawn.size)
+    assert len(surface.faces) < 0.8 * len(drawn.faces)
+    # The chassis top under the cargo box (z = 11 mm; heights are not stretched) is buried:
+    # drawn, but not part of the surface.
+    def under_cargo(m):
+        c = m.vertices[m.faces].mean(axis=1)
+        return ((np.abs(c[:, 2] - 11.0) < 1e-3) & (np.abs(c[:, 1]) < 10) & (c[:, 0] < 0)).sum()
+
+    assert under_cargo(drawn) > 100 and under_cargo(surface) == 0

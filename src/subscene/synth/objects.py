@@ -18,6 +18,7 @@ from ..errors import ConfigError
 # Target edge length of the tessellation: fine enough that vertex colours sampled from the
 # texture volume give a useful coloured PLY, coarse enough to stay a few 10k triangles.
 STEP_MM = 1.5
+_TOL = 1e-6  # mm; faces exactly on another primitive's boundary (touching boxes) count as buried
 
 
 @dataclass
@@ -26,6 +27,9 @@ class Mesh:
     faces: np.ndarray  # (M, 3) int64
     normals: np.ndarray  # (N, 3) float64, unit
     uvs: np.ndarray  # (N, 2) float64 (used by 2D-textured scenery only)
+    # Inside test of the primitive's solid (points (N, 3) -> bool (N,)); lets ``union`` drop
+    # the faces that one primitive buries inside another.
+    solid: Callable[[np.ndarray], np.ndarray] | None = None
 
     @staticmethod
     def concat(parts: list[Mesh]) -> Mesh:
@@ -82,7 +86,9 @@ def box(lo: tuple[float, float, float], hi: tuple[float, float, float],
             nrm[:, axis] = 1.0 if side else -1.0
             uv = np.stack([uu.ravel(), vv.ravel()], 1)
             parts.append(Mesh(pts, _grid_faces(nu, nv), nrm, uv))
-    return Mesh.concat(parts)
+    m = Mesh.concat(parts)
+    m.solid = lambda p: np.all((p >= lo_a - _TOL) & (p <= hi_a + _TOL), axis=1)
+    return m
 
 
 def tube(centres: np.ndarray, radii: np.ndarray, segments: int = 48,
@@ -121,7 +127,28 @@ def tube(centres: np.ndarray, radii: np.ndarray, segments: int = 48,
             f = np.stack([np.zeros(segments, int), 1 + k, 1 + (k + 1) % segments], 1)
             parts.append(Mesh(v, f, np.repeat(sign * tang[end][None], len(v), 0),
                               np.zeros((len(v), 2))))
-    return Mesh.concat(parts)
+    m = Mesh.concat(parts)
+    # The cross-section modulation dips below the radius by at most its amplitude.
+    r_in = radii * float(mod.min())
+    m.solid = lambda p: _inside_tube(p, centres, r_in)
+    return m
+
+
+def _inside_tube(p: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    a, b = centres[:-1], centres[1:]
+    ab = b - a
+    ll = np.maximum((ab ** 2).sum(1), 1e-12)
+    inside = np.zeros(len(p), bool)
+    for k in range(0, len(p), 4096):  # chunks bound the (points x segments) temporaries
+        q = p[k:k + 4096, None, :]
+        t = ((q - a) * ab).sum(-1) / ll
+        tc = np.clip(t, 0, 1)
+        d = np.linalg.norm(q - (a + tc[..., None] * ab), axis=-1)
+        r = radii[:-1] + tc * (radii[1:] - radii[:-1])
+        # Beyond an end cap the point is outside even when close to the axis.
+        ok = (d <= r + _TOL) & (t >= -1e-9) & (t <= 1 + 1e-9)
+        inside[k:k + 4096] = ok.any(axis=1)
+    return inside
 
 
 def cylinder(centre: tuple[float, float, float], radius: float, length: float,
@@ -147,12 +174,35 @@ def blob(centre: tuple[float, float, float], radii: tuple[float, float, float],
     pts = np.asarray(centre) + dirs * np.asarray(radii) * f[:, None]
     nrm = _unit(dirs / np.asarray(radii))
     uv = np.stack([lo.ravel() / (2 * np.pi), la.ravel() / np.pi], 1)
-    return Mesh(pts, _grid_faces(n_lat, n_lon), nrm, uv)
+    m = Mesh(pts, _grid_faces(n_lat, n_lon), nrm, uv)
+    c, rad, fmin = np.asarray(centre), np.asarray(radii), float(f.min())
+    m.solid = lambda p: (((p - c) / rad) ** 2).sum(1) <= (fmin + _TOL) ** 2
+    return m
 
 
-def fit_to_size(mesh: Mesh, size: tuple[float, float, float]) -> Mesh:
-    """Stretch onto exactly ``size`` (L, W, H) with the origin at the bottom centre."""
-    lo, hi = mesh.bounds
+def union(parts: list[Mesh]) -> Mesh:
+    """Concatenate primitives, dropping each one's faces buried inside another's solid (they
+    are never seen and are no part of the object's surface, e.g. for sampling a reference)."""
+    kept = []
+    for i, m in enumerate(parts):
+        centroid = m.vertices[m.faces].mean(axis=1)
+        buried = np.zeros(len(m.faces), bool)
+        for j, other in enumerate(parts):
+            if j != i and other.solid is not None:
+                buried |= other.solid(centroid)
+        faces = m.faces[~buried]
+        used = np.unique(faces)
+        remap = np.full(len(m.vertices), -1)
+        remap[used] = np.arange(len(used))
+        kept.append(Mesh(m.vertices[used], remap[faces], m.normals[used], m.uvs[used]))
+    return Mesh.concat(kept)
+
+
+def fit_to_size(mesh: Mesh, size: tuple[float, float, float],
+                like: Mesh | None = None) -> Mesh:
+    """Stretch onto exactly ``size`` (L, W, H) with the origin at the bottom centre; with
+    ``like``, use the transform that does so for ``like`` instead."""
+    lo, hi = (like or mesh).bounds
     scale = np.asarray(size, float) / (hi - lo)
     offset = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     v = (mesh.vertices - offset) * scale
@@ -161,11 +211,25 @@ def fit_to_size(mesh: Mesh, size: tuple[float, float, float]) -> Mesh:
     return Mesh(v, mesh.faces.copy(), n, mesh.uvs.copy())
 
 
+@dataclass
+class Built:
+    """An object's two meshes: the surface (buried faces removed: the ground truth) and the
+    raw union of primitives, which renders without slits where primitives meet."""
+
+    surface: Mesh
+    render: Mesh
+
+
+def _finish(parts: list[Mesh], size: tuple[float, float, float]) -> Built:
+    raw = Mesh.concat(parts)
+    return Built(surface=fit_to_size(union(parts), size, like=raw), render=fit_to_size(raw, size))
+
+
 def _wheels(x: float, y: float, r: float, w: float) -> list[Mesh]:
     return [cylinder((sx * x, sy * y, r), r, w, axis=1) for sx in (-1, 1) for sy in (-1, 1)]
 
 
-def build_truck() -> Mesh:
+def build_truck() -> Built:
     parts = _wheels(22.0, 13.0, 6.0, 5.0)
     parts += [
         box((-35.5, -12.0, 5.0), (35.5, 12.0, 11.0)),  # chassis
@@ -173,20 +237,20 @@ def build_truck() -> Mesh:
         box((-35.5, -15.0, 11.0), (17.0, 15.0, 24.0)),  # cargo box
         box((33.0, -10.0, 13.0), (36.5, 10.0, 17.0)),  # bumper/grille
     ]
-    return fit_to_size(Mesh.concat(parts), (71.0, 31.0, 26.0))
+    return _finish(parts, (71.0, 31.0, 26.0))
 
 
-def build_car() -> Mesh:
+def build_car() -> Built:
     parts = _wheels(24.0, 12.0, 6.5, 5.0)
     parts += [
         box((-36.5, -13.5, 5.0), (36.5, 13.5, 18.0)),  # body
         box((-22.0, -12.5, 18.0), (15.0, 12.5, 31.0)),  # cabin
         box((15.0, -11.5, 18.0), (24.0, 11.5, 22.0)),  # bonnet step
     ]
-    return fit_to_size(Mesh.concat(parts), (73.0, 29.0, 31.0))
+    return _finish(parts, (73.0, 29.0, 31.0))
 
 
-def build_airplane() -> Mesh:
+def build_airplane() -> Built:
     n = 90
     t = np.linspace(0.0, 1.0, n + 1)
     x = -45.5 + 91.0 * t
@@ -203,10 +267,10 @@ def build_airplane() -> Mesh:
         box((-45.0, -16.0, 8.0), (-36.0, 16.0, 9.5)),  # horizontal stabiliser
         box((-45.5, -1.2, 9.0), (-35.0, 1.2, 27.0)),  # fin
     ]
-    return fit_to_size(Mesh.concat(parts), (91.0, 93.0, 27.0))
+    return _finish(parts, (91.0, 93.0, 27.0))
 
 
-def build_banana() -> Mesh:
+def build_banana() -> Built:
     n = 120
     t = np.linspace(0.0, 1.0, n + 1)
     x = -90.0 + 180.0 * t
@@ -217,10 +281,10 @@ def build_banana() -> Mesh:
                 radial=lambda phi: 1.0 + 0.05 * np.cos(5 * phi), up=(0.0, 1.0, 0.0))
     stalk = tube(np.stack([np.linspace(88.0, 97.0, 8), np.zeros(8), np.linspace(13.0, 17.0, 8)], 1),
                  np.full(8, 2.8), segments=24)
-    return fit_to_size(Mesh.concat([body, stalk]), (180.0, 35.0, 35.0))
+    return _finish([body, stalk], (180.0, 35.0, 35.0))
 
 
-def build_broccoli() -> Mesh:
+def build_broccoli() -> Built:
     # Floret positions are part of the object's shape, not of the scene: fixed seed.
     rng = np.random.default_rng(20211)
     florets = _unit(rng.normal(size=(70, 3)) * [1, 1, 0.6] + [0, 0, 0.5])
@@ -235,19 +299,23 @@ def build_broccoli() -> Mesh:
     crown = blob((0.0, 0.0, 62.0), (45.0, 45.0, 36.0), bump=bump, n_lat=96, n_lon=192)
     stem = tube(np.stack([np.zeros(40), np.zeros(40), np.linspace(0.0, 52.0, 40)], 1),
                 np.linspace(15.0, 11.0, 40), segments=48, up=(1.0, 0.0, 0.0))
-    return fit_to_size(Mesh.concat([stem, crown]), (90.0, 90.0, 100.0))
+    return _finish([stem, crown], (90.0, 90.0, 100.0))
 
 
 @dataclass(frozen=True)
 class ObjectSpec:
     name: str
     size_mm: tuple[float, float, float]  # L, W, H (the paper's measurements)
-    builder: Callable[[], Mesh]
+    builder: Callable[[], Built]
     tint: tuple[float, float, float] = (0.6, 0.6, 0.6)  # dominant colour of the texture
 
     def mesh(self) -> Mesh:
-        """Geometry in mm (object frame); see :func:`subscene.synth.textures.vertex_colours`."""
-        return _cached_mesh(self.name)
+        """Ground-truth surface in mm (object frame): what gt/meshes/<name>.ply holds."""
+        return _copy(_built(self.name).surface)
+
+    def render_mesh(self) -> Mesh:
+        """Same object as overlapping primitives (what the renderer draws)."""
+        return _copy(_built(self.name).render)
 
 
 OBJECTS: dict[str, ObjectSpec] = {
@@ -258,13 +326,16 @@ OBJECTS: dict[str, ObjectSpec] = {
     "broccoli": ObjectSpec("broccoli", (90.0, 90.0, 100.0), build_broccoli, (0.25, 0.6, 0.15)),
 }
 
-_MESHES: dict[str, Mesh] = {}
+_BUILT: dict[str, Built] = {}
 
 
-def _cached_mesh(name: str) -> Mesh:
-    if name not in _MESHES:
-        _MESHES[name] = OBJECTS[name].builder()
-    m = _MESHES[name]
+def _built(name: str) -> Built:
+    if name not in _BUILT:
+        _BUILT[name] = OBJECTS[name].builder()
+    return _BUILT[name]
+
+
+def _copy(m: Mesh) -> Mesh:
     return Mesh(m.vertices.copy(), m.faces.copy(), m.normals.copy(), m.uvs.copy())
 
 

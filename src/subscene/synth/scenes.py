@@ -66,6 +66,7 @@ class SceneObject:
     mesh: Mesh
     volume: VolumeTexture
     models: np.ndarray  # (F, 4, 4)
+    render_mesh: Mesh | None = None  # drawn instead of ``mesh`` (primitives overlap, no slits)
 
 
 @dataclass
@@ -149,13 +150,15 @@ def _scene_object(obj_id: int, name: str, seed: int, models: np.ndarray,
                   mm_per_px: float) -> SceneObject:
     # Quantised so nearby render sizes share one texture (and the cache).
     voxel = float(np.clip(round(mm_per_px * 4) / 4, 0.5, 2.0))
-    return SceneObject(obj_id, name, get_object(name).mesh(), _volume(name, seed, obj_id, voxel),
-                       models)
+    spec = get_object(name)
+    return SceneObject(obj_id, name, spec.mesh(), _volume(name, seed, obj_id, voxel), models,
+                       spec.render_mesh())
 
 
 def _object_part(o: SceneObject) -> Part:
-    return Part(Drawable(o.mesh, volume=o.volume, ambient=0.5), o.models, o.obj_id,
-                np.stack(o.mesh.bounds))
+    mesh = o.mesh if o.render_mesh is None else o.render_mesh
+    return Part(Drawable(mesh, volume=o.volume, ambient=0.5), o.models, o.obj_id,
+                np.stack(mesh.bounds))
 
 
 def _static(n: int) -> np.ndarray:
