@@ -332,3 +332,42 @@ def test_cli_reports_na_and_exits_zero(scene, tmp_path, capsys):
     assert json.loads((tmp_path / "r" / "status.json").read_text())["options"]["dense"] == "none"
     with pytest.raises(InputError):
         run_cli(parser.parse_args([str(tmp_path / "missing"), "--out", str(tmp_path / "r2")]))
+
+
+# ----------------------------------------------------------------- the project's own generator
+
+@pytest.mark.slow
+def test_generated_truck_with_known_intrinsics_and_masks(tmp_path):
+    """`subscene synth` controlled truck: fixed intrinsics + COLMAP masks -> cloud on the mesh."""
+    from scipy.spatial import cKDTree
+
+    from subscene.synth import OBJECTS, SynthOptions, generate
+    from subscene.video import iter_frames
+
+    files = generate("controlled", tmp_path / "scene",
+                     SynthOptions(frames=30, width=320, height=240))
+    images, masks = tmp_path / "images", tmp_path / "masks"
+    images.mkdir()
+    masks.mkdir()
+    for f, img in iter_frames(files.video):
+        ids = cv2.imread(str(files.masks_dir / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(images / f"{f:06d}.jpg"), img)
+        cv2.imwrite(str(masks / f"{f:06d}.jpg.png"), np.where(ids == 1, 255, 0).astype(np.uint8))
+    out = tmp_path / "recon"
+    res = reconstruct(images, out, ReconstructOptions(intrinsics=files.camera_json, dense="none"),
+                      masks=masks)
+    assert res.ok and res.n_registered >= 27, res.reason
+    cam = json.loads(files.camera_json.read_text())
+    intr = json.loads((out / "status.json").read_text())["intrinsics"]
+    assert intr["fx"] == pytest.approx(cam["fx"]) and intr["cx"] == pytest.approx(cam["cx"] + 0.5)
+    mesh = OBJECTS["truck"].mesh()
+    tri = mesh.vertices[mesh.faces]  # (F, 3, 3)
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(tri), 100_000, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(100_000)), rng.random(100_000)
+    w = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], axis=1)
+    surface = np.einsum("nk,nkd->nd", w, tri[pick])
+    d = cKDTree(surface).query(cloud_in_object_frame(out, "sparse.ply", files.root))[0]
+    # truck is 71 mm long; the COLMAP masks kept the turntable's features out
+    assert np.median(d) < 0.6 and np.mean(d < 1.0) > 0.9

@@ -431,7 +431,8 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
             cloud_xyz, cloud_rgb, dense_used = xyz, rgb, "none"
             if dense_mode != "none":
                 t = time.perf_counter()
-                dense = _run_dense(dense_mode, rec, tmp / "sparse", images, masks, work, opts)
+                dense = _run_dense(dense_mode, rec, tmp / "sparse", images, masks, work, opts,
+                                   status)
                 seconds["densify"] = round(time.perf_counter() - t, 3)
                 if dense is not None:
                     cloud_xyz, cloud_rgb, dense_used = dense
@@ -443,7 +444,8 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
             # status.json says why there is nothing in them.
             write_ply(tmp / "sparse.ply", np.zeros((0, 3)), np.zeros((0, 3), np.uint8))
             write_ply(tmp / "cloud.ply", np.zeros((0, 3)), np.zeros((0, 3), np.uint8))
-            write_cameras_csv(camera_rows(rec) if rec is not None else [], tmp / "cameras.csv")
+            # a partial model stays in sparse/ for inspection, but nothing downstream uses it
+            write_cameras_csv([], tmp / "cameras.csv")
             logger.warning("reconstruction of %s is NA: %s", images, status["reason"])
         seconds["total"] = round(time.perf_counter() - t_start, 3)
         (tmp / "status.json").write_text(json.dumps(status, indent=2) + "\n")
@@ -482,8 +484,12 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
         status["reason"] = f"{phase} failed: {exc}"
         return None
     if not models:
-        status["reason"] = ("mapping found no model (no initial image pair with enough "
-                            "verified matches: too little texture or overlap?)")
+        if opts.engine == "incremental":
+            why = "no initial image pair with enough verified matches: too little texture or overlap?"
+        else:
+            why = ("too few verified pairs or tracks, or a poor focal-length guess: try "
+                   "--intrinsics or --engine incremental")
+        status["reason"] = f"{opts.engine} mapping found no model ({why})"
         return None
     best = max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
     logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
@@ -493,7 +499,8 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
 
 
 def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None, work: Path,
-               opts: ReconstructOptions) -> tuple[np.ndarray, np.ndarray, str] | None:
+               opts: ReconstructOptions, status: dict
+               ) -> tuple[np.ndarray, np.ndarray, str] | None:
     if mode == "cuda":
         try:
             xyz, rgb = _dense_cuda(model_dir, images, masks, work, opts)
@@ -501,6 +508,8 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
         except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
             logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
     cloud = densify(rec, images, masks, opts.densify)
+    status["dense_stereo"] = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
+                              "raw_points": cloud.n_raw}
     if len(cloud.xyz) == 0:
         logger.warning("CPU densification found no consistent points; cloud.ply is sparse")
         return None
