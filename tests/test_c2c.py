@@ -73,7 +73,7 @@ def test_matches_brute_force(model: str, k: int) -> None:
     comp = _surface(300, rng, noise=0.1) + rng.normal(0, 0.05, (300, 3))
     if model == "ls" and k == 6:
         comp = comp[:150]
-    got = c2c_distances(comp, ref, C2COptions(model=model, k=k, chunk=97))
+    got = c2c_distances(comp, ref, C2COptions(model=model, k=k, chunk=97, quadric_solver="exact"))
     want = _brute(comp, ref, model, k)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 
@@ -146,3 +146,45 @@ def test_radius_search_equals_knn_when_sets_agree() -> None:
     d_r = c2c_distances(comp, ref, C2COptions(model="ls", radius=0.75))
     d_k = c2c_distances(comp, ref, C2COptions(model="ls", k=9))
     np.testing.assert_allclose(d_r, d_k, atol=1e-12)
+
+
+# CloudCompare 2.11.3 (Debian), `CloudCompare -SILENT -O comp.ply -O ref.ply -C2C_DIST
+# [-MODEL LS|HF KNN k]`, per-point distances saved as ASC: mean, population SD, d[0], d[500].
+CLOUDCOMPARE_2_11 = [
+    ("none", 8, 0.2814613, 0.1254580, 0.1684058, 0.2797531),
+    ("ls", 8, 0.1734594, 0.1322781, 0.0411022, 0.0638032),
+    ("quadric", 8, 0.1952054, 0.1406870, 0.1370470, 0.0049563),
+    ("ls", 12, 0.1735648, 0.1326009, 0.0718254, 0.0695293),
+    ("quadric", 12, 0.1924691, 0.1406303, 0.0541609, 0.0865691),
+]
+
+
+def _cc_fixture() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(2026)
+
+    def wavy(n: int, noise: float) -> np.ndarray:
+        xy = rng.uniform(-10, 10, (n, 2))
+        z = 2 * np.sin(xy[:, 0] / 3) * np.cos(xy[:, 1] / 4) + 0.05 * xy[:, 0] * xy[:, 1]
+        pts = np.column_stack([xy, z + rng.normal(0, noise, n)])
+        return pts.astype(np.float32).astype(np.float64)  # as CloudCompare read them (PLY float)
+
+    ref = wavy(3000, 0.02)
+    return wavy(1000, 0.25), ref
+
+
+@pytest.mark.parametrize("model,k,mean,sd,d0,d500", CLOUDCOMPARE_2_11)
+def test_matches_recorded_cloudcompare(model, k, mean, sd, d0, d500) -> None:
+    comp, ref = _cc_fixture()
+    d = c2c_distances(comp, ref, C2COptions(model=model, k=k))
+    s = summarize(d)
+    assert s["mean"] == pytest.approx(mean, abs=2e-7) and s["sd"] == pytest.approx(sd, abs=2e-7)
+    assert d[0] == pytest.approx(d0, abs=1e-6) and d[500] == pytest.approx(d500, abs=1e-6)
+
+
+def test_exact_quadric_differs_from_cloudcompare_pointwise() -> None:
+    # CloudCompare's early-stopped conjugate gradient is not the least-squares quadric: close
+    # on average, far on some points, which is why the default replicates it
+    comp, ref = _cc_fixture()
+    cg = c2c_distances(comp, ref, C2COptions(model="quadric", k=8))
+    ex = c2c_distances(comp, ref, C2COptions(model="quadric", k=8, quadric_solver="exact"))
+    assert abs(cg.mean() - ex.mean()) < 1e-3 and np.abs(cg - ex).max() > 0.05

@@ -10,15 +10,20 @@ computeCellHausdorffDistanceWithLocalModel``, ``Neighbourhood``, ``LocalModel``)
    fit the model:
    - ``ls``: least-squares plane through the neighbours' centroid, normal = eigenvector of
      the smallest eigenvalue of their covariance; distance = |(P - G) . n|;
-   - ``quadric``: height function Z = a + bX + cY + dX² + eXY + fY² fitted by least squares
-     to the centred neighbours, where Z is the world axis closest to the plane normal
-     (CloudCompare ≤ 2.12; ``quadric_frame="local"`` uses the plane's own frame as newer
-     CCCoreLib does); distance = |P_Z - f(P_X, P_Y)| measured along Z;
+   - ``quadric``: height function Z = a + bX + cY + dX² + eXY + fY² fitted to the centred
+     neighbours, where Z is the world axis closest to the plane normal (CloudCompare ≤ 2.12;
+     ``quadric_frame="local"`` uses the plane's own frame as newer CCCoreLib does); distance
+     = |P_Z - f(P_X, P_Y)| measured along Z. CloudCompare solves the normal equations with an
+     early-stopped conjugate gradient from single-precision inputs; that solver is replicated
+     (``quadric_solver="cg"``, default) because it is far from exact least squares on some
+     neighbourhoods;
 4. keep min(d_nn, d_model) (CloudCompare keeps the model only when it brings the point
    closer, so a badly shaped model never adds noise).
 
 With ``max_dist``, points with no reference point within it get ``max_dist`` (as CloudCompare
-does). Mean and SD are over valid distances, SD the population one (CloudCompare's
+does). Checked against CloudCompare 2.11.3 (Debian ``cloudcompare``, command line
+``-C2C_DIST -MODEL LS|HF KNN k``): mean and SD agree to 1e-6; single points differ only where
+the k-th neighbour is tied. Mean and SD are over valid distances, SD the population one (CloudCompare's
 ``ScalarField::computeMeanAndVariance``).
 """
 
@@ -52,6 +57,9 @@ class C2COptions:
     """points farther than this from the reference get this value (CloudCompare's max dist)"""
     quadric_frame: str = "axis"
     """axis: height along the world axis nearest the normal (CloudCompare 2.11); local: plane frame"""
+    quadric_solver: str = "cg"
+    """cg: CloudCompare's own conjugate gradient (same stopping rule, float inputs), so results
+    match it point by point; exact: exact least squares"""
     chunk: int = 100_000
     """reference neighbourhoods processed at once (bounds memory)"""
     workers: int = -1
@@ -64,6 +72,8 @@ class C2COptions:
             raise ConfigError(f"C2C model {self.model!r} needs k >= {MIN_SIZE[self.model]}, got {self.k}")
         if self.radius is not None and self.radius <= 0:
             raise ConfigError(f"C2C radius must be > 0, got {self.radius}")
+        if self.quadric_solver not in ("cg", "exact"):
+            raise ConfigError(f"quadric_solver must be 'cg' or 'exact', got {self.quadric_solver!r}")
         if self.quadric_frame not in ("axis", "local"):
             raise ConfigError(f"quadric_frame must be 'axis' or 'local', got {self.quadric_frame!r}")
 
@@ -163,7 +173,10 @@ def _model_distances(
     if opt.model == "ls":
         d = np.abs((p * normal[owner]).sum(1))
     else:
-        coef, axes, okq = _fit_quadric(q, w, normal, opt.quadric_frame)
+        if opt.quadric_frame == "axis" and opt.quadric_solver == "cg":
+            coef, axes, okq = _fit_quadric_cc(nb, g, w, normal)
+        else:
+            coef, axes, okq = _fit_quadric(q, w, normal, opt.quadric_frame)
         ok &= okq
         if opt.quadric_frame == "axis":
             lx = np.take_along_axis(p, axes[owner, 0:1], 1)[:, 0]
@@ -179,18 +192,76 @@ def _model_distances(
     return d
 
 
+def _height_axes(normal: np.ndarray) -> np.ndarray:
+    """CloudCompare 2.11's height-function axes (X, Y, Z): Z = the normal's largest component."""
+    n2 = normal**2
+    axes = np.tile(np.array([0, 1, 2]), (len(normal), 1))
+    x_up = (n2[:, 0] > n2[:, 1]) & (n2[:, 0] > n2[:, 2])
+    y_up = (n2[:, 0] <= n2[:, 1]) & (n2[:, 1] > n2[:, 2])
+    axes[x_up] = (1, 2, 0)
+    axes[y_up] = (2, 0, 1)
+    return axes
+
+
+def _fit_quadric_cc(
+    nb: np.ndarray, g: np.ndarray, w: np.ndarray, normal: np.ndarray, max_iter: int = 1500
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Height function solved the way CloudCompare 2.11 does (``Neighbourhood::computeQuadric``).
+
+    CloudCompare builds the normal equations from single-precision centred coordinates and
+    stops its conjugate gradient once the mean squared residual of the normal equations drops
+    below 1e-8 of the largest squared coordinate, starting from the plane. The result is not
+    the exact least-squares quadric, and it differs from it by up to ~1e-2 of the point spacing
+    on some points, so it is replicated here step by step.
+    """
+    f4 = np.float32
+    axes = _height_axes(normal)
+    k = nb.shape[1]
+    q32 = (nb.astype(f4) - g.astype(f4)[:, None, :]) * w[..., None].astype(f4)
+    loc = np.take_along_axis(q32, axes[:, None, :].repeat(k, 1), 2)
+    x, y, z = loc[..., 0], loc[..., 1], loc[..., 2]
+    design = np.stack([w.astype(f4), x, y, x * x, x * y, y * y], -1).astype(np.float64)
+    ata = np.einsum("mki,mkj->mij", design, design)
+    atb = np.einsum("mki,mk->mi", design, z.astype(np.float64))
+    lmax2 = np.maximum.reduce([(x * x).max(1), (y * y).max(1), (z * z).max(1)]).astype(np.float64)
+    thr = lmax2 * 1.0e-8
+    n32 = normal.astype(f4)
+    nx = np.take_along_axis(n32, axes[:, 0:1], 1)[:, 0]
+    ny = np.take_along_axis(n32, axes[:, 1:2], 1)[:, 0]
+    nz = np.take_along_axis(n32, axes[:, 2:3], 1)[:, 0]
+    sol = np.zeros((len(nb), 6))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sol[:, 1] = (-nx / nz).astype(np.float64)
+        sol[:, 2] = (-ny / nz).astype(np.float64)
+    sol[(sol[:, 1] == 0) & (sol[:, 2] == 0), 0] = 1.0
+    gn = np.einsum("mij,mj->mi", ata, sol) - atb
+    hn = gn.copy()
+    active = np.arange(len(nb))
+    for _ in range(max_iter):
+        if len(active) == 0:
+            break
+        a, h, gr, xs = ata[active], hn[active], gn[active], sol[active]
+        u = np.einsum("mij,mj->mi", a, h)
+        d, e, f = (h * gr).sum(1), (h * u).sum(1), (gr * gr).sum(1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xs = xs - h * (d / e)[:, None]
+            gr = np.einsum("mij,mj->mi", a, xs) - atb[active]
+            e = (gr * gr).sum(1)
+            h = gr + h * (e / f)[:, None]
+        sol[active], gn[active], hn[active] = xs, gr, h
+        done = (e / 6 < thr[active]) | ~np.isfinite(e)
+        active = active[~done]
+    coef = sol.astype(f4).astype(np.float64)
+    return coef, axes, np.isfinite(coef).all(1)
+
+
 def _fit_quadric(
     q: np.ndarray, w: np.ndarray, normal: np.ndarray, frame: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares height function per neighbourhood -> (coefficients, axes, ok)."""
     m = len(q)
     if frame == "axis":
-        n2 = normal**2
-        axes = np.tile(np.array([0, 1, 2]), (m, 1))
-        x_up = (n2[:, 0] > n2[:, 1]) & (n2[:, 0] > n2[:, 2])
-        y_up = (n2[:, 0] <= n2[:, 1]) & (n2[:, 1] > n2[:, 2])
-        axes[x_up] = (1, 2, 0)
-        axes[y_up] = (2, 0, 1)
+        axes = _height_axes(normal)
         loc = np.take_along_axis(q, axes[:, None, :].repeat(q.shape[1], 1), 2)
     else:
         zax = normal / np.linalg.norm(normal, axis=1, keepdims=True)
