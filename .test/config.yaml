@@ -12,7 +12,7 @@ detect:
   model: ""
   config: ""
   classes: []
-  score: 0.3
+  score: null         # null = the backend's default (0.5 COCO models, 0.25 onnx, 0 motion)
   nms: 0.5
   stride: 1
 track:

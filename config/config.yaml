@@ -17,7 +17,7 @@ detect:
   model: ""            # tf-zoo / onnx: model file
   config: ""           # tf-zoo: pbtxt
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all
-  score: 0.3
+  score: null         # null = the backend's default (0.5 COCO models, 0.25 onnx, 0 motion)
   nms: 0.5
   stride: 1
 

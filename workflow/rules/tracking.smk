@@ -8,6 +8,8 @@ def detect_model_args(wildcards):
         args += ["--model", d["model"]]
     if d.get("config"):
         args += ["--config", d["config"]]
+    if d.get("score") is not None:
+        args += ["--score-threshold", str(d["score"])]
     if d.get("classes"):
         args += ["--classes", ",".join(map(str, d["classes"]))]
     return " ".join(args)
@@ -21,7 +23,6 @@ rule detect:
         labels="results/{video}/detections.labels.csv",
     params:
         backend=config["detect"]["backend"],
-        score=config["detect"]["score"],
         nms=config["detect"]["nms"],
         stride=config["detect"]["stride"],
         extra=detect_model_args,
@@ -37,7 +38,7 @@ rule detect:
         runtime=60,
     shell:
         "subscene detect {input.video} --out {output.mot} --backend {params.backend}"
-        " --score-threshold {params.score} --nms-iou {params.nms} --stride {params.stride} {params.extra}"
+        " --nms-iou {params.nms} --stride {params.stride} {params.extra}"
         " > {log} 2>&1"
 
 
@@ -61,7 +62,7 @@ rule track:
         "logs/track/{video}.log",
     benchmark:
         "benchmarks/track/{video}.tsv"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=3000,
         runtime=60,
@@ -70,7 +71,7 @@ rule track:
         " --max-age {params.max_age} --n-init {params.n_init}"
         " --max-iou-distance {params.max_iou_distance}"
         " --max-cosine-distance {params.max_cosine_distance} --nn-budget {params.nn_budget}"
-        " {params.appearance} > {log} 2>&1"
+        " {params.appearance} --threads {threads} > {log} 2>&1"
 
 
 rule merge:

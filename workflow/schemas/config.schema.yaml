@@ -23,10 +23,10 @@ properties:
       model: {type: string}
       config: {type: string}
       classes: {type: array, items: {type: [string, integer]}}
-      score: {type: number, minimum: 0, maximum: 1}
+      score: {type: [number, 'null'], minimum: 0, maximum: 1}
       nms: {type: number, minimum: 0, maximum: 1}
       stride: {type: integer, minimum: 1}
-    required: [backend, score, nms, stride]
+    required: [backend, nms, stride]
   track:
     type: object
     additionalProperties: false
