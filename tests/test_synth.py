@@ -37,6 +37,7 @@ def _masks(files: SceneFiles) -> dict[int, np.ndarray]:
             for p in sorted(files.masks_dir.glob("*.png"))}
 
 
+@pytest.mark.filterwarnings("ignore:Operation with tuple is deprecated")  # inside motmetrics
 def test_layout_follows_the_contract(controlled: SceneFiles):
     f = controlled
     scene = json.loads(f.scene_json.read_text())
@@ -56,6 +57,8 @@ def test_layout_follows_the_contract(controlled: SceneFiles):
     assert sorted(masks) == list(range(1, 13)) and masks[1].dtype == np.uint8
     assert set(np.unique(masks[1])) == {0, 1}
     assert not list(f.root.parent.glob(".scene.*")), "temporary folder left behind"
+    mm = pytest.importorskip("motmetrics")
+    assert len(mm.io.loadtxt(str(f.gt_txt), fmt="mot15-2D")) == len(read_gt(f.gt_txt)) == 12
 
 
 def test_same_seed_gives_identical_frames_and_other_seed_differs():
