@@ -12,7 +12,7 @@ import pytest
 
 from subscene.errors import ConfigError
 from subscene.mot import read_gt
-from subscene.synth import OBJECTS, SceneFiles, SynthOptions, build_scene, generate, iter_frames
+from subscene.synth import OBJECTS, SceneFiles, SynthOptions, build_scene, generate, render_frames
 from subscene.synth.cli import configure_parser, parse_size, run_cli
 from subscene.synth.measurements import project
 from subscene.video import probe, read_frames
@@ -65,7 +65,7 @@ def test_same_seed_gives_identical_frames_and_other_seed_differs():
     def frames(seed: int) -> list[np.ndarray]:
         scene = build_scene("uncontrolled", ["car"], seed, 3, 160, 120, 1.0, 0.5, None)
         try:
-            return [fr.rgb.copy() for _, fr in iter_frames(scene)]
+            return [fr.rgb.copy() for _, fr in render_frames(scene)]
         finally:
             scene.release()
 

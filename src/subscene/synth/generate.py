@@ -176,7 +176,7 @@ class _Renderer:
         return int((fr.ids == obj_id).sum())
 
 
-def iter_frames(scene: Scene) -> Iterator[tuple[int, Frame]]:
+def render_frames(scene: Scene) -> Iterator[tuple[int, Frame]]:
     """Rendered frames (1-based number, colour/depth/ids) before any encoding."""
     rr = _Renderer(scene)
     try:
