@@ -41,6 +41,8 @@ class EvaluateOptions:
     """spherical neighbourhood for the local model instead of k neighbours"""
     max_dist: float | None = None
     """cap distances at this value (CloudCompare's max distance)"""
+    quadric_solver: str = "cg"
+    """cg: as CloudCompare 2.11 (default); exact: exact least-squares quadric"""
     units: str = "mm"
     """units of both clouds (reported, not converted)"""
     registration: RegisterOptions = field(default_factory=RegisterOptions)
@@ -52,7 +54,8 @@ class EvaluateOptions:
     """points sampled on the ground-truth mesh to register against it"""
 
     def c2c(self) -> C2COptions:
-        return C2COptions(model=self.model, k=self.k, radius=self.radius, max_dist=self.max_dist)
+        return C2COptions(model=self.model, k=self.k, radius=self.radius, max_dist=self.max_dist,
+                          quadric_solver=self.quadric_solver)
 
 
 def _clean(obj):
@@ -188,6 +191,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", type=int, default=12, help="neighbours for the local model (default 12)")
     p.add_argument("--radius", type=float, help="spherical neighbourhood instead of k neighbours")
     p.add_argument("--max-dist", type=float, help="cap distances at this value")
+    p.add_argument("--quadric-solver", choices=("cg", "exact"), default="cg",
+                   help="cg: CloudCompare 2.11's solver (default); exact least squares")
     p.add_argument("--units", default="mm", help="units of the clouds, reported (default mm)")
     p.add_argument("--voxel", type=float, help="registration voxel (default: reference diagonal/50)")
     p.add_argument("--min-fitness", type=float, default=0.2,
@@ -201,7 +206,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     opt = EvaluateOptions(
         register=not args.no_register, model=args.model, k=args.k, radius=args.radius,
-        max_dist=args.max_dist, units=args.units,
+        max_dist=args.max_dist, quadric_solver=args.quadric_solver, units=args.units,
         registration=RegisterOptions(voxel=args.voxel, min_fitness=args.min_fitness,
                                      with_scale=args.with_scale),
         aligned_out=args.aligned_out, distances_out=args.distances_out,
