@@ -238,7 +238,8 @@ def compute_scale(sparse_dir: Path, measurements: Path, options: ScaleOptions | 
         n for n in usable if n not in holdout]
     factors = []
     for m in measured:
-        m["used_for"] = "scale" if m["name"] in scale_names else ("holdout" if m["name"] in holdout else "unused")
+        m["used_for"] = "scale" if m["name"] in scale_names else (
+            "holdout" if m["name"] in holdout else ("unused" if m["ok"] else "skipped"))
         if m["ok"] and m["used_for"] == "scale":
             factors.append(m["true_mm"] / m["sfm_distance"])
     for m in measured:
