@@ -264,3 +264,24 @@ def test_gt_surface_drops_faces_buried_between_primitives():
         return ((np.abs(c[:, 2] - 11.0) < 1e-3) & (np.abs(c[:, 1]) < 10) & (c[:, 0] < 0)).sum()
 
     assert under_cargo(drawn) > 100 and under_cargo(surface) == 0
+
+
+def test_antialiasing_smooths_colour_without_moving_it():
+    def first(aa: int):
+        scene = build_scene("controlled", ["truck"], 0, 1, 160, 120, 1.0, 0.5, None)
+        try:
+            return next(render_frames(scene, antialias=aa))[1]
+        finally:
+            scene.release()
+
+    plain, smooth = first(1), first(2)
+    assert np.array_equal(plain.ids, smooth.ids)  # ground truth is not supersampled
+    grey = [f.rgb.astype(float).mean(axis=2) for f in (plain, smooth)]
+    assert np.abs(grey[0] - grey[1]).mean() < 8
+    # Best aligned unshifted: a half-sample slip in the supersampled camera (0.25 px here)
+    # makes one of the quarter-pixel shifts fit better than none.
+    from scipy import ndimage
+
+    err = {d: np.abs(ndimage.shift(grey[1], (d, d), order=1) - grey[0])[5:-5, 5:-5].mean()
+           for d in (-0.25, 0.0, 0.25)}
+    assert err[0.0] < 0.8 * min(err[-0.25], err[0.25]), err

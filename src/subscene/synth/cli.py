@@ -40,6 +40,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--elevation", type=float, default=None,
                    help="camera elevation above the table in degrees (default 25; orbit 15, "
                         "multi 12)")
+    p.add_argument("--antialias", type=int, default=1,
+                   help="supersample colour N x N per pixel (1 = off; ground truth is unchanged)")
     p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
 
 
@@ -52,7 +54,8 @@ def run_cli(args: argparse.Namespace) -> int:
         width, height = parse_size(args.size)
     opts = SynthOptions(objects=objects, seed=args.seed, frames=args.frames, width=width,
                         height=height, fps=args.fps, revolutions=args.revolutions,
-                        fill=args.fill, elevation_deg=args.elevation, log_every=args.log_every)
+                        fill=args.fill, elevation_deg=args.elevation,
+                        antialias=args.antialias, log_every=args.log_every)
     files = generate(args.kind, args.out, opts)
     print(files.root)
     return 0

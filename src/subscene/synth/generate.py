@@ -45,6 +45,7 @@ class SynthOptions:
     revolutions: float = 1.0  # turntable (or orbit) turns over the whole video
     fill: float = 0.5  # object length / image width (single-object kinds)
     elevation_deg: float | None = None  # camera above the table: 25 (orbit 15, multi 12)
+    antialias: int = 1  # colour supersampling factor (2 = 2x2 samples per pixel, ~3x slower)
     log_every: int = 30
 
     def resolved(self, kind: str) -> SynthOptions:
@@ -64,6 +65,8 @@ class SynthOptions:
             raise ConfigError(f"image size {out.width}x{out.height} must be even (mp4 encoders)")
         if not out.fps > 0:
             raise ConfigError(f"fps must be positive, got {out.fps}")
+        if not 1 <= out.antialias <= 4:
+            raise ConfigError(f"antialias must be 1 (off) to 4, got {out.antialias}")
         if not 0 < out.fill <= 1.5:
             raise ConfigError(f"fill must be in (0, 1.5], got {out.fill}")
         if out.elevation_deg is not None and not 0 <= out.elevation_deg < 90:
@@ -136,14 +139,21 @@ def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
 class _Renderer:
     """Scene + renderer with the extra passes that visibility needs."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, antialias: int = 1):
         self.scene = scene
         self.r = Renderer(scene.light)
+        self.antialias = antialias
 
     def frame(self, t: int) -> Frame:
         s = self.scene
         inst = [Instance(p.drawable, p.models[t], p.obj_id) for p in s.parts]
-        return self.r.render(inst, s.views[t], s.camera)
+        if self.antialias <= 1:
+            return self.r.render(inst, s.views[t], s.camera)
+        # Ground truth stays exact (one sample per pixel); only the colour is supersampled.
+        gt = self.r.render(inst, s.views[t], s.camera, colour=False)
+        hi = self.r.render(inst, s.views[t], s.camera.supersampled(self.antialias))
+        rgb = cv2.resize(hi.rgb, (s.camera.width, s.camera.height), interpolation=cv2.INTER_AREA)
+        return Frame(rgb=rgb, depth=gt.depth, ids=gt.ids)
 
     def may_be_occluded(self, t: int, obj_id: int, box: tuple[int, int, int, int]) -> bool:
         """Whether another object or turntable projects onto this object's box in frame t."""
@@ -176,9 +186,9 @@ class _Renderer:
         return int((fr.ids == obj_id).sum())
 
 
-def render_frames(scene: Scene) -> Iterator[tuple[int, Frame]]:
+def render_frames(scene: Scene, antialias: int = 1) -> Iterator[tuple[int, Frame]]:
     """Rendered frames (1-based number, colour/depth/ids) before any encoding."""
-    rr = _Renderer(scene)
+    rr = _Renderer(scene, antialias)
     try:
         for t in range(scene.n_frames):
             yield t + 1, rr.frame(t)
@@ -224,7 +234,7 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
     if not writer.isOpened():
         raise ConfigError("OpenCV cannot open an mp4v VideoWriter; check the OpenCV build "
                           "(opencv-python-headless from requirements.txt has FFmpeg)")
-    rr = _Renderer(scene)
+    rr = _Renderer(scene, opts.antialias)
     trackers = [Tracker.for_mesh(o.obj_id, o.mesh.vertices, opts.seed) for o in scene.objects]
     rows: list[dict] = []
     poses: list[dict] = []
@@ -268,7 +278,8 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
     dump(tmp / "scene.json", {
         "kind": scene.kind, "objects": [o.name for o in scene.objects], "seed": opts.seed,
         "frames": scene.n_frames, "width": cam.width, "height": cam.height, "fps": opts.fps,
-        "revolutions": opts.revolutions, "generator": "subscene.synth",
+        "revolutions": opts.revolutions, "antialias": opts.antialias,
+        "generator": "subscene.synth",
     })
     dump(gt / "camera.json", {
         "model": "PINHOLE", "width": cam.width, "height": cam.height, "fx": cam.fx,

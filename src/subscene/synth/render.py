@@ -118,6 +118,14 @@ class Camera:
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
+    def supersampled(self, factor: int) -> Camera:
+        """The same view at ``factor`` times the resolution; averaging each factor x factor block
+        gives back pixel (u, v) of this camera."""
+        shift = (factor - 1) / 2
+        return Camera(self.fx * factor, self.fy * factor, self.cx * factor + shift,
+                      self.cy * factor + shift, self.width * factor, self.height * factor,
+                      self.near, self.far)
+
     def widened(self, margin_x: int, margin_y: int) -> Camera:
         """Same rays, bigger canvas: used to count pixels that fall outside the real image."""
         return Camera(self.fx, self.fy, self.cx + margin_x, self.cy + margin_y,
