@@ -121,7 +121,8 @@ def test_cli_writes_scaled_cloud_or_na(tmp_path: Path) -> None:
                "--scale-pairs", "hidden"])
     rep = json.loads((tmp_path / "n.json").read_text())
     assert rc == 0 and rep["status"] == "NA" and "hidden" in rep["reason"]
-    assert not (tmp_path / "n.ply").exists()
+    # NA still leaves the workflow's file in place, with no points in it.
+    assert len(read_ply(tmp_path / "n.ply")[0]) == 0
 
 
 def test_scale_cameras(tmp_path: Path) -> None:

@@ -286,6 +286,9 @@ def clean_reference(
     if rep["status"] == "ok":
         write_ply(out, xyz[keep], None if rgb is None else rgb[keep])
         written = Path(out)
+    else:
+        # An empty reference keeps the workflow's files in place; its report says NA and why.
+        write_ply(out, np.zeros((0, 3)))
     with atomic_path(Path(report)) as tmp:
         tmp.write_text(json.dumps(rep, indent=2) + "\n")
     logger.info("reference: %d -> %d points", rep["n_input"], rep["n_output"])

@@ -292,11 +292,24 @@ def _clean(obj):
 
 
 def scale_cloud(
-    cloud: Path, sparse_dir: Path, measurements: Path, out: Path, report: Path,
+    cloud: Path, sparse_dir: Path, measurements: Path | None, out: Path, report: Path,
     options: ScaleOptions | None = None,
 ) -> tuple[Path | None, Path]:
-    """Write the scaled cloud (only when a scale was found) and the scale report."""
-    rep = compute_scale(sparse_dir, measurements, options)
+    """Write the scaled cloud and the scale report.
+
+    Without a scale (status NA) the cloud written has no points: the files between stages
+    always exist, and every later stage reads the NA from the report or the empty cloud.
+    """
+    sparse_dir = Path(sparse_dir)
+    if measurements is None:
+        rep = {"status": "NA", "units": "SfM units",
+               "reason": "no measured pairs for this video (sample sheet column 'measurements')"}
+    elif sparse_dir.is_dir() and not any(sparse_dir.iterdir()):
+        # reconstruct leaves an empty model folder when SfM failed (its status.json says why).
+        rep = {"status": "NA", "units": "mm",
+               "reason": f"no reconstruction to scale ({sparse_dir} is empty: SfM failed)"}
+    else:
+        rep = compute_scale(sparse_dir, measurements, options)
     rep = {"cloud": str(cloud), "sparse": str(sparse_dir), **rep}
     written = None
     if rep["status"] == "ok":
@@ -307,7 +320,8 @@ def scale_cloud(
         logger.info("scale: factor %.6g from %d pair(s), holdout error %s mm", rep["scale_factor"],
                     rep["n_scale_pairs"], rep["holdout_error_mm"])
     else:
-        logger.warning("scale: NA (%s); no scaled cloud written", rep["reason"])
+        write_ply(out, np.zeros((0, 3)))
+        logger.warning("scale: NA (%s); the scaled cloud is empty", rep["reason"])
     with atomic_path(Path(report)) as tmp:
         tmp.write_text(json.dumps(_clean(rep), indent=2) + "\n")
     return written, Path(report)
@@ -320,7 +334,8 @@ def _names(s: str | None) -> tuple[str, ...] | None:
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("cloud", type=Path, help="cloud in SfM units (PLY)")
     p.add_argument("--model", type=Path, required=True, help="COLMAP sparse model folder")
-    p.add_argument("--measurements", type=Path, required=True, help="measurements.json")
+    p.add_argument("--measurements", type=lambda v: Path(v) if v else None, default=None,
+                   help="measurements.json (without it the report is NA: no scale)")
     p.add_argument("--out", type=Path, required=True, help="scaled cloud to write (PLY, mm)")
     p.add_argument("--report", type=Path, required=True, help="scale report JSON to write")
     p.add_argument("--object-id", type=int, help="use only pairs of this object id")
