@@ -534,7 +534,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--matcher", choices=MATCHERS, default=d.matcher,
                    help="auto: exhaustive up to --exhaustive-max-images, else sequential "
                         "(default %(default)s)")
-    p.add_argument("--exhaustive-max-images", type=int, default=d.exhaustive_max_images)
+    p.add_argument("--exhaustive-max-images", type=int, default=d.exhaustive_max_images,
+                   help="with --matcher auto, the largest set matched exhaustively "
+                        "(default %(default)s)")
     p.add_argument("--overlap", type=int, default=d.sequential_overlap,
                    help="sequential matching overlap (default %(default)s)")
     p.add_argument("--filter-stationary", action="store_true",
@@ -554,7 +556,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-map-seconds", type=int,
                    help="time limit for incremental mapping (keeps the model so far)")
     p.add_argument("--threads", type=int, default=d.num_threads, help="-1 = all cores")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--dense-max-size", type=int, default=d.densify.max_image_size,
+                   help="CPU stereo: longest image side matched (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed, help="random seed (default %(default)s)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -565,7 +569,8 @@ def run_cli(args: argparse.Namespace) -> int:
         camera_model=args.camera_model, intrinsics=args.intrinsics,
         max_features=args.max_features, max_image_size=args.max_image_size, dense=args.dense,
         min_registered=args.min_registered, max_map_seconds=args.max_map_seconds,
-        num_threads=args.threads, seed=args.seed)
+        num_threads=args.threads, seed=args.seed,
+        densify=DensifyOptions(max_image_size=args.dense_max_size))
     result = reconstruct(args.images, args.out, opts, masks=args.masks)
     print(f"{result.status}: {result.n_registered}/{result.n_images} images registered, "
           f"{result.n_points} points ({result.dense}) -> {result.recon_dir}"
