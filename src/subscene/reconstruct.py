@@ -225,6 +225,13 @@ def _quiet_colmap() -> Iterator[None]:
         pycolmap.logging.minloglevel = old
 
 
+def _device():
+    """CUDA for SIFT where pycolmap has it; the CPU wheels from PyPI do not."""
+    import pycolmap
+
+    return pycolmap.Device.cuda if pycolmap.has_cuda else pycolmap.Device.cpu
+
+
 def _extract(db: Path, images: Path, names: list[str], masks: Path | None,
              opts: ReconstructOptions, camera: tuple[str, list[float]] | None,
              single_camera: bool) -> None:
@@ -237,7 +244,7 @@ def _extract(db: Path, images: Path, names: list[str], masks: Path | None,
     if masks is not None:
         reader.mask_path = str(masks)
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.use_gpu = False
+    extraction.use_gpu = pycolmap.has_cuda
     extraction.num_threads = opts.num_threads
     extraction.sift.max_num_features = opts.max_features or (16384 if masks else 8192)
     if opts.max_image_size:
@@ -245,21 +252,21 @@ def _extract(db: Path, images: Path, names: list[str], masks: Path | None,
     mode = pycolmap.CameraMode.SINGLE if single_camera else pycolmap.CameraMode.AUTO
     pycolmap.extract_features(db, images, image_names=names, camera_mode=mode,
                               reader_options=reader, extraction_options=extraction,
-                              device=pycolmap.Device.cpu)
+                              device=_device())
 
 
 def _match(db: Path, matcher: str, opts: ReconstructOptions) -> None:
     import pycolmap
 
     matching = pycolmap.FeatureMatchingOptions()
-    matching.use_gpu = False
+    matching.use_gpu = pycolmap.has_cuda
     matching.num_threads = opts.num_threads
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = opts.seed
     verification.filter_stationary_matches = opts.filter_stationary
     if matcher == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=matching,
-                                  verification_options=verification, device=pycolmap.Device.cpu)
+                                  verification_options=verification, device=_device())
     else:
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = opts.sequential_overlap
@@ -267,7 +274,7 @@ def _match(db: Path, matcher: str, opts: ReconstructOptions) -> None:
         # loop detection needs a vocabulary tree file, which we do not ship
         pairing.loop_detection = False
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                  verification_options=verification, device=pycolmap.Device.cpu)
+                                  verification_options=verification, device=_device())
 
 
 def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
@@ -294,8 +301,8 @@ def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
     glo.num_threads = opts.num_threads
     glo.random_seed = opts.seed
     glo.mapper.random_seed = opts.seed
-    glo.mapper.global_positioning.use_gpu = False
-    glo.mapper.bundle_adjustment.ceres.use_gpu = False
+    glo.mapper.global_positioning.use_gpu = pycolmap.has_cuda
+    glo.mapper.bundle_adjustment.ceres.use_gpu = pycolmap.has_cuda
     if fixed_intrinsics:
         ba = glo.mapper.bundle_adjustment
         ba.refine_focal_length = False
