@@ -2,8 +2,8 @@
 samples: .test/samples.tsv
 synth:
   seed: 1
-  frames: 36
-  size: 320x240
+  frames: 48
+  size: 480x360
   multi_frames: 60
   multi_size: 320x180
   fps: 30
@@ -28,9 +28,9 @@ merge:
 objects:
   min_frames: 10
 mask:
-  samples: 16
+  samples: 24
   pad: 0.1
-  refine: none
+  refine: static
 reconstruct:
   engines: [incremental]
   matcher: sequential

@@ -39,7 +39,7 @@ objects:
 mask:
   samples: 40          # the paper used 200
   pad: 0.1
-  refine: none         # none | grabcut
+  refine: static       # static (fixed camera: drop pixels that match the background) | grabcut | none
 
 reconstruct:
   engines: [incremental, global]

@@ -126,3 +126,21 @@ def test_select_objects_without_gt_names_the_longest(tmp_path):
     df = select_objects(merged, tmp_path / "o.csv", ObjectOptions(min_frames=10, subject="toy"))
     assert df.set_index("object").loc["id2", "subject"] == "toy"
     assert df.set_index("object").loc["id5", "subject"] == ""
+
+
+def test_static_refinement_drops_background_inside_the_box(tmp_path):
+    """A fixed camera: background pixels inside the padded box are blacked out too."""
+    video = tmp_path / "v.mp4"
+    boxes = _video(video, n=30)
+    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    res = sample_and_mask(video, merged, 7, tmp_path / "obj",
+                          MaskOptions(n_samples=5, pad=0.5, refine="static"))
+    for row in pd.read_csv(res.frames_csv).itertuples():
+        mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE)
+        x, y, w, h = boxes[row.frame - 1]
+        assert (mask[y + 3:y + h - 3, x + 3:x + w - 3] == 255).mean() > 0.95
+        pad_region = np.zeros_like(mask, bool)
+        pad_region[row.top:row.top + row.height, row.left:row.left + row.width] = True
+        pad_region[max(y - 4, 0):y + h + 4, max(x - 4, 0):x + w + 4] = False
+        # The padding is background seen in other frames: (almost) all of it is dropped.
+        assert (mask[pad_region] == 255).mean() < 0.05

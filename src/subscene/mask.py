@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,7 +34,7 @@ OBJECT_COLUMNS = [
     "object", "track_id", "first", "last", "n_frames", "status", "reason", "gt_id", "subject",
     "gt_iou",
 ]
-REFINE_METHODS = ("none", "grabcut")
+REFINE_METHODS = ("none", "static", "grabcut")
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,10 @@ class MaskOptions:
     pad: float = 0.1
     """Box padding as a fraction of the box size, so that the object's silhouette survives."""
     refine: str = "none"
-    """'grabcut' refines the mask inside the padded box, seeded by the tracked box."""
+    """Refine the mask inside the padded box: 'static' drops pixels that match the static
+    background (fixed camera only), 'grabcut' runs GrabCut seeded by the tracked box."""
+    static_threshold: float = 18.0
+    """'static': grey-level difference from the background that counts as the object."""
     jpeg_quality: int = 95
 
     def __post_init__(self) -> None:
@@ -211,6 +215,54 @@ def box_mask(image: np.ndarray, box: tuple[int, int, int, int], refine: str,
     return mask
 
 
+def static_background(video: str | Path, tracks: pd.DataFrame, n_frames: int, pad: float,
+                      max_samples: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel median of the video over the frames where no tracked box covers the pixel.
+
+    Returns the background image and a mask of pixels that were ever uncovered (only there is
+    the background known). With a fixed camera this is the second motion system the paper
+    removes: a pixel inside an object's box that equals this background is not the object.
+    """
+    info = probe(video)
+    frames = sample_frames(np.arange(1, n_frames + 1), max_samples)
+    images = read_frames(video, frames.tolist())
+    stack = np.empty((len(frames), info.height, info.width, 3), np.float32)
+    covered = np.zeros((len(frames), info.height, info.width), bool)
+    by_frame = {f: g for f, g in tracks.groupby("frame")}
+    for i, f in enumerate(frames):
+        stack[i] = images[int(f)]
+        for box in by_frame.get(int(f), tracks.iloc[:0])[["left", "top", "width", "height"]].to_numpy(float):
+            x0, y0, x1, y1 = padded_box(box, pad, info.width, info.height)
+            covered[i, y0:y1, x0:x1] = True
+    stack[covered] = np.nan
+    known = ~covered.all(axis=0)
+    with warnings.catch_warnings():
+        # All-NaN columns (never uncovered) are expected; they are marked unknown below.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        background = np.nanmedian(stack, axis=0)
+    background[~known] = 0
+    return background.astype(np.float32), known
+
+
+def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray,
+                box: tuple[int, int, int, int], threshold: float) -> np.ndarray:
+    """255 where the padded box holds something other than the static background."""
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = box
+    diff = np.abs(image.astype(np.float32) - background).max(axis=2)
+    moving = (diff > threshold) | ~known
+    region = np.zeros((h, w), np.uint8)
+    region[y0:y1, x0:x1] = np.where(moving[y0:y1, x0:x1], 255, 0)
+    # Texture of the object can match the background by chance: close small holes, then
+    # keep a thin margin so SIFT sees the silhouette edge.
+    region = cv2.morphologyEx(region, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    region = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((9, 9), np.uint8))
+    region = cv2.dilate(region, np.ones((5, 5), np.uint8))
+    out = np.zeros((h, w), np.uint8)
+    out[y0:y1, x0:x1] = region[y0:y1, x0:x1]
+    return out
+
+
 def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: str | Path,
                     options: MaskOptions) -> MaskResult:
     """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track."""
@@ -225,6 +277,11 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
     images = read_frames(video, frames.tolist())
     by_frame = rows.set_index("frame")
+    background = known = None
+    if options.refine == "static":
+        log.info("estimating the static background from up to 60 frames")
+        # Tight boxes: the padding is mostly background, and its pixels must be learnt.
+        background, known = static_background(video, tracks, info.n_frames, pad=0.0)
     records = []
     with atomic_path(out) as tmp:
         for sub in ("images", "masks", "raw"):
@@ -234,7 +291,10 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             img = images[int(frame)]
             tracked = by_frame.loc[int(frame), ["left", "top", "width", "height"]].to_numpy(float)
             box = padded_box(tracked, options.pad, info.width, info.height)
-            mask = box_mask(img, box, options.refine, tracked)
+            if background is not None:
+                mask = static_mask(img, background, known, box, options.static_threshold)
+            else:
+                mask = box_mask(img, box, options.refine, tracked)
             name = f"{int(frame):06d}.jpg"
             masked = np.where(mask[..., None] > 0, img, 0).astype(np.uint8)
             for sub, data in (("images", masked), ("raw", img)):

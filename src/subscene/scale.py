@@ -293,7 +293,7 @@ def _clean(obj):
 
 def scale_cloud(
     cloud: Path, sparse_dir: Path, measurements: Path | None, out: Path, report: Path,
-    options: ScaleOptions | None = None,
+    options: ScaleOptions | None = None, recon_status: Path | None = None,
 ) -> tuple[Path | None, Path]:
     """Write the scaled cloud and the scale report.
 
@@ -301,7 +301,11 @@ def scale_cloud(
     always exist, and every later stage reads the NA from the report or the empty cloud.
     """
     sparse_dir = Path(sparse_dir)
-    if measurements is None:
+    recon = json.loads(Path(recon_status).read_text()) if recon_status else {"status": "ok"}
+    if recon.get("status") != "ok":
+        rep = {"status": "NA", "units": "SfM units",
+               "reason": f"reconstruction NA: {recon.get('reason', 'unknown')}"}
+    elif measurements is None:
         rep = {"status": "NA", "units": "SfM units",
                "reason": "no measured pairs for this video (sample sheet column 'measurements')"}
     elif sparse_dir.is_dir() and not any(sparse_dir.iterdir()):
@@ -339,6 +343,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="scaled cloud to write (PLY, mm)")
     p.add_argument("--report", type=Path, required=True, help="scale report JSON to write")
     p.add_argument("--object-id", type=int, help="use only pairs of this object id")
+    p.add_argument("--recon-status", type=Path, default=None,
+                   help="reconstruct's status.json: an NA reconstruction gives an NA scale")
     p.add_argument("--scale-pairs", help="comma-separated pair names that set the scale")
     p.add_argument("--holdout", help="comma-separated pair names held out for verification")
     p.add_argument("--combine", choices=("mean", "median"), default="mean")
@@ -352,5 +358,6 @@ def run_cli(args: argparse.Namespace) -> int:
     opt = ScaleOptions(object_id=args.object_id, scale_pairs=_names(args.scale_pairs),
                        holdout=_names(args.holdout), combine=args.combine,
                        pixel_offset=args.pixel_offset, ransac_px=args.ransac_px)
-    scale_cloud(args.cloud, args.model, args.measurements, args.out, args.report, opt)
+    scale_cloud(args.cloud, args.model, args.measurements, args.out, args.report, opt,
+                recon_status=args.recon_status)
     return 0

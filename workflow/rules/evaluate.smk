@@ -28,7 +28,8 @@ rule scale:
     log:
         "logs/scale/{video}/{object}/{variant}/{engine}.log",
     shell:
-        "subscene scale {input.cloud} --model {input.sparse} --measurements '{params.measurements}'"
+        "subscene scale {input.cloud} --model {input.sparse} --recon-status {input.status}"
+        " --measurements '{params.measurements}'"
         " --object-id {params.object_id} {params.holdout} --out {output.cloud}"
         " --report {output.report} > {log} 2>&1"
 

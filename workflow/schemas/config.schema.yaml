@@ -57,7 +57,7 @@ properties:
     properties:
       samples: {type: integer, minimum: 2}
       pad: {type: number, minimum: 0, maximum: 2}
-      refine: {enum: [none, grabcut]}
+      refine: {enum: [none, static, grabcut]}
     required: [samples, pad, refine]
   reconstruct:
     type: object
