@@ -195,8 +195,11 @@ def test_orbit_moves_the_camera_and_uncontrolled_has_a_background(tmp_path: Path
     assert not np.allclose(t0, t6)
     assert len(read_gt(orbit.gt_txt)) == 12
     unc = generate("uncontrolled", tmp_path / "u", SynthOptions(**TINY))
-    bg = read_frames(unc.video, [1])[1][_masks(unc)[1] == 0]
-    assert (bg.max(axis=1) > 40).mean() > 0.9  # rich background, not black
+    # The wall above the (matt-black) turntable: rich background, not black.
+    frame, mask = read_frames(unc.video, [1])[1], _masks(unc)[1]
+    top = frame.shape[0] // 3
+    bg = frame[:top][mask[:top] == 0]
+    assert (bg.max(axis=1) > 40).mean() > 0.9
     ctl = generate("controlled", tmp_path / "c", SynthOptions(**TINY))
     frame = read_frames(ctl.video, [1])[1]
     assert (frame[:15].max(axis=2) < 20).mean() > 0.95  # black above the turntable

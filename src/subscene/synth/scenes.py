@@ -181,8 +181,9 @@ def _table_and_wall(seed: int, cam: Camera, n: int, x_half: float, y_front: floa
 
 def _disc_part(seed: int, salt: int, radius: float, models: np.ndarray, cam: Camera,
                carries: int) -> Part:
-    t = max(256, _tex_px(cam) // 2)
-    img = _clutter(seed, salt, t, t, 0.8, True)
+    # A plain matt-black turntable, as in the paper's controlled set-up: it gives SfM no
+    # features, so clouds hold the object and not the disc it stands on.
+    img = np.full((16, 16, 3), 14, np.uint8)
     mesh = disc_mesh(radius)
     return Part(Drawable(mesh, image=img, ambient=0.6), models, 0, np.stack(mesh.bounds),
                 carries)
