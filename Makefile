@@ -43,6 +43,7 @@ test: install
 bench: install
 	$(BIN)/python bench/bench_detect_track.py
 	$(BIN)/python bench/bench_c2c.py
+	@if [ -d benchmarks ]; then $(BIN)/python bench/bench_stages.py; else echo "run 'make run' first for the per-stage timings"; fi
 
 clean:
 	rm -rf results logs benchmarks .snakemake

@@ -27,6 +27,8 @@ rule scale:
         CONDA_ENV
     log:
         "logs/scale/{video}/{object}/{variant}/{engine}.log",
+    benchmark:
+        "benchmarks/scale/{video}/{object}/{variant}/{engine}.tsv"
     shell:
         "subscene scale {input.cloud} --model {input.sparse} --recon-status {input.status}"
         " --measurements '{params.measurements}'"
@@ -61,6 +63,8 @@ rule reference:
         CONDA_ENV
     log:
         "logs/reference/{subject}/{engine}.log",
+    benchmark:
+        "benchmarks/reference/{subject}/{engine}.tsv"
     threads: 2
     resources:
         mem_mb=4000,
@@ -102,6 +106,8 @@ rule evaluate:
         CONDA_ENV
     log:
         "logs/evaluate/{video}/{object}/{variant}/{engine}.log",
+    benchmark:
+        "benchmarks/evaluate/{video}/{object}/{variant}/{engine}.tsv"
     threads: 2
     resources:
         mem_mb=4000,

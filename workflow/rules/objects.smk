@@ -15,6 +15,8 @@ checkpoint objects:
         CONDA_ENV
     log:
         "logs/objects/{video}.log",
+    benchmark:
+        "benchmarks/objects/{video}.tsv"
     shell:
         "subscene objects {input.merged} --out {output} --min-frames {params.min_frames}"
         " --subject '{params.subject}' {params.gt} > {log} 2>&1"
@@ -36,6 +38,8 @@ rule mask:
         CONDA_ENV
     log:
         "logs/mask/{video}/{object}.log",
+    benchmark:
+        "benchmarks/mask/{video}/{object}.tsv"
     threads: 1
     resources:
         mem_mb=2000,

@@ -118,6 +118,8 @@ rule tables:
         CONDA_ENV
     log:
         "logs/tables.log",
+    benchmark:
+        "benchmarks/tables.tsv"
     shell:
         "subscene tables {input.records} --out-tables results/tables --out-figures {output.figures}"
         " $(for f in {input.ids}; do echo --id-table $f; done) > {log} 2>&1"

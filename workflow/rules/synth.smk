@@ -25,6 +25,8 @@ rule synth:
         CONDA_ENV
     log:
         "logs/synth/{video}.log",
+    benchmark:
+        "benchmarks/synth/{video}.tsv"
     threads: 1
     resources:
         mem_mb=2000,

@@ -87,6 +87,8 @@ rule merge:
         CONDA_ENV
     log:
         "logs/merge/{video}.log",
+    benchmark:
+        "benchmarks/merge/{video}.tsv"
     shell:
         "subscene merge {input} --out {output.mot} --gaps {params.gaps} --iou {params.iou}"
         " --log {output.log} > {log} 2>&1"
@@ -107,6 +109,8 @@ rule gantt:
         CONDA_ENV
     log:
         "logs/gantt/{video}.log",
+    benchmark:
+        "benchmarks/gantt/{video}.tsv"
     shell:
         "subscene gantt --before {input.before} --after {input.after} --out {output.png}"
         " --table {output.table} {params.gt} > {log} 2>&1"
@@ -124,6 +128,8 @@ rule tracking_metrics:
         CONDA_ENV
     log:
         "logs/metrics/{video}.log",
+    benchmark:
+        "benchmarks/metrics/{video}.tsv"
     shell:
         "subscene metrics --gt {input.gt[0]}/gt.txt --tracks before={input.before}"
         " --tracks after={input.after} --out {output} > {log} 2>&1"
