@@ -17,20 +17,23 @@ from .errors import InputError
 
 # COLMAP's parameter names per camera model, in the order of ``Camera.params``; the names are
 # what status.json and cameras.csv report.
-_PARAM_NAMES: dict[str, tuple[str, ...]] = {
+COLMAP_PARAMS: dict[str, tuple[str, ...]] = {
     "SIMPLE_PINHOLE": ("f", "cx", "cy"),
     "PINHOLE": ("fx", "fy", "cx", "cy"),
     "SIMPLE_RADIAL": ("f", "cx", "cy", "k1"),
     "RADIAL": ("f", "cx", "cy", "k1", "k2"),
     "OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"),
     "FULL_OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
+    "SIMPLE_RADIAL_FISHEYE": ("f", "cx", "cy", "k1"),
+    "RADIAL_FISHEYE": ("f", "cx", "cy", "k1", "k2"),
+    "OPENCV_FISHEYE": ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"),
 }
 # The widest parameter list decides how many ``param<i>`` columns cameras.csv carries.
 _MAX_PARAMS = 12
 
 
 def param_names(model: str, n_params: int) -> tuple[str, ...]:
-    names = _PARAM_NAMES.get(model)
+    names = COLMAP_PARAMS.get(model)
     if names is None or len(names) != n_params:
         return tuple(f"param{i}" for i in range(n_params))
     return names

@@ -10,9 +10,7 @@ A failed registration is a result, not an error: the JSON says ``"status": "NA"`
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import numpy as np
 from .atomic import atomic_path
 from .c2c import MODELS, C2COptions, c2c_distances, summarize
 from .errors import InputError
+from .jsonio import write_json
 from .plyio import read_ply, write_ply
 from .register import RegisterOptions, Registration, apply_transform, register
 
@@ -56,25 +55,6 @@ class EvaluateOptions:
     def c2c(self) -> C2COptions:
         return C2COptions(model=self.model, k=self.k, radius=self.radius, max_dist=self.max_dist,
                           quadric_solver=self.quadric_solver)
-
-
-def _clean(obj):
-    """JSON-safe: NaN/inf -> null, numpy scalars -> Python."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _write_json(path: Path, data: dict) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(_clean(data), indent=2) + "\n")
-    return path
 
 
 def _stats_keys(prefix: str, s: dict) -> dict:
@@ -162,7 +142,7 @@ def evaluate_cloud(
     if mesh is not None:
         metrics["mesh"] = str(mesh)
         metrics.update(_mesh_metrics(xyz, Path(mesh), opt))
-    _write_json(out, metrics)
+    write_json(out, metrics)
     logger.info("evaluate: %s mean %s sd %s -> %s", metrics["status"], metrics.get("mean"),
                 metrics.get("sd"), out)
     return out

@@ -18,14 +18,13 @@ import argparse
 import itertools
 import json
 import logging
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
 from .errors import ConfigError, InputError
+from .jsonio import write_json
 from .plyio import read_ply, write_ply
 
 logger = logging.getLogger(__name__)
@@ -279,18 +278,6 @@ def scale_cameras(cameras_csv: Path, factor: float):
     return df
 
 
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def scale_cloud(
     cloud: Path, sparse_dir: Path, measurements: Path | None, out: Path, report: Path,
     options: ScaleOptions | None = None, recon_status: Path | None = None,
@@ -326,8 +313,7 @@ def scale_cloud(
     else:
         write_ply(out, np.zeros((0, 3)))
         logger.warning("scale: NA (%s); the scaled cloud is empty", rep["reason"])
-    with atomic_path(Path(report)) as tmp:
-        tmp.write_text(json.dumps(_clean(rep), indent=2) + "\n")
+    write_json(report, rep)
     return written, Path(report)
 
 
