@@ -37,7 +37,7 @@ reconstruct:
   camera_model: SIMPLE_RADIAL
   known_intrinsics: false
   max_features: 8192
-  dense: cpu
+  dense: none
 scale:
   holdout: ""
 evaluate:

@@ -101,3 +101,32 @@ def test_tracking_half_end_to_end_and_merge_iou_reruns_only_what_depends_on_it(w
     assert "merge" in jobs, res.stdout
     assert {"gantt", "tracking_metrics", "objects"} <= set(jobs), jobs
     assert "detect" not in jobs and "track" not in jobs and "synth" not in jobs, jobs
+
+
+def test_reconstruction_half_end_to_end_fills_every_table(workdir: Path):
+    """Controlled + uncontrolled truck through SfM, scale, reference, evaluate and tables.
+
+    Every (object, variant, engine) gets a row, NA rows carry their reason, and the controlled
+    cloud is scaled to millimetres from the generator's measured pairs.
+    """
+    cfg = workdir / "config.yaml"
+    cfg.write_text(cfg.read_text().replace(".test/samples.tsv", ".test/samples_truck.tsv"))
+    shutil.copy(REPO / ".test" / "samples_truck.tsv", workdir / ".test" / "samples_truck.tsv")
+    _smk(workdir, "results/tables/reconstruction.csv")
+    table = pd.read_csv(workdir / "results/tables/reconstruction.csv", keep_default_na=False)
+    rows = {(r.video, r.variant) for r in table.itertuples()}
+    assert rows == {("truck_controlled", "controlled"), ("truck_controlled", "reference"),
+                    ("truck_uncontrolled", "raw"), ("truck_uncontrolled", "masked"),
+                    ("truck_uncontrolled", "masked_colmap")}
+    for r in table.itertuples():
+        assert r.status in ("ok", "NA")
+        if r.status == "NA":
+            assert r.reason not in ("", "NA"), r
+    ctrl = table[table["variant"] == "controlled"].iloc[0]
+    assert ctrl.status == "ok", ctrl.reason
+    assert abs(float(ctrl.scale_error_pct)) < 2.0
+    assert float(ctrl.mean_gt) < 2.0  # mm, against the generator's mesh
+    for name in ("table2.md", "table3.md", "table4.md", "table5_incremental.md", "table10.md",
+                 "summary.md"):
+        assert (workdir / "results/tables" / name).stat().st_size > 0, name
+    assert (workdir / "results/figures/figure11_cameras.png").stat().st_size > 0

@@ -113,7 +113,8 @@ rule tables:
                    caption="../report/reconstruction.rst"),
         summary=report("results/tables/summary.md", category="Reconstruction",
                        caption="../report/summary.rst"),
-        figures=directory("results/figures"),
+        figures=report(directory("results/figures"), patterns=["{name}.png"],
+                       category="Figures", caption="../report/figures.rst"),
     conda:
         CONDA_ENV
     log:
