@@ -354,8 +354,20 @@ def densify(rec, images: Path, masks: Path | None = None,
         drange = _disparity_range(views[a], views[b], rect, xyz_sparse)
         if drange is None:
             continue
+        width = views[a].size[1] if rect.vertical else views[a].size[0]
+        if drange[0] + drange[1] >= width:
+            # Disparities beyond the image: poses of this pair are degenerate (tiny baseline
+            # or points behind a camera); SGBM would try to allocate an absurd cost volume.
+            logger.debug("CPU stereo: skipping pair %s-%s (disparity range %s)",
+                         views[a].name, views[b].name, drange)
+            continue
         (img_a, val_a), (img_b, val_b) = image(a), image(b)
-        res = _pair_points(views[a], views[b], img_a, img_b, val_a, val_b, rect, drange, opts)
+        try:
+            res = _pair_points(views[a], views[b], img_a, img_b, val_a, val_b, rect, drange, opts)
+        except cv2.error as exc:
+            logger.warning("CPU stereo: pair %s-%s failed (%s); skipped",
+                           views[a].name, views[b].name, str(exc).strip().splitlines()[-1])
+            continue
         if res is None:
             continue
         world, rgb, dm = res
