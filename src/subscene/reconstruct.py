@@ -514,7 +514,12 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
             return xyz, rgb, "cuda-mvs"
         except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
             logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
-    cloud = densify(rec, images, masks, opts.densify)
+    try:
+        cloud = densify(rec, images, masks, opts.densify)
+    except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
+        logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
+        status["dense_error"] = f"{type(exc).__name__}: {exc}"
+        return None
     status["dense_stereo"] = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
                               "raw_points": cloud.n_raw}
     if len(cloud.xyz) == 0:
