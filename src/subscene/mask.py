@@ -226,22 +226,27 @@ def static_background(video: str | Path, tracks: pd.DataFrame, n_frames: int, pa
     info = probe(video)
     frames = sample_frames(np.arange(1, n_frames + 1), max_samples)
     images = read_frames(video, frames.tolist())
-    stack = np.empty((len(frames), info.height, info.width, 3), np.float32)
-    covered = np.zeros((len(frames), info.height, info.width), bool)
+    # uint8 frames and a row-chunked median keep memory near one copy of the samples (a 4K
+    # video would need gigabytes as one float stack).
+    stack = np.stack([images.pop(int(f)) for f in frames])
+    covered = np.zeros(stack.shape[:3], bool)
     by_frame = {f: g for f, g in tracks.groupby("frame")}
     for i, f in enumerate(frames):
-        stack[i] = images[int(f)]
         for box in by_frame.get(int(f), tracks.iloc[:0])[["left", "top", "width", "height"]].to_numpy(float):
             x0, y0, x1, y1 = padded_box(box, pad, info.width, info.height)
             covered[i, y0:y1, x0:x1] = True
-    stack[covered] = np.nan
     known = ~covered.all(axis=0)
+    background = np.zeros(stack.shape[1:], np.float32)
+    rows = 64
     with warnings.catch_warnings():
         # All-NaN columns (never uncovered) are expected; they are marked unknown below.
         warnings.simplefilter("ignore", RuntimeWarning)
-        background = np.nanmedian(stack, axis=0)
+        for y in range(0, stack.shape[1], rows):
+            chunk = stack[:, y:y + rows].astype(np.float32)
+            chunk[covered[:, y:y + rows]] = np.nan
+            background[y:y + rows] = np.nanmedian(chunk, axis=0)
     background[~known] = 0
-    return background.astype(np.float32), known
+    return background, known
 
 
 def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray,
