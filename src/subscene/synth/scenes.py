@@ -256,21 +256,59 @@ def _orbit_scenery(seed: int, cam: Camera, n: int, dist: float) -> list[Part]:
     return parts
 
 
-def _smooth_path(u: np.ndarray, keys: list[tuple[float, float, float]]) -> np.ndarray:
-    """Piecewise smoothstep between keyframes (u, x, y) -> (len(u), 2)."""
+def _smooth_path(u: np.ndarray, keys: list[tuple]) -> np.ndarray:
+    """Piecewise path between keyframes (u, x, y[, "linear"]) -> (len(u), 2).
+
+    A segment eases in and out (smoothstep) unless its starting key says ``"linear"``: then it
+    moves at constant speed.
+    """
     ku = np.array([k[0] for k in keys])
-    kxy = np.array([k[1:] for k in keys])
+    kxy = np.array([k[1:3] for k in keys])
+    linear = np.array([len(k) > 3 and k[3] == "linear" for k in keys])
     i = np.clip(np.searchsorted(ku, u, side="right") - 1, 0, len(keys) - 2)
     s = np.clip((u - ku[i]) / (ku[i + 1] - ku[i]), 0, 1)
-    s = s * s * (3 - 2 * s)
+    s = np.where(linear[i], s, s * s * (3 - 2 * s))
     return kxy[i] + s[:, None] * (kxy[i + 1] - kxy[i])
+
+
+# The multi choreography (fractions of the video, so any frame count plays the same scene).
+MULTI_SPACING_MM = 60.0  # between the turntables' rims: the two objects' blobs never touch
+MULTI_LEAVE = (0.10, 0.15)  # the car slides from its place to the right edge ...
+MULTI_CROSS = 0.1  # ... slides out of the picture and back in, over this long ...
+MULTI_OUT = 0.012  # ... waiting this long outside ...
+MULTI_BACK = 0.05  # ... and slides back to its place
+MULTI_POST_WIDTH = 0.4  # pillar in front of the truck, as a fraction of the truck's width
+MULTI_POST_GAP_MM = 15.0  # between the truck's turntable and the pillar
+
+
+def _post_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
+               obj_width: float, height: float) -> Part:
+    """A pillar standing in front of the object at ``x_obj`` (seen in front of its axis)."""
+    y = -(radius + MULTI_POST_GAP_MM)
+    z_post = (view @ np.array([0.0, y, 0.0, 1.0]))[2]
+    z_obj = (view @ np.array([0.0, 0.0, 0.0, 1.0]))[2]
+    x = x_obj * z_post / z_obj
+    half = 0.5 * MULTI_POST_WIDTH * obj_width * z_post / z_obj
+    mesh = box((x - half, y - half, -DISC_MM), (x + half, y + half, height), step=height)
+    t = max(256, _tex_px(cam) // 4)
+    return Part(Drawable(mesh, image=_clutter(seed, 23, t, t, 0.8, True), ambient=0.6),
+                _static(n), 0, np.stack(mesh.bounds))
 
 
 def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolutions: float,
            elevation_deg: float) -> Scene:
+    """Truck and car on two turntables turning at different rates; a pillar in front of the
+    truck hides part of it (most when it faces the camera); the car's turntable slides out of
+    the picture on the right and comes back where it left.
+
+    Trackable on purpose: the car is out of view for a few frames only and crosses the image
+    edge slowly, so its last box before and first box after the exit are alike (the merge's
+    IoU test), and the pillar is thin enough that the truck's blob halves on either side of it
+    are still one object to the motion detector.
+    """
     specs = [get_object(nm) for nm in names]
     radii = [0.5 * math.hypot(s.size_mm[0], s.size_mm[1]) + 6.0 for s in specs]
-    gap = radii[0] + radii[1] + 10.0
+    gap = radii[0] + radii[1] + MULTI_SPACING_MM
     half_span = gap / 2 + max(radii)
     dist = 5.0 * half_span
     f = 0.8 * width * dist / (2 * half_span)
@@ -281,13 +319,18 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
     view = look_at(eye, target)
     views = np.repeat(view[None], n, 0)
-    # Far enough right that object 2 and its turntable leave the picture completely.
     half_w_mm = (width / 2) / f * dist
-    exit_x = 1.3 * half_w_mm + radii[1] + 20.0
     x1, x2 = -gap / 2, gap / 2
-    front = (x1 + 0.2 * (radii[0] + radii[1]), -(radii[0] + radii[1] + 8.0))
-    keys = [(0.0, x2, 0.0), (0.12, x2, 0.0), (0.27, exit_x, 0.0), (0.4, exit_x, 0.0),
-            (0.55, x2, 0.0), (0.6, x2, 0.0), (0.72, *front), (0.84, *front), (1.0, x2, 0.0)]
+    # The car's turntable touches the right edge at edge_x and has left the picture (its near
+    # rim included, which perspective widens) at exit_x.
+    edge_x = half_w_mm - radii[1]
+    exit_x = half_w_mm + 1.15 * radii[1]
+    u0, u1 = MULTI_LEAVE
+    u2 = u1 + MULTI_CROSS
+    um = (u1 + u2) / 2
+    keys = [(0.0, x2, 0.0), (u0, x2, 0.0), (u1, edge_x, 0.0, "linear"),
+            (um - MULTI_OUT / 2, exit_x, 0.0), (um + MULTI_OUT / 2, exit_x, 0.0, "linear"),
+            (u2, edge_x, 0.0), (u2 + MULTI_BACK, x2, 0.0), (1.0, x2, 0.0)]
     u = np.arange(n) / max(1, n - 1)
     path = _smooth_path(u, keys)
     t = np.arange(n)
@@ -301,6 +344,7 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     # Discs translate with their object but their models also spin, which is what a turntable does.
     parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                              wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
+    parts.append(_post_part(seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
     light = np.array([0.3, -0.6, 0.74])
     return Scene("multi", cam, views, objs, parts, light,
                  extra={"exit_x_mm": exit_x, "keyframes": keys})
@@ -316,7 +360,7 @@ def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, heig
         if len(names) != 2:
             raise ConfigError(f"kind 'multi' needs exactly two objects (e.g. truck,car), got "
                               f"{','.join(names) or 'none'}")
-        # Low camera: the car passing in front hides up to half of the truck, not just its wheels.
+        # Low camera: the pillar in front of the truck hides a slice of its whole height.
         return _multi(names, seed, n, width, height, revolutions,
                       12.0 if elevation_deg is None else elevation_deg)
     if len(names) != 1:
