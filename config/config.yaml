@@ -34,7 +34,7 @@ merge:
   iou: 0.5
 
 objects:
-  min_frames: 20
+  min_frames: 50       # IDs seen in fewer frames are listed in objects.csv but not reconstructed
 
 mask:
   samples: 40          # the paper used 200
