@@ -183,7 +183,7 @@ def test_multi_has_exit_reentry_and_occlusion(multi: SceneFiles):
     assert min(frames2) < gone[0] and max(frames2) > gone[-1], "object 2 does not come back"
     truck = gt[gt.id == 1]
     assert len(truck) == n
-    # The truck never touches the border, so its visibility < 1 comes from the car in front.
+    # The truck never touches the border, so its visibility < 1 comes from the pillar in front.
     inner = truck[(truck.left > 0) & (truck.left + truck.width < 320)]
     assert inner.visibility.min() < 0.7
 
