@@ -32,3 +32,16 @@ def write_json(path: str | Path, data: Any) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(json_safe(data), indent=2) + "\n")
     return path
+
+
+def read_json(path: str | Path, what: str = "JSON file") -> Any:
+    """Parse ``path``; a missing or malformed file is an InputError that names it."""
+    from .errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path} is not valid JSON ({exc})") from exc

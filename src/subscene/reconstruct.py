@@ -35,6 +35,7 @@ from .colmap_io import (
 )
 from .densify import DensifyOptions, densify
 from .errors import ConfigError, InputError
+from .jsonio import read_json
 from .plyio import write_ply
 
 logger = logging.getLogger(__name__)
@@ -162,12 +163,7 @@ def image_sizes(images: Path, names: list[str]) -> dict[str, tuple[int, int]]:
 
 def load_intrinsics(path: Path, width: int, height: int) -> tuple[str, list[float]]:
     """(COLMAP model name, params) from camera.json, rescaled to images of width x height."""
-    if not path.is_file():
-        raise InputError(f"intrinsics file not found: {path}")
-    try:
-        cam = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path} is not valid JSON: {exc}") from exc
+    cam = read_json(path, "intrinsics file")
     model = str(cam.get("model", "PINHOLE")).upper()
     if model not in CAMERA_MODELS and model != "FULL_OPENCV":
         raise InputError(f"{path}: camera model {model!r} not supported; use one of "

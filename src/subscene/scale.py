@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, InputError
-from .jsonio import write_json
+from .jsonio import read_json, write_json
 from .plyio import read_ply, write_ply
 
 logger = logging.getLogger(__name__)
@@ -160,12 +160,7 @@ def triangulate(pixels: np.ndarray, views: list[_View], opt: ScaleOptions) -> di
 
 def load_pairs(measurements: Path, object_id: int | None) -> tuple[list[dict], str]:
     measurements = Path(measurements)
-    if not measurements.is_file():
-        raise InputError(f"measurements file not found: {measurements}")
-    try:
-        data = json.loads(measurements.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{measurements}: not valid JSON ({exc})") from exc
+    data = read_json(measurements, "measurements file")
     pairs = data.get("pairs")
     if not isinstance(pairs, list):
         raise InputError(f"{measurements}: no 'pairs' list (see docs/contracts.md)")
