@@ -19,7 +19,7 @@ import math
 import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -91,6 +91,8 @@ class ReconstructOptions:
     a bad subscene can take many minutes); None = no limit"""
     num_threads: int = -1
     seed: int = 0
+    map_attempts: int = 3
+    """Mapping tries (other seeds) while the largest model registers < 90% of the images."""
     densify: DensifyOptions = field(default_factory=DensifyOptions)
 
 
@@ -327,6 +329,31 @@ def _dense_mode(requested: str) -> str:
     return requested
 
 
+def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
+                      fixed_intrinsics: bool, n_images: int, status: dict) -> dict:
+    """Map again with other seeds while the largest model misses views.
+
+    Incremental mapping on a turntable sometimes splits into two models, and which views it
+    keeps depends on RANSAC draws and thread timing; mapping is seconds next to extraction and
+    matching, so a few more tries on the same matches are cheap.
+    """
+    best_models: dict = {}
+    best_n = -1
+    for attempt in range(max(1, opts.map_attempts)):
+        out = model_dir / f"attempt{attempt}"
+        out.mkdir()
+        models = _map(db, images, out, replace(opts, seed=opts.seed + attempt), fixed_intrinsics)
+        n = max((m.num_reg_images() for m in models.values()), default=0)
+        logger.info("mapping attempt %d: largest model registers %d of %d images",
+                    attempt + 1, n, n_images)
+        if n > best_n:
+            best_models, best_n = models, n
+        if n >= 0.9 * n_images:
+            break
+    status["map_attempts"] = attempt + 1
+    return best_models
+
+
 def _dense_cuda(model_dir: Path, images: Path, masks: Path | None, work: Path,
                 opts: ReconstructOptions) -> tuple[np.ndarray, np.ndarray]:
     """COLMAP patch-match MVS + fusion (needs CUDA; not exercised on the CPU test machines)."""
@@ -480,7 +507,8 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             seconds["match"] = round(time.perf_counter() - t, 3)
             phase, t = "map", time.perf_counter()
             logger.info("%s mapping (%.1f s matching)", opts.engine, seconds["match"])
-            models = _map(db, images, model_dir, opts, camera is not None)
+            models = _map_with_retries(db, images, model_dir, opts, camera is not None,
+                                       len(names), status)
             seconds["map"] = round(time.perf_counter() - t, 3)
     except (RuntimeError, ValueError) as exc:
         # pycolmap raises RuntimeError on failed geometry; that is an NA result, not a crash
