@@ -546,8 +546,9 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
         return None
     status["dense_stereo"] = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
                               "raw_points": cloud.n_raw}
-    if len(cloud.xyz) == 0:
-        logger.warning("CPU densification found no consistent points; cloud.ply is sparse")
+    if len(cloud.xyz) < status.get("n_points_sparse", 0):
+        logger.warning("CPU densification kept %d consistent points, fewer than the sparse "
+                       "model; cloud.ply is sparse", len(cloud.xyz))
         return None
     return cloud.xyz, cloud.rgb, "cpu-stereo"
 
