@@ -129,3 +129,18 @@ def test_scale_cameras(tmp_path: Path) -> None:
     (tmp_path / "cameras.csv").write_text("image,tx,cx_world,cy_world,cz_world,qw\na.jpg,1,2,3,4,1\n")
     df = scale_cameras(tmp_path / "cameras.csv", 10.0)
     assert df.loc[0, "cx_world"] == 20 and df.loc[0, "tx"] == 10 and df.loc[0, "qw"] == 1
+
+
+def test_scale_that_fails_verification_is_na(tmp_path: Path) -> None:
+    """A held-out pair far off the measured distance means a deformed cloud: no mm from it."""
+    sparse, meas = build_scene(tmp_path)
+    data = json.loads(meas.read_text())
+    for p in data["pairs"]:
+        if p["name"] == "height":
+            p["distance_mm"] *= 1.10  # the cloud disagrees with this pair by 10 %
+    meas.write_text(json.dumps(data))
+    rep = compute_scale(sparse, meas, ScaleOptions(object_id=1))
+    assert rep["status"] == "NA" and "height" in rep["reason"] and "verification" in rep["reason"]
+    assert rep["holdout_error_pct"] == pytest.approx(100 - 100 / 1.1, abs=0.1)  # absolute
+    kept = compute_scale(sparse, meas, ScaleOptions(object_id=1, max_holdout_error_pct=None))
+    assert kept["status"] == "ok"

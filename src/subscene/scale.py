@@ -54,6 +54,9 @@ class ScaleOptions:
     """minimum triangulation angle between the inlier rays' extremes"""
     image_name: str = "{frame:06d}.jpg"
     """image name of a video frame in the reconstruction"""
+    max_holdout_error_pct: float | None = 5.0
+    """reject the scale (status NA) when a held-out pair is off by more than this: the cloud is
+    deformed or a pair was mis-measured, and millimetres from it would be wrong; None: keep"""
 
     def validate(self) -> None:
         if self.combine not in ("mean", "median"):
@@ -259,6 +262,14 @@ def compute_scale(sparse_dir: Path, measurements: Path, options: ScaleOptions | 
                   factor_spread_pct=float(100 * (max(factors) - min(factors)) / s))
     if not held:
         report["reason"] = "no held-out pair to verify the scale"
+    limit = opt.max_holdout_error_pct
+    if held and limit is not None and report["holdout_error_pct"] > limit:
+        worst = max(held, key=lambda m: abs(m["error_pct"]))
+        report.update(status="NA", reason=(
+            f"scale failed verification: held-out pair {worst['name']} measures "
+            f"{worst['measured_mm']:.2f} mm, true {worst['true_mm']:.2f} mm "
+            f"({worst['error_pct']:+.1f}%, limit {limit:g}%): the cloud is deformed or a pair "
+            "was mis-measured"))
     return report
 
 
@@ -333,12 +344,17 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="added to measured pixels (0.5: OpenCV -> COLMAP convention; 0 if the "
                         "pixels already follow COLMAP's)")
     p.add_argument("--ransac-px", type=float, default=4.0, help="inlier reprojection error (px)")
+    p.add_argument("--max-holdout-error", type=float, default=ScaleOptions.max_holdout_error_pct,
+                   help="held-out error (%%) above which the scale is rejected as NA "
+                        "(default %(default)s; negative: never reject)")
 
 
 def run_cli(args: argparse.Namespace) -> int:
     opt = ScaleOptions(object_id=args.object_id, scale_pairs=_names(args.scale_pairs),
                        holdout=_names(args.holdout), combine=args.combine,
-                       pixel_offset=args.pixel_offset, ransac_px=args.ransac_px)
+                       pixel_offset=args.pixel_offset, ransac_px=args.ransac_px,
+                       max_holdout_error_pct=(None if args.max_holdout_error < 0
+                                              else args.max_holdout_error))
     scale_cloud(args.cloud, args.model, args.measurements, args.out, args.report, opt,
                 recon_status=args.recon_status)
     return 0
