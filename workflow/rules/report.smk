@@ -59,13 +59,12 @@ rule reference_record:
     output:
         "results/reference/{subject}/{engine}/record.json",
     run:
-        from subscene.dimensions import dimensions
-        from subscene.plyio import read_ply
         from subscene.tables import make_record
 
         video = controlled_video(wildcards.subject)
-        xyz, _ = read_ply(input.cloud)
-        dims = dimensions(xyz, None) if len(xyz) >= 10 else None
+        # The cleaning stage measured the object upright (turntable normal or camera-orbit
+        # axis as "up"); that is the box the paper's Table 3 compares with the manual sizes.
+        dims = json.loads(Path(input.clean).read_text()).get("dimensions")
         make_record(
             Path(output[0]), video=video, object="reference", subject=wildcards.subject,
             scene_kind="controlled", variant="reference", engine=wildcards.engine,
