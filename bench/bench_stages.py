@@ -18,7 +18,8 @@ import pandas as pd
 def collect(workdir: Path) -> pd.DataFrame:
     rows = []
     for tsv in sorted((workdir / "benchmarks").rglob("*.tsv")):
-        stage = tsv.relative_to(workdir / "benchmarks").parts[0]
+        rel = tsv.relative_to(workdir / "benchmarks")
+        stage = rel.parts[0] if len(rel.parts) > 1 else tsv.stem
         df = pd.read_csv(tsv, sep="\t")
         if df.empty:
             continue
