@@ -215,25 +215,29 @@ def box_mask(image: np.ndarray, box: tuple[int, int, int, int], refine: str,
     return mask
 
 
-def static_background(video: str | Path, tracks: pd.DataFrame, n_frames: int, pad: float,
-                      max_samples: int = 60) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel median of the video over the frames where no tracked box covers the pixel.
+def background_frames(n_frames: int, max_samples: int = 60) -> np.ndarray:
+    """Frames, spread over the whole video, from which the static background is learnt."""
+    return sample_frames(np.arange(1, n_frames + 1), max_samples)
+
+
+def static_background(images: dict[int, np.ndarray], tracks: pd.DataFrame, pad: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel median of ``images`` (frame -> BGR) where no tracked box covers the pixel.
 
     Returns the background image and a mask of pixels that were ever uncovered (only there is
     the background known). With a fixed camera this is the second motion system the paper
     removes: a pixel inside an object's box that equals this background is not the object.
     """
-    info = probe(video)
-    frames = sample_frames(np.arange(1, n_frames + 1), max_samples)
-    images = read_frames(video, frames.tolist())
+    frames = sorted(images)
+    height, width = images[frames[0]].shape[:2]
     # uint8 frames and a row-chunked median keep memory near one copy of the samples (a 4K
     # video would need gigabytes as one float stack).
-    stack = np.stack([images.pop(int(f)) for f in frames])
+    stack = np.stack([images[f] for f in frames])
     covered = np.zeros(stack.shape[:3], bool)
     by_frame = {f: g for f, g in tracks.groupby("frame")}
     for i, f in enumerate(frames):
         for box in by_frame.get(int(f), tracks.iloc[:0])[["left", "top", "width", "height"]].to_numpy(float):
-            x0, y0, x1, y1 = padded_box(box, pad, info.width, info.height)
+            x0, y0, x1, y1 = padded_box(box, pad, width, height)
             covered[i, y0:y1, x0:x1] = True
     known = ~covered.all(axis=0)
     background = np.zeros(stack.shape[1:], np.float32)
@@ -280,13 +284,18 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     info = probe(video)
     frames = sample_frames(rows["frame"].to_numpy(), options.n_samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
-    images = read_frames(video, frames.tolist())
+    bg_frames = background_frames(info.n_frames) if options.refine == "static" else np.array([], int)
+    # One decoding pass serves the sampled views and the background samples.
+    decoded = read_frames(video, sorted(set(frames.tolist()) | set(bg_frames.tolist())))
+    images = {int(f): decoded[int(f)] for f in frames}
     by_frame = rows.set_index("frame")
     background = known = None
     if options.refine == "static":
-        log.info("estimating the static background from up to 60 frames")
+        log.info("estimating the static background from %d frames", len(bg_frames))
         # Tight boxes: the padding is mostly background, and its pixels must be learnt.
-        background, known = static_background(video, tracks, info.n_frames, pad=0.0)
+        background, known = static_background({int(f): decoded[int(f)] for f in bg_frames},
+                                               tracks, pad=0.0)
+    del decoded
     records = []
     with atomic_path(out) as tmp:
         for sub in ("images", "masks", "raw"):
