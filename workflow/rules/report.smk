@@ -14,6 +14,7 @@ def true_dimensions(video, subject):
 
 
 def record_inputs(wildcards):
+    subject = subject_of(wildcards.video, wildcards.object)
     e = EVAL.format(**wildcards)
     r = RECON.format(**wildcards)
     return {"status": f"{r}/status.json", "cameras": f"{r}/cameras.csv",
