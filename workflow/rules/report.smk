@@ -14,7 +14,9 @@ def true_dimensions(video, subject):
 
 
 def record_inputs(wildcards):
-    subject = subject_of(wildcards.video, wildcards.object)
+    # Looks unused, but asking the objects checkpoint here makes Snakemake re-evaluate this
+    # input function after the checkpoint; without it `input.gt` goes missing in the rule.
+    subject = subject_of(wildcards.video, wildcards.object)  # noqa: F841
     e = EVAL.format(**wildcards)
     r = RECON.format(**wildcards)
     return {"status": f"{r}/status.json", "cameras": f"{r}/cameras.csv",
