@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from subscene.c2c import C2COptions, c2c_distances, summarize
-from subscene.plyio import read_ply
+from subscene.core.plyio import read_ply
+from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
 
 
 def surface(n: int, rng: np.random.Generator, noise: float) -> np.ndarray:

@@ -43,8 +43,8 @@ def _peak_rss_mb() -> float:
 
 def worker(args: argparse.Namespace) -> dict:
     """Run one stage in this process and return its figures."""
+    from subscene.core.video import probe
     from subscene.detect import DetectOptions, get_backend, run_detect
-    from subscene.video import probe
 
     n_frames = probe(args.video).n_frames
     if args.stage == "detect":
@@ -61,7 +61,7 @@ def worker(args: argparse.Namespace) -> dict:
                 "detections": res.n_detections, "load_s": round(load_s, 3),
                 "wall_s": round(wall, 3), "fps": round(res.n_frames / wall, 2),
                 "loop_fps": round(res.fps, 2), "peak_rss_mb": round(_peak_rss_mb(), 1)}
-    from subscene.track import TrackOptions, run_track
+    from subscene.tracking.track import TrackOptions, run_track
 
     opts = TrackOptions(appearance=args.backend == "appearance", threads=args.threads)
     t0 = time.perf_counter()
@@ -142,7 +142,7 @@ def main() -> int:
                                 "--detections", str(motion_det), "--threads", str(args.threads),
                                 "--out", str(work / f"tracks_{mode}.txt")]))
 
-    from subscene.video import probe
+    from subscene.core.video import probe
 
     info = probe(video)
     result = {"video": str(video), "width": info.width, "height": info.height,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from subscene.c2c import C2COptions, c2c_distances, summarize
-from subscene.errors import ConfigError
+from subscene.core.errors import ConfigError
+from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
 
 
 def _brute(comp: np.ndarray, ref: np.ndarray, model: str, k: int, frame: str = "axis") -> np.ndarray:

@@ -1,4 +1,4 @@
-"""subscene.densify: CPU stereo densification of a sparse model of a rendered turntable."""
+"""subscene.reconstruction.densify: CPU stereo densification of a sparse model of a rendered turntable."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pycolmap
 import pytest
 from test_reconstruct import gt_alignment, render_turntable, surface_distance, turntable_pose
 
-from subscene.colmap_io import camera_rows, points_arrays, write_cameras_csv
-from subscene.densify import (
+from subscene.core.colmap_io import camera_rows, points_arrays, write_cameras_csv
+from subscene.reconstruction.densify import (
     DensifyOptions,
     _scene_centre_and_extent,
     _views,
@@ -16,7 +16,7 @@ from subscene.densify import (
     select_pairs,
     statistical_outliers,
 )
-from subscene.reconstruct import ReconstructOptions, reconstruct
+from subscene.reconstruction.reconstruct import ReconstructOptions, reconstruct
 
 
 @pytest.fixture(scope="module")

@@ -13,11 +13,11 @@ import pandas as pd
 import pytest
 
 from subscene import detect
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import iou_xywh, labels_path, read_mot
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.coco_ssd import bundled_model_files
 from subscene.detect.common import COCO90
-from subscene.errors import ConfigError, InputError
-from subscene.mot import iou_xywh, labels_path, read_mot
 
 
 def make_scene(path: Path, n: int = 24, w: int = 320, h: int = 240, seed: int = 0,
@@ -104,7 +104,7 @@ def test_motion_finds_each_moving_object(scene, tmp_path):
 
 def test_motion_on_generated_turntable_scene(tmp_path):
     """The rendered turntable object (static camera, cluttered wall) is boxed in every frame."""
-    from subscene.mot import read_gt
+    from subscene.core.mot import read_gt
     from subscene.synth import SynthOptions, generate
 
     files = generate("uncontrolled", tmp_path / "scene",

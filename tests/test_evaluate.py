@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 from test_register import _box_faces, toy_truck
 
 from subscene.cli import main
-from subscene.evaluate import EvaluateOptions, evaluate_cloud
-from subscene.plyio import read_ply, write_ply
-from subscene.register import apply_transform
+from subscene.core.plyio import read_ply, write_ply
+from subscene.evaluation.evaluate import EvaluateOptions, evaluate_cloud
+from subscene.evaluation.register import apply_transform
 
 
 def _moved(xyz: np.ndarray, seed: int) -> np.ndarray:

@@ -10,9 +10,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from subscene.errors import ConfigError, InputError
-from subscene.mask import MaskOptions, ObjectOptions, sample_and_mask, sample_frames, select_objects
-from subscene.mot import write_gt, write_mot
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import write_gt, write_mot
+from subscene.objects.mask import (
+    MaskOptions,
+    ObjectOptions,
+    sample_and_mask,
+    sample_frames,
+    select_objects,
+)
 
 
 def _video(path: Path, n: int = 30, size=(160, 120)) -> list[tuple[int, int, int, int]]:

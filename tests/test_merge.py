@@ -8,10 +8,10 @@ from dataclasses import replace
 import pandas as pd
 import pytest
 
-from subscene import merge
-from subscene.errors import ConfigError, InputError
-from subscene.merge import MODES, MergeOptions, merge_dataframe, merge_tracks, parse_gaps
-from subscene.mot import read_mot
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import read_mot
+from subscene.tracking import merge
+from subscene.tracking.merge import MODES, MergeOptions, merge_dataframe, merge_tracks, parse_gaps
 
 
 def track(tid: int, frames, x0: float = 0.0, y: float = 0.0, vx: float = 2.0,

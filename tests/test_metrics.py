@@ -8,11 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from subscene import metrics
-from subscene.errors import ConfigError, InputError
-from subscene.merge import MergeOptions, merge_dataframe
-from subscene.metrics import accumulate, compute_metrics, parse_named, tracking_metrics
-from subscene.mot import write_gt, write_mot
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import write_gt, write_mot
+from subscene.tracking import metrics
+from subscene.tracking.merge import MergeOptions, merge_dataframe
+from subscene.tracking.metrics import accumulate, compute_metrics, parse_named, tracking_metrics
 
 
 def boxes(tid: int, frames, y: float = 0.0) -> list[dict]:

@@ -12,14 +12,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from subscene.core.mot import read_gt, read_mot
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.motion import join_split, merge_touching
-from subscene.merge import MergeOptions, merge_tracks
-from subscene.metrics import compute_metrics
-from subscene.mot import read_gt, read_mot
-from subscene.profiles import OTHER, id_table
 from subscene.synth.generate import SynthOptions, generate
-from subscene.track import TrackOptions, run_track
+from subscene.tracking.gantt import OTHER, id_table
+from subscene.tracking.merge import MergeOptions, merge_tracks
+from subscene.tracking.metrics import compute_metrics
+from subscene.tracking.track import TrackOptions, run_track
 
 # Half the default demo's size, the demo's frame count: the choreography is timed in fractions
 # of the video, so fewer frames would make every motion faster than the demo's.

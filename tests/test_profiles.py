@@ -8,9 +8,9 @@ import json
 import pandas as pd
 import pytest
 
-from subscene import profiles
-from subscene.mot import write_gt, write_mot
-from subscene.profiles import (
+from subscene.core.mot import write_gt, write_mot
+from subscene.tracking import gantt as profiles
+from subscene.tracking.gantt import (
     ProfileOptions,
     assign_ids,
     frame_runs,
@@ -163,7 +163,7 @@ def test_coverage_counts_only_the_objects_own_ids() -> None:
 def test_merging_a_fragmented_tracker_output_reaches_90_percent_coverage() -> None:
     import numpy as np
 
-    from subscene.merge import MergeOptions, merge_dataframe
+    from subscene.tracking.merge import MergeOptions, merge_dataframe
 
     rng = np.random.default_rng(7)
     gt = df_of(track(1, range(1, 201), vx=2), track(2, range(1, 201), x0=600, y=150, vx=-2.5)

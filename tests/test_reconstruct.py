@@ -1,4 +1,4 @@
-"""subscene.reconstruct on tiny turntable scenes with known geometry (a few seconds per SfM run)."""
+"""subscene.reconstruction.reconstruct on tiny turntable scenes with known geometry (a few seconds per SfM run)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from subscene.errors import ConfigError, InputError
-from subscene.plyio import read_ply
-from subscene.reconstruct import ReconstructOptions, load_intrinsics, reconstruct
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.plyio import read_ply
+from subscene.reconstruction.reconstruct import ReconstructOptions, load_intrinsics, reconstruct
 
 BOX = (70.0, 40.0, 30.0)  # mm, L x W x H, origin at the bottom centre, z up
 PLATE = 150.0  # mm, square turntable top under the box
@@ -318,7 +318,7 @@ def test_intrinsics_are_rescaled_for_resized_images(tmp_path):
 def test_cli_reports_na_and_exits_zero(scene, tmp_path, capsys):
     import argparse
 
-    from subscene.reconstruct import configure_parser, run_cli
+    from subscene.reconstruction.reconstruct import configure_parser, run_cli
 
     parser = argparse.ArgumentParser()
     configure_parser(parser)
@@ -341,8 +341,8 @@ def test_generated_truck_with_known_intrinsics_and_masks(tmp_path):
     """`subscene synth` controlled truck: fixed intrinsics + COLMAP masks -> cloud on the mesh."""
     from scipy.spatial import cKDTree
 
+    from subscene.core.video import iter_frames
     from subscene.synth import OBJECTS, SynthOptions, generate
-    from subscene.video import iter_frames
 
     files = generate("controlled", tmp_path / "scene",
                      SynthOptions(frames=30, width=320, height=240))

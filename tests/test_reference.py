@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 from test_register import toy_truck
 
 from subscene.cli import main
-from subscene.dimensions import dimensions, oriented_box_dimensions
-from subscene.plyio import read_ply, write_ply
-from subscene.reference import ReferenceOptions, clean_arrays
+from subscene.core.plyio import read_ply, write_ply
+from subscene.evaluation.dimensions import dimensions, oriented_box_dimensions
+from subscene.evaluation.reference import ReferenceOptions, clean_arrays
 
 
 def _scene(rng: np.random.Generator):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from subscene.register import RegisterOptions, apply_transform, register
+from subscene.evaluation.register import RegisterOptions, apply_transform, register
 
 
 def _box_faces(lo, hi):

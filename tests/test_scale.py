@@ -11,9 +11,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from subscene.cli import main
-from subscene.errors import ConfigError
-from subscene.plyio import read_ply, write_ply
-from subscene.scale import ScaleOptions, compute_scale, scale_cameras
+from subscene.core.errors import ConfigError
+from subscene.core.plyio import read_ply, write_ply
+from subscene.reconstruction.scale import ScaleOptions, compute_scale, scale_cameras
 
 A = 0.037  # SfM units per mm
 R_S = Rotation.from_euler("xyz", [20, -35, 70], degrees=True).as_matrix()

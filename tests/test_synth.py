@@ -10,12 +10,12 @@ import cv2
 import numpy as np
 import pytest
 
-from subscene.errors import ConfigError
-from subscene.mot import read_gt
+from subscene.core.errors import ConfigError
+from subscene.core.mot import read_gt
+from subscene.core.video import probe, read_frames
 from subscene.synth import OBJECTS, SceneFiles, SynthOptions, build_scene, generate, render_frames
 from subscene.synth.cli import configure_parser, parse_size, run_cli
 from subscene.synth.measurements import project
-from subscene.video import probe, read_frames
 
 TINY = dict(width=160, height=120, frames=12)
 

@@ -11,9 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from subscene.errors import ConfigError, InputError, SubsceneError
-from subscene.figures import orbit_fit
-from subscene.tables import (
+from subscene.core.errors import ConfigError, InputError, SubsceneError
+from subscene.report.figures import orbit_fit
+from subscene.report.tables import (
     build_tables,
     configure_parser,
     fmt_np,

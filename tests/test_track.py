@@ -12,12 +12,12 @@ import pandas as pd
 import pytest
 from test_detect import make_scene
 
-from subscene import track
+from subscene.core.errors import InputError
+from subscene.core.mot import iou_xywh, labels_path, read_mot, write_mot
 from subscene.detect import DetectOptions, run_detect
-from subscene.embedder import Embedder
-from subscene.errors import InputError
-from subscene.mot import iou_xywh, labels_path, read_mot, write_mot
-from subscene.track import TrackOptions, infer_stride, run_track
+from subscene.tracking import track
+from subscene.tracking.embedder import Embedder
+from subscene.tracking.track import TrackOptions, infer_stride, run_track
 
 
 @pytest.fixture(scope="module")

@@ -11,23 +11,23 @@ import importlib
 import logging
 import sys
 
-from .errors import SubsceneError
+from subscene.core.errors import SubsceneError
 
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("subscene.synth.cli", "render a generated turntable/orbit scene with ground truth"),
     "detect": ("subscene.detect", "detect objects frame by frame (MOT text + labels)"),
-    "track": ("subscene.track", "Deep SORT tracking of detections (MOT text)"),
-    "merge": ("subscene.merge", "merge re-identified and duplicate track IDs (paper's correction)"),
-    "gantt": ("subscene.profiles", "track-lifetime Gantt chart before/after merging and ID table"),
-    "metrics": ("subscene.metrics", "tracking metrics (IDF1, MOTA, ...) against ground truth"),
-    "objects": ("subscene.mask", "list the merged objects worth reconstructing"),
-    "mask": ("subscene.mask", "sample frames of one object and black out everything else"),
-    "reconstruct": ("subscene.reconstruct", "SfM of a subscene with pycolmap"),
-    "reference": ("subscene.reference", "clean a controlled cloud into a reference cloud"),
-    "scale": ("subscene.scale", "scale a cloud to millimetres from measured pairs"),
-    "evaluate": ("subscene.evaluate", "register a cloud to a reference and measure C2C distances"),
-    "tables": ("subscene.tables", "collect metrics into the paper's tables and figures"),
+    "track": ("subscene.tracking.track", "Deep SORT tracking of detections (MOT text)"),
+    "merge": ("subscene.tracking.merge", "merge re-identified and duplicate track IDs (paper's correction)"),
+    "gantt": ("subscene.tracking.gantt", "track-lifetime Gantt chart before/after merging and ID table"),
+    "metrics": ("subscene.tracking.metrics", "tracking metrics (IDF1, MOTA, ...) against ground truth"),
+    "objects": ("subscene.objects.mask", "list the merged objects worth reconstructing"),
+    "mask": ("subscene.objects.mask", "sample frames of one object and black out everything else"),
+    "reconstruct": ("subscene.reconstruction.reconstruct", "SfM of a subscene with pycolmap"),
+    "reference": ("subscene.evaluation.reference", "clean a controlled cloud into a reference cloud"),
+    "scale": ("subscene.reconstruction.scale", "scale a cloud to millimetres from measured pairs"),
+    "evaluate": ("subscene.evaluation.evaluate", "register a cloud to a reference and measure C2C distances"),
+    "tables": ("subscene.report.tables", "collect metrics into the paper's tables and figures"),
 }
 
 

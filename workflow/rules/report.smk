@@ -30,7 +30,7 @@ rule record:
     output:
         EVAL + "/record.json",
     run:
-        from subscene.tables import make_record
+        from subscene.report.tables import make_record
 
         subject = subject_of(wildcards.video, wildcards.object)
         # One evaluate run measures against the reference and, where a mesh exists, the truth.
@@ -61,7 +61,7 @@ rule reference_record:
     output:
         "results/reference/{subject}/{engine}/record.json",
     run:
-        from subscene.tables import make_record
+        from subscene.report.tables import make_record
 
         video = controlled_video(wildcards.subject)
         # The cleaning stage measured the object upright (turntable normal or camera-orbit

@@ -15,9 +15,9 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ConfigError
-from ..video import probe
-from .common import (
+from subscene.core.errors import ConfigError
+from subscene.core.video import probe
+from subscene.detect.common import (
     Backend,
     DetectOptions,
     FrameDetections,

@@ -10,9 +10,9 @@ import importlib.util
 import logging
 from pathlib import Path
 
-from ..errors import InputError
-from .common import DetectOptions
-from .tf_zoo import TfZooBackend
+from subscene.core.errors import InputError
+from subscene.detect.common import DetectOptions
+from subscene.detect.tf_zoo import TfZooBackend
 
 logger = logging.getLogger(__name__)
 

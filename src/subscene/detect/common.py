@@ -11,9 +11,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..atomic import atomic_path
-from ..errors import ConfigError, InputError
-from ..mot import labels_path
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import labels_path
 
 logger = logging.getLogger(__name__)
 
@@ -188,7 +188,7 @@ class Backend:
         raise NotImplementedError
 
     def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
-        from ..video import iter_frames
+        from subscene.core.video import iter_frames
 
         for frame, bgr in iter_frames(video, self.opts.stride):
             yield frame, self.detect(bgr)

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import InputError
-from ..mot import labels_path, read_mot
-from ..video import probe
-from .common import Backend, DetectOptions, FrameDetections, existing_file
+from subscene.core.errors import InputError
+from subscene.core.mot import labels_path, read_mot
+from subscene.core.video import probe
+from subscene.detect.common import Backend, DetectOptions, FrameDetections, existing_file
 
 
 class FileBackend(Backend):

@@ -21,8 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..video import iter_frames, probe, read_frames
-from .common import Backend, DetectOptions, FrameDetections
+from subscene.core.video import iter_frames, probe, read_frames
+from subscene.detect.common import Backend, DetectOptions, FrameDetections
 
 logger = logging.getLogger(__name__)
 

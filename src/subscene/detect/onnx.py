@@ -17,8 +17,15 @@ import logging
 import cv2
 import numpy as np
 
-from ..errors import ConfigError, InputError
-from .common import COCO80, Backend, DetectOptions, FrameDetections, existing_file, read_names
+from subscene.core.errors import ConfigError, InputError
+from subscene.detect.common import (
+    COCO80,
+    Backend,
+    DetectOptions,
+    FrameDetections,
+    existing_file,
+    read_names,
+)
 
 logger = logging.getLogger(__name__)
 

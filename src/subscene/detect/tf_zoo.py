@@ -12,8 +12,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from .common import COCO90, Backend, DetectOptions, FrameDetections, existing_file, read_names
+from subscene.core.errors import InputError
+from subscene.detect.common import (
+    COCO90,
+    Backend,
+    DetectOptions,
+    FrameDetections,
+    existing_file,
+    read_names,
+)
 
 
 def load_tf_net(model: Path, config: Path) -> cv2.dnn.Net:

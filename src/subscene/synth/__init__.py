@@ -15,9 +15,9 @@ Conventions of the ground truth:
 - Same seed and options: byte-identical rendered frames, masks and gt files.
 """
 
-from .generate import DEFAULTS, SceneFiles, SynthOptions, generate, render_frames
-from .objects import OBJECTS, Mesh, ObjectSpec, get_object
-from .scenes import KINDS, build_scene
+from subscene.synth.generate import DEFAULTS, SceneFiles, SynthOptions, generate, render_frames
+from subscene.synth.objects import OBJECTS, Mesh, ObjectSpec, get_object
+from subscene.synth.scenes import KINDS, build_scene
 
 __all__ = ["DEFAULTS", "KINDS", "OBJECTS", "Mesh", "ObjectSpec", "SceneFiles", "SynthOptions",
            "build_scene", "generate", "get_object", "render_frames"]

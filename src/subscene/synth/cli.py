@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import re
 
-from ..errors import ConfigError
-from .generate import DEFAULTS, SynthOptions, generate
-from .objects import OBJECTS
-from .scenes import KINDS
+from subscene.core.errors import ConfigError
+from subscene.synth.generate import DEFAULTS, SynthOptions, generate
+from subscene.synth.objects import OBJECTS
+from subscene.synth.scenes import KINDS
 
 
 def parse_size(text: str) -> tuple[int, int]:

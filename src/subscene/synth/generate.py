@@ -13,14 +13,14 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from ..atomic import atomic_path
-from ..errors import ConfigError
-from ..mot import write_gt
-from .measurements import Tracker, project
-from .objects import Mesh
-from .render import Frame, Instance, Renderer
-from .scenes import KINDS, Scene, build_scene
-from .textures import vertex_colours
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError
+from subscene.core.mot import write_gt
+from subscene.synth.measurements import Tracker, project
+from subscene.synth.objects import Mesh
+from subscene.synth.render import Frame, Instance, Renderer
+from subscene.synth.scenes import KINDS, Scene, build_scene
+from subscene.synth.textures import vertex_colours
 
 log = logging.getLogger(__name__)
 

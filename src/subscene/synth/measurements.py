@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .render import Camera
+from subscene.synth.render import Camera
 
 AXES = (("length", 0), ("width", 1), ("height", 2))
 MAX_CANDIDATES = 1500

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from subscene.core.errors import ConfigError
 
 # Target edge length of the tessellation: fine enough that vertex colours sampled from the
 # texture volume give a useful coloured PLY, coarse enough to stay a few 10k triangles.

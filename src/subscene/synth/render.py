@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from .objects import Mesh
-from .textures import VolumeTexture
+from subscene.core.errors import ConfigError
+from subscene.synth.objects import Mesh
+from subscene.synth.textures import VolumeTexture
 
 _VERT = """
 #version 330

@@ -12,10 +12,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import ConfigError
-from .objects import Mesh, box, get_object, tube
-from .render import Camera, Drawable
-from .textures import VolumeTexture, clutter_image, object_volume
+from subscene.core.errors import ConfigError
+from subscene.synth.objects import Mesh, box, get_object, tube
+from subscene.synth.render import Camera, Drawable
+from subscene.synth.textures import VolumeTexture, clutter_image, object_volume
 
 KINDS = ("controlled", "uncontrolled", "multi", "orbit")
 DISC_MM = 6.0  # turntable thickness
@@ -97,7 +97,7 @@ def disc_mesh(radius: float, thickness: float = DISC_MM, rings: int = 24,
     phi = np.linspace(0, 2 * np.pi, segments + 1)
     rr, pp = np.meshgrid(r, phi, indexing="ij")
     pts = np.stack([rr * np.cos(pp), rr * np.sin(pp), np.zeros_like(rr)], -1).reshape(-1, 3)
-    from .objects import _grid_faces
+    from subscene.synth.objects import _grid_faces
 
     top = Mesh(pts, _grid_faces(rings, segments), np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
                pts[:, :2] / (2 * radius) + 0.5)
@@ -108,7 +108,7 @@ def disc_mesh(radius: float, thickness: float = DISC_MM, rings: int = 24,
 
 def plane_mesh(corner: np.ndarray, u_vec: np.ndarray, v_vec: np.ndarray, nu: int = 8,
                nv: int = 8) -> Mesh:
-    from .objects import _grid_faces
+    from subscene.synth.objects import _grid_faces
 
     uu, vv = np.meshgrid(np.linspace(0, 1, nu + 1), np.linspace(0, 1, nv + 1), indexing="ij")
     pts = corner + uu.reshape(-1, 1) * u_vec + vv.reshape(-1, 1) * v_vec

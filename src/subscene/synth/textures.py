@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from .objects import Mesh
+from subscene.synth.objects import Mesh
 
 VOXEL_MM = 0.5
 MAX_VOXELS = 2_500_000

@@ -23,10 +23,10 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .errors import ConfigError, InputError
-from .mot import iou_xywh, read_gt, read_mot
-from .video import probe, read_frames
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import iou_xywh, read_gt, read_mot
+from subscene.core.video import probe, read_frames
 
 log = logging.getLogger(__name__)
 

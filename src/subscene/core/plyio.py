@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .errors import InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import InputError
 
 _PLY_TYPES = {
     "char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1",

@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .atomic import atomic_path
-from .dimensions import dimensions
-from .errors import InputError
-from .plyio import read_ply, write_ply
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import InputError
+from subscene.core.plyio import read_ply, write_ply
+from subscene.evaluation.dimensions import dimensions
 
 logger = logging.getLogger(__name__)
 

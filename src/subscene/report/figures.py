@@ -1,6 +1,6 @@
 """Figures for the report: camera positions (paper Figure 11), masked vs raw, scale errors.
 
-Called by :func:`subscene.tables.build_tables`; every function writes a PNG even when all
+Called by :func:`subscene.report.tables.build_tables`; every function writes a PNG even when all
 inputs are NA (a figure saying so), so workflow outputs always exist.
 """
 
@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .atomic import atomic_path  # noqa: E402
+from subscene.core.atomic import atomic_path  # noqa: E402
 
 logger = logging.getLogger(__name__)
 

@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .colmap_io import COLMAP_PARAMS
-from .errors import ConfigError, InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.colmap_io import COLMAP_PARAMS
+from subscene.core.errors import ConfigError, InputError
 
 logger = logging.getLogger(__name__)
 
@@ -393,7 +393,7 @@ def load_record(path: Path) -> dict[str, Any]:
         raise InputError(f"cannot read record {path}: {exc}; rebuild it with make_record") from exc
     if not isinstance(rec, dict) or rec.get("schema") != RECORD_SCHEMA:
         raise InputError(f"{path} is not a subscene record (schema {RECORD_SCHEMA}); "
-                         "write it with subscene.tables.make_record or `subscene tables --make-record`")
+                         "write it with subscene.report.tables.make_record or `subscene tables --make-record`")
     for key in ("video", "object", "subject", "scene_kind", "variant", "engine"):
         rec.setdefault(key, None)
     rec.setdefault("metrics", {})
@@ -813,7 +813,7 @@ def _sorted(df: pd.DataFrame, by: list[str], engines: Sequence[str]) -> pd.DataF
 def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
                  id_tables: Sequence[Path] = (), options: TablesOptions | None = None) -> list[Path]:
     """Write reconstruction.csv, Tables 2–10 (CSV + MD), figures and summary.md; return paths."""
-    from . import figures  # matplotlib import is slow; only when tables are built
+    from subscene.report import figures  # matplotlib import is slow; only when tables are built
 
     opts = options or TablesOptions()
     recs = [load_record(p) for p in records]

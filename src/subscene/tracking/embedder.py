@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .errors import InputError
+from subscene.core.errors import InputError
 
 logger = logging.getLogger(__name__)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from subscene.core.errors import InputError
 
 
 def _basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

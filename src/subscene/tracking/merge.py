@@ -48,9 +48,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .errors import ConfigError, InputError
-from .mot import MOT_COLUMNS, labels_path, read_mot, write_mot
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, write_mot
 
 logger = logging.getLogger(__name__)
 

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError, InputError
-from .jsonio import read_json, write_json
-from .plyio import read_ply, write_ply
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.jsonio import read_json, write_json
+from subscene.core.plyio import read_ply, write_ply
 
 logger = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import InputError
+from subscene.core.errors import InputError
 
 
 @dataclass(frozen=True)

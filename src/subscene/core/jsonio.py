@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_path
+from subscene.core.atomic import atomic_path
 
 
 def json_safe(obj: Any) -> Any:
@@ -36,7 +36,7 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 def read_json(path: str | Path, what: str = "JSON file") -> Any:
     """Parse ``path``; a missing or malformed file is an InputError that names it."""
-    from .errors import InputError
+    from subscene.core.errors import InputError
 
     path = Path(path)
     if not path.is_file():

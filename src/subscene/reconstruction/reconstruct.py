@@ -2,11 +2,11 @@
 
 SIFT features → exhaustive or sequential matching → incremental (COLMAP) or global (GLOMAP)
 mapping → the largest model, its sparse cloud, a camera table, a status report, and a denser
-cloud (COLMAP MVS where pycolmap has CUDA, else :mod:`subscene.densify`).
+cloud (COLMAP MVS where pycolmap has CUDA, else :mod:`subscene.reconstruction.densify`).
 
 SfM failing on a subscene is a result, not an error: it is recorded as ``status: NA`` with the
 reason, so the workflow carries on with the other objects. Bad input (no images, a missing
-mask) raises :class:`~subscene.errors.InputError`.
+mask) raises :class:`~subscene.core.errors.InputError`.
 """
 
 from __future__ import annotations
@@ -25,18 +25,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .atomic import atomic_path
-from .colmap_io import (
+from subscene.core.atomic import atomic_path
+from subscene.core.colmap_io import (
     camera_rows,
     intrinsics_dict,
     param_names,
     points_arrays,
     write_cameras_csv,
 )
-from .densify import DensifyOptions, densify
-from .errors import ConfigError, InputError
-from .jsonio import read_json
-from .plyio import write_ply
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.jsonio import read_json
+from subscene.core.plyio import write_ply
+from subscene.reconstruction.densify import DensifyOptions, densify
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +82,7 @@ class ReconstructOptions:
     """downscale images for feature extraction to this longest side (keypoints stay in
     full-resolution pixels)"""
     dense: str = "auto"
-    """'cuda' (COLMAP patch-match MVS), 'cpu' (rectified stereo pairs, subscene.densify),
+    """'cuda' (COLMAP patch-match MVS), 'cpu' (rectified stereo pairs, subscene.reconstruction.densify),
     'none', or 'auto' (cuda when pycolmap has it, else cpu)"""
     min_registered: int | None = None
     """fewest registered images for status ok; default max(5, half the images)"""

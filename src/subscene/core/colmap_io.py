@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .errors import InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import InputError
 
 # COLMAP's parameter names per camera model, in the order of ``Camera.params``; the names are
 # what status.json and cameras.csv report.

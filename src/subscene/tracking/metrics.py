@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .errors import ConfigError, InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError
 
 logger = logging.getLogger(__name__)
 

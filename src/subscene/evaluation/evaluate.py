@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .c2c import MODELS, C2COptions, c2c_distances, summarize
-from .errors import InputError
-from .jsonio import write_json
-from .plyio import read_ply, write_ply
-from .register import RegisterOptions, Registration, apply_transform, register
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import InputError
+from subscene.core.jsonio import write_json
+from subscene.core.plyio import read_ply, write_ply
+from subscene.evaluation.c2c import MODELS, C2COptions, c2c_distances, summarize
+from subscene.evaluation.register import RegisterOptions, Registration, apply_transform, register
 
 logger = logging.getLogger(__name__)
 

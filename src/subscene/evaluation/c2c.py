@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import ConfigError, InputError
+from subscene.core.errors import ConfigError, InputError
 
 logger = logging.getLogger(__name__)
 

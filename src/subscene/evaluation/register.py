@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError
+from subscene.core.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .colmap_io import opencv_camera
-from .errors import InputError
+from subscene.core.colmap_io import opencv_camera
+from subscene.core.errors import InputError
 
 logger = logging.getLogger(__name__)
 

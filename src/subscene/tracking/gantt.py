@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .errors import ConfigError, InputError
-from .mot import read_gt, read_mot
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import read_gt, read_mot
 
 logger = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path
-from .errors import InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import InputError
 
 MOT_COLUMNS = ["frame", "id", "left", "top", "width", "height", "conf", "x", "y", "z"]
 GT_COLUMNS = ["frame", "id", "left", "top", "width", "height", "flag", "class", "visibility"]

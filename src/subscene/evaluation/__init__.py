@@ -1,0 +1,1 @@
+"""Reference cleaning, registration and CloudCompare-style cloud-to-cloud distances."""

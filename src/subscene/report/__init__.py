@@ -1,0 +1,1 @@
+"""Per-cloud records, the paper's tables and figures."""

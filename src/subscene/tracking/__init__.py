@@ -1,0 +1,1 @@
+"""detect → **track → merge** and the views that judge them (Gantt, tracking metrics)."""
