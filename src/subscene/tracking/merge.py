@@ -51,6 +51,7 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, write_mot
+from subscene.core.options import add_options, from_args, opt, parse_list, validate
 
 logger = logging.getLogger(__name__)
 
@@ -62,33 +63,26 @@ MODES = ("handoff", "paper")
 class MergeOptions:
     """Parameters of the correction (paper §3)."""
 
-    gaps: tuple[int, ...] = (0, 1, 2, 5, 10)
-    """Frame gaps, run in this order; 0 merges duplicate detections."""
-    iou: float = 0.5
-    """Overlap threshold in (0, 1]: pairs merge when their IoU is at least this."""
-    mode: str = "handoff"
-    """"handoff": gap g covers reappearances 1..g frames later, boxes compared at the last and
-    first frame; "paper": the literal Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t."""
-    min_coexist_fraction: float = 0.5
-    """Gap 0 only: the two IDs must coexist in at least this fraction of the shorter one's
-    frames (so two objects that merely cross each other are not merged)."""
+    gaps: tuple[int, ...] = opt((0, 1, 2, 5, 10), min=0)
+    """frame gaps, run in this order; 0 merges duplicate detections"""
+    iou: float = opt(0.5, gt=0.0, max=1.0)
+    """overlap threshold in (0, 1]: two IDs merge when their boxes' IoU is at least this"""
+    mode: str = opt("handoff", choices=MODES)
+    """handoff: gap g covers an ID reappearing 1..g frames later (or overlapping its end by
+    fewer than g frames), boxes compared at A's last and B's first frame; paper: the literal
+    Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t"""
+    min_coexist_fraction: float = opt(0.5, gt=0.0, max=1.0, flag="--min-coexist")
+    """gap 0 only: fraction of the shorter ID's frames the two must share (so two objects that
+    merely cross each other are not merged)"""
 
     def __post_init__(self) -> None:
-        gaps = tuple(self.gaps)
-        if not gaps:
-            raise ConfigError("merge gaps: give at least one gap, e.g. 0,1,2,5")
-        for g in gaps:
-            if isinstance(g, bool) or not isinstance(g, int | np.integer) or g < 0:
-                raise ConfigError(f"merge gaps: {g!r} is not a non-negative integer frame gap")
-        object.__setattr__(self, "gaps", tuple(int(g) for g in gaps))
-        if not 0.0 < float(self.iou) <= 1.0:
-            raise ConfigError(f"merge iou threshold must be in (0, 1], got {self.iou}")
-        if self.mode not in MODES:
-            raise ConfigError(f"merge mode must be one of {', '.join(MODES)}, got {self.mode!r}")
-        if not 0.0 < float(self.min_coexist_fraction) <= 1.0:
-            raise ConfigError(
-                f"merge min_coexist_fraction must be in (0, 1], got {self.min_coexist_fraction}"
-            )
+        if not self.gaps:
+            raise ConfigError("merge gaps (--gaps): give at least one gap, e.g. 0,1,2,5")
+        for g in self.gaps:
+            if isinstance(g, bool) or not isinstance(g, int | np.integer):
+                raise ConfigError(f"merge gaps (--gaps): {g!r} is not an integer frame gap")
+        object.__setattr__(self, "gaps", tuple(int(g) for g in self.gaps))
+        validate(self, "merge")
 
 
 @dataclass(frozen=True)
@@ -103,23 +97,9 @@ class MergeResult:
 
 def parse_gaps(text: str) -> tuple[int, ...]:
     """``"0,1,2,5"`` -> ``(0, 1, 2, 5)``; ConfigError on anything else."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if not parts or any(p == "" for p in parts):
-        raise ConfigError(
-            f"--gaps {text!r}: expected comma-separated non-negative integers, e.g. 0,1,2,5"
-        )
-    gaps = []
-    for p in parts:
-        try:
-            g = int(p)
-        except ValueError as exc:
-            raise ConfigError(
-                f"--gaps {text!r}: {p!r} is not an integer; expected e.g. 0,1,2,5"
-            ) from exc
-        if g < 0:
-            raise ConfigError(f"--gaps {text!r}: gaps must be >= 0, got {g}")
-        gaps.append(g)
-    return tuple(gaps)
+    gaps = parse_list(text, int, "merge gaps (--gaps)")
+    MergeOptions(gaps=gaps)  # the same checks as a config value
+    return gaps
 
 
 def _iou1(a: tuple[float, ...], b: tuple[float, ...]) -> float:
@@ -417,29 +397,14 @@ def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | No
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    d = MergeOptions()
     p.add_argument("tracks", type=Path, help="tracks to correct (MOT text)")
     p.add_argument("--out", type=Path, required=True, help="merged tracks (MOT text)")
-    p.add_argument("--gaps", default=",".join(map(str, d.gaps)), metavar="G,G,...",
-                   help="frame gaps, run in this order; 0 merges duplicate detections "
-                        "(default: %(default)s)")
-    p.add_argument("--iou", type=float, default=d.iou,
-                   help="overlap threshold in (0,1] (default: %(default)s)")
-    p.add_argument("--mode", choices=MODES, default=d.mode,
-                   help="handoff: gap g covers an ID reappearing up to g frames later (or "
-                        "overlapping its end by < g frames); paper: the literal "
-                        "Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t (default: %(default)s)")
-    p.add_argument("--min-coexist", type=float, default=d.min_coexist_fraction,
-                   dest="min_coexist_fraction", metavar="FRACTION",
-                   help="gap 0: fraction of the shorter ID's frames the two must share "
-                        "(default: %(default)s)")
     p.add_argument("--log", type=Path, default=None, dest="log_path", metavar="CSV",
                    help="merge log CSV: old_id,new_id,gap,frame,iou")
+    add_options(p, MergeOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    options = MergeOptions(gaps=parse_gaps(args.gaps), iou=args.iou, mode=args.mode,
-                           min_coexist_fraction=args.min_coexist_fraction)
-    res = merge_tracks(args.tracks, args.out, options, args.log_path)
+    res = merge_tracks(args.tracks, args.out, from_args(MergeOptions, args), args.log_path)
     print(f"{res.n_ids_before} IDs -> {res.n_ids_after} IDs ({res.n_merges} merges): {res.tracks}")
     return 0

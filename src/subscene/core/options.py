@@ -1,0 +1,228 @@
+"""Options declared once: a stage's frozen dataclass is its config, its ``--help`` and its checks.
+
+A field's docstring (the string literal right after it) becomes its help text, its default is
+shown beside it, and ``field(metadata=...)`` adds what argparse and validation need:
+
+- ``flag``: the option's name when it differs from ``--field-name``;
+- ``choices``: allowed values (checked in :func:`validate`, listed in ``--help``);
+- ``min`` / ``max`` (inclusive) and ``gt`` (exclusive lower bound) for numbers;
+- ``cli=False`` to keep a field out of the command line (set by code only).
+
+Types understood: ``bool`` (``--x/--no-x``), ``int``, ``float``, ``str``, ``Path``, their
+``| None`` forms, and ``tuple[int, ...]`` / ``tuple[float, ...]`` / ``tuple[str, ...]`` given
+comma-separated (``--gaps 0,1,2``; values may hold spaces, e.g. ``--classes "cell phone,cup"``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import math
+import textwrap
+import types
+import typing
+from functools import cache
+from pathlib import Path
+from typing import Any, TypeVar
+
+from subscene.core.errors import ConfigError
+
+T = TypeVar("T")
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass and its bases, by field name."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            source = textwrap.dedent(inspect.getsource(klass))
+        except (OSError, TypeError):
+            continue
+        body = ast.parse(source).body[0].body  # type: ignore[attr-defined]
+        for node, nxt in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _resolved_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], True
+    return tp, False
+
+
+def _element_type(tp: Any) -> Any | None:
+    """int for ``tuple[int, ...]`` (and list[int]); None for scalars."""
+    if typing.get_origin(tp) in (tuple, list):
+        args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+        return args[0] if args else str
+    return None
+
+
+def _scalar(tp: Any, text: str, what: str) -> Any:
+    if tp is bool:
+        low = text.strip().lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{what}: {text!r} is not a boolean (true/false)")
+    try:
+        value = tp(text.strip()) if tp in (int, float) else tp(text)
+    except ValueError as exc:
+        raise ConfigError(f"{what}: {text!r} is not a valid {tp.__name__}") from exc
+    return value
+
+
+def parse_list(text: str, element: type, what: str) -> tuple[Any, ...]:
+    """``"0,1,2"`` -> ``(0, 1, 2)``; an empty string is an empty tuple."""
+    if str(text).strip() == "":
+        return ()
+    parts = [p.strip() for p in str(text).split(",")]
+    if any(p == "" for p in parts):
+        raise ConfigError(f"{what}: {text!r} has an empty item; give comma-separated values")
+    return tuple(_scalar(element, p, what) for p in parts)
+
+
+def flag_of(f: dataclasses.Field) -> str:
+    return f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+
+
+def _default_text(value: Any) -> str:
+    if isinstance(value, tuple | list):
+        return ",".join(map(str, value)) or '""'
+    if value is None:
+        return "none"
+    if isinstance(value, str) and value == "":
+        return '""'
+    return str(value)
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return dataclasses.MISSING
+
+
+def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = (),
+                group: str | None = None) -> None:
+    """One command-line option per field of ``cls``; help shows the meaning and the default.
+
+    Values stay unparsed (argparse ``type`` is not used for lists) so :func:`from_args` can
+    name the option in its error instead of argparse's generic message.
+    """
+    target = parser.add_argument_group(group) if group else parser
+    docs = field_docs(cls)
+    hints = _resolved_types(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in skip or not f.metadata.get("cli", True) or not f.init:
+            continue
+        tp, optional = _unwrap_optional(hints[f.name])
+        default = _default(f)
+        help_text = docs.get(f.name, "")
+        choices = f.metadata.get("choices")
+        if choices:
+            help_text += f" [{'|'.join(map(str, choices))}]"
+        if default is not dataclasses.MISSING:
+            help_text += f" (default: {_default_text(default)})"
+        help_text = help_text.replace("%", "%%")
+        flag = flag_of(f)
+        kwargs: dict[str, Any] = {"dest": f.name, "help": help_text.strip()}
+        if default is dataclasses.MISSING:
+            kwargs["required"] = True
+        else:
+            kwargs["default"] = argparse.SUPPRESS
+        if tp is bool and not optional:
+            target.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
+            continue
+        element = _element_type(tp)
+        metavar = f.metadata.get("metavar")
+        if metavar is None:
+            if element is not None:
+                metavar = f"{getattr(element, '__name__', 'X').upper()},..."
+            else:
+                metavar = "PATH" if tp is Path else getattr(tp, "__name__", "X").upper()
+        target.add_argument(flag, metavar=metavar, **kwargs)
+
+
+def from_args(cls: type[T], args: argparse.Namespace, **overrides: Any) -> T:
+    """Build ``cls`` from parsed arguments: fields not given keep the dataclass default."""
+    hints = _resolved_types(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.name in overrides or not hasattr(args, f.name):
+            continue
+        raw = getattr(args, f.name)
+        values[f.name] = coerce(hints[f.name], raw, flag_of(f))
+    values.update(overrides)
+    return cls(**values)
+
+
+def coerce(tp: Any, raw: Any, what: str) -> Any:
+    """Turn a command-line string (or a config value) into the field's type."""
+    inner, optional = _unwrap_optional(tp)
+    if raw is None:
+        return None
+    if optional and isinstance(raw, str) and raw.strip().lower() in ("", "none", "null"):
+        return None
+    element = _element_type(inner)
+    if element is not None:
+        if isinstance(raw, str):
+            return parse_list(raw, element, what)
+        return tuple(_scalar(element, str(v), what) if not isinstance(v, element) else v
+                     for v in raw)
+    if isinstance(raw, str) and inner in (int, float, bool):
+        return _scalar(inner, raw, what)
+    if inner is Path and not isinstance(raw, Path):
+        return Path(raw)
+    return raw
+
+
+def validate(options: Any, stage: str) -> None:
+    """Check ``choices``/``min``/``max``/``gt`` metadata and finite numbers of every field.
+
+    Call it from ``__post_init__``; the message names the stage, the field and its flag.
+    """
+    for f in dataclasses.fields(options):
+        value = getattr(options, f.name)
+        meta = f.metadata
+        name = f"{stage} {f.name} ({flag_of(f)})"
+        items = value if isinstance(value, tuple | list) else (value,)
+        for v in items:
+            if v is None:
+                continue
+            if "choices" in meta and v not in meta["choices"]:
+                raise ConfigError(f"{name}: {v!r} is not one of {', '.join(map(str, meta['choices']))}")
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"{name}: {v!r} is not a finite number")
+            if "min" in meta and v < meta["min"]:
+                raise ConfigError(f"{name}: {v!r} is below the minimum {meta['min']}")
+            if "max" in meta and v > meta["max"]:
+                raise ConfigError(f"{name}: {v!r} is above the maximum {meta['max']}")
+            if "gt" in meta and not v > meta["gt"]:
+                raise ConfigError(f"{name}: {v!r} must be greater than {meta['gt']}")
+
+
+def opt(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING,
+        **metadata: Any) -> Any:
+    """``dataclasses.field`` with option metadata, e.g. ``opt(0.5, min=0, max=1)``."""
+    if factory is not dataclasses.MISSING:
+        return dataclasses.field(default_factory=factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
