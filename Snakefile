@@ -9,11 +9,19 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/synth.smk"
-include: "workflow/rules/tracking.smk"
+include: "workflow/rules/detect.smk"
+include: "workflow/rules/track.smk"
+include: "workflow/rules/merge.smk"
+include: "workflow/rules/gantt.smk"
+include: "workflow/rules/metrics.smk"
 include: "workflow/rules/objects.smk"
+include: "workflow/rules/mask.smk"
 include: "workflow/rules/reconstruct.smk"
+include: "workflow/rules/scale.smk"
+include: "workflow/rules/reference.smk"
 include: "workflow/rules/evaluate.smk"
-include: "workflow/rules/report.smk"
+include: "workflow/rules/record.smk"
+include: "workflow/rules/tables.smk"
 
 
 rule all:

@@ -99,7 +99,7 @@ def test_tracking_half_end_to_end_and_merge_iou_reruns_only_what_depends_on_it(w
     res = _smk(workdir, "-n", *targets)
     jobs = _planned_jobs(res)
     assert "merge" in jobs, res.stdout
-    assert {"gantt", "tracking_metrics", "objects"} <= set(jobs), jobs
+    assert {"gantt", "metrics", "objects"} <= set(jobs), jobs
     assert "detect" not in jobs and "track" not in jobs and "synth" not in jobs, jobs
 
 

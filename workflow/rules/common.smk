@@ -39,6 +39,9 @@ VIDEOS = samples.index.tolist()
 ENGINES = config["reconstruct"]["engines"]
 # For --sdm conda: every shell rule runs in the environment that mirrors requirements.txt.
 CONDA_ENV = "../../envs/subscene.yaml"
+# Per-cloud folders: reconstruction, then everything measured on it.
+EVAL = "results/{video}/eval/{object}/{variant}/{engine}"
+RECON = "results/{video}/recon/{object}/{variant}/{engine}"
 
 
 wildcard_constraints:

@@ -1,0 +1,29 @@
+# mask: sample the frames of one object and black out everything else.
+
+
+rule mask:
+    input:
+        video=video_file,
+        merged="results/{video}/merged.txt",
+        objects="results/{video}/objects.csv",
+    output:
+        directory("results/{video}/objects/{object}"),
+    params:
+        track_id=lambda wc: wc.object.removeprefix("id"),
+        samples=config["mask"]["samples"],
+        pad=config["mask"]["pad"],
+        refine=config["mask"]["refine"],
+    conda:
+        CONDA_ENV
+    log:
+        "logs/mask/{video}/{object}.log",
+    benchmark:
+        "benchmarks/mask/{video}/{object}.tsv"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    shell:
+        "subscene mask {input.video} --tracks {input.merged} --id {params.track_id}"
+        " --out {output} --samples {params.samples} --pad {params.pad}"
+        " --refine {params.refine} > {log} 2>&1"

@@ -1,0 +1,21 @@
+# merge: the paper's correction of re-identified and duplicated IDs.
+
+
+rule merge:
+    input:
+        "results/{video}/tracks.txt",
+    output:
+        mot="results/{video}/merged.txt",
+        log="results/{video}/merges.csv",
+    params:
+        gaps=",".join(map(str, config["merge"]["gaps"])),
+        iou=config["merge"]["iou"],
+    conda:
+        CONDA_ENV
+    log:
+        "logs/merge/{video}.log",
+    benchmark:
+        "benchmarks/merge/{video}.tsv"
+    shell:
+        "subscene merge {input} --out {output.mot} --gaps {params.gaps} --iou {params.iou}"
+        " --log {output.log} > {log} 2>&1"
