@@ -14,7 +14,8 @@ import pytest
 
 from subscene import detect
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import iou_xywh, labels_path, read_mot
+from subscene.core.geometry import pairwise_iou
+from subscene.core.mot import labels_path, read_mot
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.coco_ssd import bundled_model_files
 from subscene.detect.common import COCO90
@@ -86,7 +87,7 @@ def best_iou_per_gt(gt: pd.DataFrame, det: pd.DataFrame) -> np.ndarray:
     out = []
     for f, g in gt.groupby("frame"):
         d = det[det["frame"] == f][["left", "top", "width", "height"]].to_numpy()
-        m = iou_xywh(g[["left", "top", "width", "height"]].to_numpy(), d)
+        m = pairwise_iou(g[["left", "top", "width", "height"]].to_numpy(), d)
         out.extend(m.max(1) if d.size else np.zeros(len(g)))
     return np.asarray(out)
 

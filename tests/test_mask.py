@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -11,14 +10,8 @@ import pandas as pd
 import pytest
 
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import write_gt, write_mot
-from subscene.objects.mask import (
-    MaskOptions,
-    ObjectOptions,
-    sample_and_mask,
-    sample_frames,
-    select_objects,
-)
+from subscene.core.mot import write_mot
+from subscene.objects.mask import MaskOptions, sample_and_mask, sample_frames
 
 
 def _video(path: Path, n: int = 30, size=(160, 120)) -> list[tuple[int, int, int, int]]:
@@ -101,37 +94,6 @@ def test_grabcut_refinement_keeps_the_object(tmp_path):
     mask = cv2.imread(str(res.masks / "000001.jpg.png"), cv2.IMREAD_GRAYSCALE)
     x, y, w, h = boxes[0]
     assert (mask[y:y + h, x:x + w] == 255).mean() > 0.9
-
-
-def test_select_objects_skips_short_tracks_and_names_them_from_gt(tmp_path):
-    video = tmp_path / "v.mp4"
-    boxes = _video(video, n=30)
-    long = _tracks(boxes, 1)
-    short = _tracks([(100, 5, 20, 20)] * 30, 4, frames=range(1, 6))
-    dup = _tracks(boxes, 9, frames=range(1, 25))  # a second ID on the same object
-    merged = write_mot(pd.concat([long, short, dup]), tmp_path / "merged.txt")
-    gt = tmp_path / "gt"
-    gt.mkdir()
-    g = _tracks(boxes, 1).rename(columns={"conf": "flag", "x": "class", "y": "visibility"})
-    g["flag"], g["class"], g["visibility"] = 1, 1, 1.0
-    write_gt(g, gt / "gt.txt")
-    (gt / "objects.json").write_text(json.dumps({"1": {"name": "truck"}}))
-    df = select_objects(merged, tmp_path / "objects.csv", ObjectOptions(min_frames=10), gt)
-    by = df.set_index("object")
-    assert by.loc["id1", "status"] == "ok" and by.loc["id1", "subject"] == "truck"
-    assert by.loc["id4", "status"] == "skipped" and "5 frames" in by.loc["id4", "reason"]
-    # Only the longest ID stands for the true object in the evaluation.
-    assert by.loc["id9", "subject"] == "" and by.loc["id9", "gt_id"] == 1
-    assert (tmp_path / "objects.csv").is_file()
-
-
-def test_select_objects_without_gt_names_the_longest(tmp_path):
-    boxes = [(10, 10, 20, 20)] * 40
-    merged = write_mot(pd.concat([_tracks(boxes, 2), _tracks(boxes, 5, frames=range(1, 30))]),
-                       tmp_path / "m.txt")
-    df = select_objects(merged, tmp_path / "o.csv", ObjectOptions(min_frames=10, subject="toy"))
-    assert df.set_index("object").loc["id2", "subject"] == "toy"
-    assert df.set_index("object").loc["id5", "subject"] == ""
 
 
 def test_static_refinement_drops_background_inside_the_box(tmp_path):

@@ -13,7 +13,8 @@ import pytest
 from test_detect import make_scene
 
 from subscene.core.errors import InputError
-from subscene.core.mot import iou_xywh, labels_path, read_mot, write_mot
+from subscene.core.geometry import pairwise_iou
+from subscene.core.mot import labels_path, read_mot, write_mot
 from subscene.detect import DetectOptions, run_detect
 from subscene.tracking import track
 from subscene.tracking.embedder import Embedder
@@ -38,7 +39,7 @@ def gt_id_of(tracks: pd.DataFrame, gt: pd.DataFrame) -> dict[int, set[int]]:
     out: dict[int, set[int]] = {}
     for r in tracks.itertuples():
         g = gt[gt["frame"] == r.frame]
-        iou = iou_xywh(np.array([[r.left, r.top, r.width, r.height]]),
+        iou = pairwise_iou(np.array([[r.left, r.top, r.width, r.height]]),
                        g[["left", "top", "width", "height"]].to_numpy())[0]
         out.setdefault(int(r.id), set()).update(g["id"].to_numpy()[iou > 0.5].tolist())
     return out

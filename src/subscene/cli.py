@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "merge": ("subscene.tracking.merge", "merge re-identified and duplicate track IDs (paper's correction)"),
     "gantt": ("subscene.tracking.gantt", "track-lifetime Gantt chart before/after merging and ID table"),
     "metrics": ("subscene.tracking.metrics", "tracking metrics (IDF1, MOTA, ...) against ground truth"),
-    "objects": ("subscene.objects.mask", "list the merged objects worth reconstructing"),
+    "objects": ("subscene.objects.objects", "list the merged objects worth reconstructing"),
     "mask": ("subscene.objects.mask", "sample frames of one object and black out everything else"),
     "reconstruct": ("subscene.reconstruction.reconstruct", "SfM of a subscene with pycolmap"),
     "reference": ("subscene.evaluation.reference", "clean a controlled cloud into a reference cloud"),

@@ -1,19 +1,16 @@
 """Sampling and masking (paper §3): one static subscene per merged object.
 
-Two commands live here because they share the track bookkeeping:
-
-- ``subscene objects`` lists the merged IDs, says which are worth reconstructing (and why the
-  rest are skipped) and, where ground truth exists, which true object each one is.
-- ``subscene mask`` samples N frames uniformly over one object's lifetime and writes them
-  three ways, all with the same names (``{frame:06d}.jpg``): ``images/`` black outside the
-  padded box (the paper's subscene), ``masks/`` COLMAP masks (0 = ignore) and ``raw/`` the
-  untouched frames, so the raw, blackened and COLMAP-mask variants see exactly the same views.
+``subscene mask`` samples N frames uniformly over one object's lifetime and writes them
+three ways, all with the same names (``{frame:06d}.jpg``): ``images/`` black outside the
+padded box (the paper's subscene), ``masks/`` COLMAP masks (0 = ignore) and ``raw/`` the
+untouched frames, so the raw, blackened and COLMAP-mask variants see exactly the same views.
+Which merged IDs are objects is decided before, by ``subscene objects``
+(:mod:`subscene.objects.objects`).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import warnings
 from dataclasses import dataclass
@@ -25,26 +22,12 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import iou_xywh, read_gt, read_mot
+from subscene.core.mot import read_mot
 from subscene.core.video import probe, read_frames
 
 log = logging.getLogger(__name__)
 
-OBJECT_COLUMNS = [
-    "object", "track_id", "first", "last", "n_frames", "status", "reason", "gt_id", "subject",
-    "gt_iou",
-]
 REFINE_METHODS = ("none", "static", "grabcut")
-
-
-@dataclass(frozen=True)
-class ObjectOptions:
-    min_frames: int = 20
-    """IDs seen in fewer frames than this are skipped: too few views for SfM."""
-    min_gt_iou: float = 0.3
-    """Mean IoU with a ground-truth object needed to name the merged ID after it."""
-    subject: str = ""
-    """Name given to the longest-lived object when there is no ground truth."""
 
 
 @dataclass(frozen=True)
@@ -76,97 +59,6 @@ class MaskResult:
     raw: Path
     frames_csv: Path
     n_images: int
-
-
-def object_name(track_id: int) -> str:
-    return f"id{int(track_id)}"
-
-
-def _gt_names(gt_dir: Path | None) -> dict[int, str]:
-    if gt_dir is None:
-        return {}
-    objects_json = gt_dir / "objects.json"
-    if not objects_json.is_file():
-        return {}
-    data = json.loads(objects_json.read_text())
-    return {int(k): str(v.get("name", f"gt{k}")) for k, v in data.items()}
-
-
-def _match_gt(tracks: pd.DataFrame, gt: pd.DataFrame) -> dict[int, tuple[int, float]]:
-    """For each track ID, the gt ID it overlaps most (mean IoU over the track's frames)."""
-    scores: dict[tuple[int, int], float] = {}
-    gt_by_frame = {f: g for f, g in gt.groupby("frame")}
-    n_frames = tracks.groupby("id").size().to_dict()
-    for frame, rows in tracks.groupby("frame"):
-        g = gt_by_frame.get(frame)
-        if g is None:
-            continue
-        ious = iou_xywh(rows[["left", "top", "width", "height"]].to_numpy(),
-                        g[["left", "top", "width", "height"]].to_numpy())
-        for i, tid in enumerate(rows["id"].to_numpy()):
-            for j, gid in enumerate(g["id"].to_numpy()):
-                if ious[i, j] > 0:
-                    key = (int(tid), int(gid))
-                    scores[key] = scores.get(key, 0.0) + float(ious[i, j])
-    best: dict[int, tuple[int, float]] = {}
-    for (tid, gid), total in scores.items():
-        mean = total / n_frames[tid]
-        if tid not in best or mean > best[tid][1]:
-            best[tid] = (gid, mean)
-    return best
-
-
-def select_objects(merged: str | Path, out: str | Path, options: ObjectOptions,
-                   gt_dir: str | Path | None = None) -> pd.DataFrame:
-    """Write ``objects.csv``: every merged ID, whether it is reconstructed, and why not."""
-    merged, out = Path(merged), Path(out)
-    tracks = read_mot(merged)
-    gt_path = Path(gt_dir) if gt_dir else None
-    names = _gt_names(gt_path)
-    matches: dict[int, tuple[int, float]] = {}
-    if gt_path is not None and (gt_path / "gt.txt").is_file():
-        matches = _match_gt(tracks, read_gt(gt_path / "gt.txt"))
-    rows = []
-    for tid, g in tracks.groupby("id"):
-        n = int(g["frame"].nunique())
-        ok = n >= options.min_frames
-        gid, giou = matches.get(int(tid), (-1, 0.0))
-        if giou < options.min_gt_iou:
-            gid = -1
-        rows.append({
-            "object": object_name(int(tid)), "track_id": int(tid),
-            "first": int(g["frame"].min()), "last": int(g["frame"].max()), "n_frames": n,
-            "status": "ok" if ok else "skipped",
-            "reason": "" if ok else f"only {n} frames (< min_frames {options.min_frames})",
-            "gt_id": gid, "subject": names.get(gid, "") if gid > 0 else "",
-            "gt_iou": round(giou, 4),
-        })
-    df = pd.DataFrame(rows, columns=OBJECT_COLUMNS)
-    if not names and options.subject and (df["status"] == "ok").any():
-        # Without ground truth the subject named in the sample sheet is the object seen longest.
-        longest = df[df["status"] == "ok"]["n_frames"].idxmax()
-        df.loc[longest, "subject"] = options.subject
-    elif names:
-        # Several merged IDs may overlap one true object; only the one covering it longest
-        # stands for it in the evaluation, the others keep their own (empty) subject.
-        named = df[(df["subject"] != "") & (df["status"] == "ok")]
-        keep = named.groupby("subject")["n_frames"].idxmax()
-        df.loc[~df.index.isin(keep.to_numpy()), "subject"] = ""
-    if df.empty:
-        log.warning("%s holds no tracks: no object to reconstruct", merged)
-    for r in df[df["status"] != "ok"].itertuples():
-        log.info("skipping %s: %s", r.object, r.reason)
-    with atomic_path(out) as tmp:
-        df.to_csv(tmp, index=False)
-    return df
-
-
-def read_objects(path: str | Path) -> pd.DataFrame:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"objects table not found: {path} (run `subscene objects` first)")
-    return pd.read_csv(path, keep_default_na=False,
-                       dtype={"object": str, "subject": str, "reason": str, "status": str})
 
 
 def sample_frames(frames: np.ndarray, n: int) -> np.ndarray:
@@ -325,22 +217,6 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
 
 
 # --- CLI -------------------------------------------------------------------------------------
-
-def configure_objects_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("merged", type=Path, help="merged tracks (MOT text)")
-    p.add_argument("--out", type=Path, required=True, help="objects.csv to write")
-    p.add_argument("--min-frames", type=int, default=ObjectOptions.min_frames)
-    p.add_argument("--gt", type=Path, default=None,
-                   help="ground-truth folder (gt.txt, objects.json) to name the objects")
-    p.add_argument("--subject", default="", help="name of the main object when there is no gt")
-
-
-def run_objects_cli(args: argparse.Namespace) -> int:
-    df = select_objects(args.merged, args.out,
-                        ObjectOptions(min_frames=args.min_frames, subject=args.subject), args.gt)
-    print(df.to_string(index=False))
-    return 0
-
 
 def configure_mask_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("video", type=Path)

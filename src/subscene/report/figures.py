@@ -20,10 +20,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from subscene.core.atomic import atomic_path  # noqa: E402
+from subscene.core.groundtruth import SUBJECT_ORDER  # noqa: E402
 
 logger = logging.getLogger(__name__)
 
-_SUBJECT_ORDER = ("truck", "car", "airplane", "broccoli", "banana")
 _VARIANT_LABELS = {
     "masked": "masked",
     "masked_colmap": "masked (COLMAP mask)",
@@ -189,7 +189,7 @@ def _ordered(values: Sequence[Any], preferred: Sequence[str]) -> list[str]:
 
 def _grouped_bars(df: pd.DataFrame, value: str, err: str | None, engines: Sequence[str],
                   variants: Sequence[str], ylabel: str, title: str, path: Path) -> Path:
-    subjects = _ordered(list(df["subject"]), _SUBJECT_ORDER)
+    subjects = _ordered(list(df["subject"]), SUBJECT_ORDER)
     if df.empty or not subjects or df[value].notna().sum() == 0:
         return _empty(path, title, "NA: no values to plot")
     fig, axes = plt.subplots(1, len(engines), figsize=(1.2 + 1.6 * len(subjects) * len(engines), 4),

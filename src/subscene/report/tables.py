@@ -27,14 +27,13 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.colmap_io import COLMAP_PARAMS
 from subscene.core.errors import ConfigError, InputError
+from subscene.core.groundtruth import SUBJECT_ORDER, read_objects_json
 
 logger = logging.getLogger(__name__)
 
 RECORD_SCHEMA = "subscene.record/1"
 VARIANTS = ("raw", "masked", "masked_colmap", "controlled", "reference")
 ENGINES = ("incremental", "global")
-# The paper's subject order; others follow alphabetically.
-SUBJECT_ORDER = ("truck", "car", "airplane", "broccoli", "banana")
 # Stages in pipeline order: the record's reason is the first of these that failed.
 STAGES = ("reconstruct", "cameras", "scale", "evaluate_ref", "evaluate_gt", "clean", "dimensions")
 # Display order in tables: the pipeline's output first, then what it is compared with.
@@ -145,15 +144,9 @@ def _dims_as_dict(value: Any) -> dict[str, Any]:
 
 def true_dimensions_from_objects(objects_json: Path, subject: str) -> dict[str, float | None]:
     """The generator's ``size_mm`` of the object named ``subject`` in ``gt/objects.json``."""
-    try:
-        objects = json.loads(Path(objects_json).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read {objects_json}: {exc}; pass the scene's gt/objects.json") from exc
-    for key, entry in objects.items():
-        if isinstance(entry, dict) and (entry.get("name") == subject or key == subject):
-            dims = parse_dimensions(entry.get("size_mm"))
-            if dims is not None:
-                return dims
+    for obj in read_objects_json(objects_json).values():
+        if (obj.name == subject or str(obj.gt_id) == subject) and obj.size_mm is not None:
+            return dict(zip(DIMENSIONS, obj.size_mm, strict=True))
     raise InputError(f"{objects_json} has no object named {subject!r} with a size_mm [L, W, H]")
 
 

@@ -9,13 +9,13 @@
   ID, the best of the IDs assigned to that object.
 
 A track ID belongs to the gt object that it overlaps with IoU >= ``iou`` (best gt box of
-each frame) in more than ``min_fraction`` of its own frames.
+each frame) in more than ``min_fraction`` of its own frames: :mod:`subscene.core.matching`,
+the rule ``objects`` uses too.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,9 +23,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from subscene.core import groundtruth, matching
 from subscene.core.atomic import atomic_path
-from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import read_gt, read_mot
+from subscene.core.errors import ConfigError
+from subscene.core.groundtruth import read_gt_boxes, read_objects_json
+from subscene.core.mot import read_mot
 
 logger = logging.getLogger(__name__)
 
@@ -37,9 +39,9 @@ TABLE_COLUMNS = ["object", "gt_id", "ids_before", "ids_after", "n_ids_before", "
 
 @dataclass(frozen=True)
 class ProfileOptions:
-    iou: float = 0.5
+    iou: float = matching.MATCH_IOU
     """IoU with a gt box for a track box to count as that object."""
-    min_fraction: float = 0.5
+    min_fraction: float = matching.MATCH_FRACTION
     """An ID belongs to an object when it matches it in more than this fraction of its frames."""
     dpi: int = 120
 
@@ -68,42 +70,11 @@ def frame_runs(frames) -> list[tuple[int, int]]:
     return [(int(s), int(e - s + 1)) for s, e in zip(starts, ends, strict=True)]
 
 
-def _matches(tracks: pd.DataFrame, gt: pd.DataFrame, iou: float) -> pd.DataFrame:
-    """Every (track row, gt row) pair of one frame with IoU >= ``iou``: frame, id, gt_id, iou."""
-    cols = ["frame", "id", "left", "top", "width", "height"]
-    t = tracks[cols].reset_index(drop=True).reset_index(names="row")
-    m = t.merge(gt[cols], on="frame", suffixes=("", "_gt"))
-    if m.empty:
-        return pd.DataFrame({"row": [], "frame": [], "id": [], "gt_id": [], "iou": []})
-    a = m[["left", "top", "width", "height"]].to_numpy(float)
-    b = m[["left_gt", "top_gt", "width_gt", "height_gt"]].to_numpy(float)
-    iw = np.minimum(a[:, 0] + a[:, 2], b[:, 0] + b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
-    ih = np.minimum(a[:, 1] + a[:, 3], b[:, 1] + b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m["iou"] = np.where(union > 0, inter / union, 0.0)
-    m = m.rename(columns={"id_gt": "gt_id"})
-    return m.loc[m["iou"] >= iou, ["row", "frame", "id", "gt_id", "iou"]]
-
-
 def assign_ids(tracks: pd.DataFrame, gt: pd.DataFrame, options: ProfileOptions | None = None
                ) -> dict[int, int | None]:
     """Track ID -> the gt object ID it mostly overlaps, or None ("Other")."""
     options = options or ProfileOptions()
-    ids = sorted(int(i) for i in tracks["id"].unique())
-    m = _matches(tracks, gt, options.iou)
-    out: dict[int, int | None] = dict.fromkeys(ids)
-    if m.empty:
-        return out
-    best = m.sort_values(["row", "iou"], ascending=[True, False]).drop_duplicates("row")
-    counts = best.groupby(["id", "gt_id"]).size().rename("n").reset_index()
-    counts = counts.sort_values(["id", "n", "gt_id"], ascending=[True, False, True])
-    n_frames = tracks.groupby("id")["frame"].nunique()
-    for r in counts.drop_duplicates("id").itertuples(index=False):
-        if r.n > options.min_fraction * n_frames[r.id]:
-            out[int(r.id)] = int(r.gt_id)
-    return out
+    return matching.assign_ids(tracks, gt, options.iou, options.min_fraction)
 
 
 def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, assignment: dict[int, int | None],
@@ -113,7 +84,7 @@ def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, assignment: dict[int, in
     Only IDs assigned to the object count: an ID that mostly follows another object (e.g. a
     box spanning both while they pass) is not this object's track.
     """
-    m = _matches(tracks, gt, iou)
+    m = matching.frame_matches(tracks, gt, iou)
     m = m.loc[[assignment.get(int(i)) == int(g) for i, g in zip(m["id"], m["gt_id"],
                                                                    strict=True)]]
     if m.empty:
@@ -126,17 +97,10 @@ def _best_cover(tracks: pd.DataFrame, gt: pd.DataFrame, assignment: dict[int, in
 
 
 def object_names(gt_path: Path | None, names_path: Path | None = None) -> dict[int, str]:
-    """gt ID -> name from the generator's ``objects.json`` (beside gt.txt unless given)."""
-    path = names_path or (gt_path.parent / "objects.json" if gt_path else None)
-    if path is None or not path.is_file():
-        if names_path is not None:
-            raise InputError(f"object names file not found: {names_path}")
-        return {}
-    try:
-        data = json.loads(path.read_text())
-        return {int(k): str(v["name"] if isinstance(v, dict) else v) for k, v in data.items()}
-    except (json.JSONDecodeError, KeyError, ValueError, AttributeError, TypeError) as exc:
-        raise InputError(f"{path}: expected {{\"1\": {{\"name\": \"truck\"}}, ...}} ({exc})") from exc
+    """gt ID -> name from ``names_path`` or else the ``objects.json`` beside the gt."""
+    if names_path is not None:
+        return {i: o.name for i, o in read_objects_json(names_path).items()}
+    return groundtruth.object_names(gt_path)
 
 
 def _ids_text(ids: list[int]) -> str:
@@ -299,12 +263,6 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
     return out
 
 
-def _read_gt(path: Path) -> pd.DataFrame:
-    gt = read_gt(path)
-    # MOTChallenge flag 0 marks boxes to ignore
-    return gt.loc[gt["flag"] != 0].reset_index(drop=True)
-
-
 def track_profiles(before: str | Path, after: str | Path, out: str | Path,
                    options: ProfileOptions | None = None, gt: str | Path | None = None,
                    table: str | Path | None = None, names: str | Path | None = None
@@ -317,7 +275,7 @@ def track_profiles(before: str | Path, after: str | Path, out: str | Path,
     """
     options = options or ProfileOptions()
     before_df, after_df = read_mot(before), read_mot(after)
-    gt_df = _read_gt(Path(gt)) if gt is not None else None
+    gt_df = read_gt_boxes(gt) if gt is not None else None
     name_map = object_names(Path(gt) if gt else None, Path(names) if names else None)
     assignment = merged_into = None
     if gt_df is not None:

@@ -50,6 +50,7 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
+from subscene.core.geometry import box_iou
 from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, write_mot
 from subscene.core.options import add_options, from_args, opt, parse_list, validate
 
@@ -102,16 +103,6 @@ def parse_gaps(text: str) -> tuple[int, ...]:
     return gaps
 
 
-def _iou1(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
-    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
-    if iw <= 0 or ih <= 0:
-        return 0.0
-    inter = iw * ih
-    union = a[2] * a[3] + b[2] * b[3] - inter
-    return inter / union if union > 0 else 0.0
-
-
 _EMPTY: frozenset[int] = frozenset()
 
 
@@ -119,8 +110,7 @@ class _State:
     """Union-find over track IDs plus, per current root, the row kept in each frame."""
 
     def __init__(self, df: pd.DataFrame) -> None:
-        self.boxes = [tuple(b) for b in
-                      df[["left", "top", "width", "height"]].to_numpy(dtype=float).tolist()]
+        self.boxes = df[["left", "top", "width", "height"]].to_numpy(dtype=float)
         frames = df["frame"].to_numpy(dtype=np.int64)
         ids = df["id"].to_numpy(dtype=np.int64)
         self.rows: dict[int, dict[int, int]] = defaultdict(dict)
@@ -159,8 +149,9 @@ class _State:
     def roots(self) -> list[int]:
         return sorted(self.rows)
 
-    def box(self, root: int, frame: int) -> tuple[float, ...]:
-        return self.boxes[self.rows[root][frame]]
+    def row(self, root: int, frame: int) -> int:
+        """Input row of ``root``'s box at ``frame``."""
+        return self.rows[root][frame]
 
     def common(self, a: int, b: int) -> list[int]:
         ra, rb = self.rows[a], self.rows[b]
@@ -168,8 +159,12 @@ class _State:
             ra, rb = rb, ra
         return sorted(f for f in ra if f in rb)
 
-    def ious(self, a: int, b: int, frames: list[int]) -> list[float]:
-        return [_iou1(self.box(a, f), self.box(b, f)) for f in frames]
+    def ious(self, a: int, b: int, frames: list[int]) -> np.ndarray:
+        ra, rb = self.rows[a], self.rows[b]
+        return self.iou_of_rows([ra[f] for f in frames], [rb[f] for f in frames])
+
+    def iou_of_rows(self, rows_a: list[int], rows_b: list[int]) -> np.ndarray:
+        return box_iou(self.boxes[rows_a], self.boxes[rows_b])
 
     def union(self, a: int, b: int) -> tuple[int, int]:
         """Merge roots ``a`` and ``b``; return (survivor, absorbed)."""
@@ -195,10 +190,10 @@ def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
         shorter = min(len(st.rows[r]), len(st.rows[x]))
         if len(common) < opts.min_coexist_fraction * shorter:
             continue
-        yield x, sum(st.ious(r, x, common)) / len(common), common[0]
+        yield x, sum(st.ious(r, x, common).tolist()) / len(common), common[0]
 
 
-def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
+def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, int, int, int]]:
     fr = st.rows[r]
     for t in fr:
         if t + 1 not in fr:  # r's run ends at t: who appears within g frames?
@@ -209,7 +204,7 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     break
                 here = st.roots_at(s)
                 for x in here - seen:
-                    yield x, _iou1(st.box(r, t), st.box(x, s)), s
+                    yield x, st.row(r, t), st.row(x, s), s
                 seen |= here
             # ... or appeared up to g - 1 frames before r vanished, on top of it, and goes on
             for x in st.roots_at(t):
@@ -220,7 +215,7 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                 while s - 1 in fx and s > t - g + 1:
                     s -= 1
                 if s - 1 not in fx:  # x's run through t starts at s, within the window
-                    yield x, _iou1(st.box(r, t), st.box(x, t)), s
+                    yield x, st.row(r, t), st.row(x, t), s
         if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
             seen = set(st.roots_at(t))  # IDs present somewhere in (s, t]: not vanishing at s
             for d in range(1, g + 1):
@@ -229,7 +224,7 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     break
                 here = st.roots_at(s)
                 for x in here - seen:
-                    yield x, _iou1(st.box(x, s), st.box(r, t)), t
+                    yield x, st.row(x, s), st.row(r, t), t
                 seen |= here
             # ... or vanishes up to g - 1 frames after r appeared on top of it
             for e in range(t, t + g):
@@ -237,34 +232,40 @@ def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, in
                     break
                 for x in st.roots_at(e):
                     if x != r and e + 1 not in st.rows[x]:
-                        yield x, _iou1(st.box(x, e), st.box(r, e)), t
+                        yield x, st.row(x, e), st.row(r, e), t
 
 
-def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, float, int]]:
+def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, int, int, int]]:
     fr = st.rows[r]
     for t in fr:
         if t + g not in fr:  # r ∈ Γ_t = O_t − O_{t+g}; partners in Ω_t = O_{t+g} − O_t
             for x in st.roots_at(t + g):
                 if x != r and t not in st.rows[x]:
-                    yield x, _iou1(st.box(r, t), st.box(x, t + g)), t + g
+                    yield x, st.row(r, t), st.row(x, t + g), t + g
         if t - g not in fr:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
             for x in st.roots_at(t - g):
                 if x != r and t not in st.rows[x]:
-                    yield x, _iou1(st.box(x, t - g), st.box(r, t)), t
+                    yield x, st.row(x, t - g), st.row(r, t), t
 
 
 def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
                     ) -> Iterator[tuple[int, float, int]]:
     events = _handoff_events if opts.mode == "handoff" else _paper_events
+    found = list(events(st, r, g))
+    if not found:
+        return
+    partners, rows_a, rows_b, frames = zip(*found, strict=True)
+    # one vectorised IoU for all events: they number millions on long crowded videos
+    scores = st.iou_of_rows(list(rows_a), list(rows_b)).tolist()
     best: dict[int, tuple[float, int]] = {}
-    for x, iou, frame in events(st, r, g):
+    for x, iou, frame in zip(partners, scores, frames, strict=True):
         if x not in best or (iou, -frame) > (best[x][0], -best[x][1]):
             best[x] = (iou, frame)
     for x in sorted(best):
         iou, frame = best[x]
         if iou < opts.iou:
             continue
-        if any(v < opts.iou for v in st.ious(r, x, st.common(r, x))):
+        if (st.ious(r, x, st.common(r, x)) < opts.iou).any():
             continue  # they coexist on different objects somewhere: never one ID
         yield x, iou, frame
 

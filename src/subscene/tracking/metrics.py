@@ -5,8 +5,9 @@ flag 0 are ignored, as MOTChallenge does, through ``min_confidence=1``). A track
 a gt box when their IoU is at least ``iou`` (motmetrics distance ``1 - IoU <= 1 - iou``).
 
 motmetrics 1.4's ``utils.compare_to_groundtruth`` calls ``np.asfarray``, which numpy 2
-removed; ``accumulate`` below is the same per-frame loop with motmetrics' own ``boxiou`` so no
-numpy function has to be patched back. All metric definitions are motmetrics'.
+removed; ``accumulate`` below is the same per-frame loop with the project's one box IoU
+(:func:`subscene.core.geometry.pairwise_iou`, the same formula as motmetrics' ``boxiou``) so
+no numpy function has to be patched back. All metric definitions are motmetrics'.
 
 Output: a tidy CSV ``name,metric,value`` (one row per tracks file and metric) and a Markdown
 table beside it (``.md``, one row per tracks file). ``motp`` is motmetrics' mean matched
@@ -27,6 +28,7 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
+from subscene.core.geometry import pairwise_iou
 
 logger = logging.getLogger(__name__)
 
@@ -92,7 +94,7 @@ def accumulate(gt: pd.DataFrame, tracks: pd.DataFrame, iou: float = 0.5):
         if len(oids) and len(hids):
             a = g.to_numpy(dtype=float)
             b = t.to_numpy(dtype=float)
-            dist = 1.0 - mm.distances.boxiou(a[:, None], b[None, :])
+            dist = 1.0 - pairwise_iou(a, b)
             dist = np.where(dist > 1.0 - iou, np.nan, dist)
         else:
             dist = np.empty((len(oids), len(hids)))

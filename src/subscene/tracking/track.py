@@ -37,7 +37,8 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import format_mot, iou_xywh, labels_path, read_mot
+from subscene.core.geometry import pairwise_iou
+from subscene.core.mot import format_mot, labels_path, read_mot
 from subscene.core.video import iter_frames, probe
 from subscene.detect.common import Progress
 
@@ -118,7 +119,7 @@ class BoxOverlapMetric:
         cost = np.ones((len(targets), len(features)))
         for i, t in enumerate(targets):
             if t in self.samples:
-                cost[i] = 1.0 - iou_xywh(self.samples[t][None], np.asarray(features))[0]
+                cost[i] = 1.0 - pairwise_iou(self.samples[t][None], np.asarray(features))[0]
         return cost
 
 
