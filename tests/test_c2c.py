@@ -188,3 +188,81 @@ def test_exact_quadric_differs_from_cloudcompare_pointwise() -> None:
     cg = c2c_distances(comp, ref, C2COptions(model="quadric", k=8))
     ex = c2c_distances(comp, ref, C2COptions(model="quadric", k=8, quadric_solver="exact"))
     assert abs(cg.mean() - ex.mean()) < 1e-3 and np.abs(cg - ex).max() > 0.05
+
+
+def test_closed_form_eigenpairs_match_lapack() -> None:
+    from subscene.evaluation.c2c import smallest_eigenpairs
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(500, 3, 5))
+    cov = a @ a.transpose(0, 2, 1)
+    # degenerate ones: isotropic, a line (two equal smallest), a flat disc, all zero
+    u = np.array([1.0, 2.0, -2.0]) / 3
+    cov[0], cov[1], cov[2], cov[3] = np.eye(3), np.outer(u, u), np.eye(3) - np.outer(u, u), 0
+    w, v = np.linalg.eigh(cov)
+    evals, n = smallest_eigenpairs(cov)
+    np.testing.assert_allclose(evals, w, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1, atol=1e-12)
+    # an eigenvector of the smallest eigenvalue (any one where it is repeated)
+    np.testing.assert_allclose(np.einsum("mij,mj->mi", cov, n), w[:, :1] * n, atol=1e-10)
+    np.testing.assert_allclose(np.abs((n[4:] * v[4:, :, 0]).sum(1)), 1, atol=1e-10)
+    assert abs(n[2] @ u) == pytest.approx(1)
+
+
+def test_blocks_threads_and_precision_do_not_change_results() -> None:
+    rng = np.random.default_rng(11)
+    ref = _surface(3000, rng)
+    comp = _surface(2000, rng, noise=0.1)
+    for model in ("none", "ls", "quadric"):
+        one = c2c_distances(comp, ref, C2COptions(model=model, threads=1, chunk=10_000))
+        many = c2c_distances(comp, ref, C2COptions(model=model, threads=3, chunk=77))
+        np.testing.assert_array_equal(one, many)
+    c32, r32 = comp.astype(np.float32), ref.astype(np.float32)
+    single = c2c_distances(c32, r32, C2COptions(threads=2, chunk=500))
+    double = c2c_distances(c32.astype(np.float64), r32.astype(np.float64), C2COptions())
+    np.testing.assert_array_equal(single, double)
+
+
+def test_spatial_order_is_a_permutation_along_space() -> None:
+    from subscene.evaluation.c2c import spatial_order
+
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(0, 1, (5000, 3))
+    order = spatial_order(pts)
+    assert sorted(order.tolist()) == list(range(5000))
+    step = np.linalg.norm(np.diff(pts[order], axis=0), axis=1).mean()
+    assert step < 0.25 * np.linalg.norm(np.diff(pts, axis=0), axis=1).mean()
+    assert sorted(spatial_order(np.zeros((4, 3))).tolist()) == [0, 1, 2, 3]  # no extent
+
+
+def test_command_line_writes_distances_and_summary(tmp_path) -> None:
+    import json
+
+    from subscene.core.plyio import write_ply
+    from subscene.evaluation.c2c import main, read_cloud
+
+    comp, ref = _cc_fixture()
+    write_ply(tmp_path / "c.ply", comp)
+    write_ply(tmp_path / "r.ply", ref)
+    rc = main([str(tmp_path / "c.ply"), str(tmp_path / "r.ply"), "--k", "8", "--threads", "1",
+               "--out", str(tmp_path / "s.json"), "--distances-out", str(tmp_path / "d.npy")])
+    assert rc == 0
+    d = np.load(tmp_path / "d.npy")
+    np.testing.assert_array_equal(d, c2c_distances(comp, ref, C2COptions(k=8)))
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["mean"] == pytest.approx(CLOUDCOMPARE_2_11[1][2], abs=2e-7) and s["n_points"] == 1000
+    assert read_cloud(tmp_path / "c.ply").dtype == np.float32  # PLY float: exact in single
+    ascii_ply = tmp_path / "a.ply"
+    ascii_ply.write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty double x\n"
+                         "property double y\nproperty double z\nend_header\n0.1 0.2 0.3\n")
+    assert read_cloud(ascii_ply).dtype == np.float64  # not exact in single: kept double
+    assert main([str(tmp_path / "missing.ply"), str(tmp_path / "r.ply")]) == 2
+
+
+def test_options_name_the_flag() -> None:
+    with pytest.raises(ConfigError, match="--model"):
+        C2COptions(model="plane")
+    with pytest.raises(ConfigError, match="--threads"):
+        C2COptions(threads=-1)
+    with pytest.raises(ConfigError, match="--k"):
+        C2COptions(model="ls", k=2)

@@ -25,17 +25,36 @@ does). Checked against CloudCompare 2.11.3 (Debian ``cloudcompare``, command lin
 ``-C2C_DIST -MODEL LS|HF KNN k``): mean and SD agree to 1e-6; single points differ only where
 the k-th neighbour is tied. Mean and SD are over valid distances, SD the population one (CloudCompare's
 ``ScalarField::computeMeanAndVariance``).
+
+How it is fast and light (1 M against 1 M points, LS, k = 12: about 3.7 s of CPU for the whole
+process, which CloudCompare 2.11 needs about 6 s for): compared points are visited in blocks
+along a Z-order curve, so KD-tree queries and reference reads stay in cache and a block's
+nearest reference points are few and local; each distinct one gets its model once per block
+(1-2 % are fitted twice, at block borders); covariances are one batched matrix product and
+the plane normal a closed-form 3x3 eigenvector; blocks run on ``threads`` threads (numpy and
+cKDTree release the GIL); memory beyond the two clouds is the tree, the result and a few MB
+per thread.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import logging
+import os
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from subscene.core.errors import ConfigError, InputError
+from subscene.core.atomic import atomic_path
+from subscene.core.errors import ConfigError, InputError, SubsceneError
+from subscene.core.jsonio import json_safe, write_json
+from subscene.core.options import add_options, from_args, opt, validate
+from subscene.core.plyio import read_ply
 
 logger = logging.getLogger(__name__)
 
@@ -43,48 +62,87 @@ MODELS = ("none", "ls", "quadric")
 MIN_SIZE = {"none": 1, "ls": 3, "quadric": 6}
 
 
-@dataclass
+@dataclass(frozen=True)
 class C2COptions:
     """How to compute cloud-to-cloud distances."""
 
-    model: str = "ls"
+    model: str = opt("ls", choices=MODELS)
     """local model of the reference: none (nearest neighbour), ls (plane), quadric"""
-    k: int = 12
+    k: int = opt(12, min=1)
     """neighbours of the nearest reference point used to fit the model (itself included)"""
-    radius: float | None = None
+    radius: float | None = opt(None, gt=0.0)
     """use all reference points within this radius instead of k neighbours"""
-    max_dist: float | None = None
+    max_dist: float | None = opt(None, gt=0.0)
     """points farther than this from the reference get this value (CloudCompare's max dist)"""
-    quadric_frame: str = "axis"
+    quadric_frame: str = opt("axis", choices=("axis", "local"))
     """axis: height along the world axis nearest the normal (CloudCompare 2.11); local: plane frame"""
-    quadric_solver: str = "cg"
+    quadric_solver: str = opt("cg", choices=("cg", "exact"))
     """cg: CloudCompare's own conjugate gradient (same stopping rule, float inputs), so results
     match it point by point; exact: exact least squares"""
-    chunk: int = 100_000
-    """reference neighbourhoods processed at once (bounds memory)"""
-    workers: int = -1
-    """threads for KD-tree queries (-1 = all cores)"""
+    chunk: int = opt(16384, min=1)
+    """compared points processed at once by one thread (bounds memory: ~1 kB per point)"""
+    threads: int = opt(0, min=0)
+    """threads (0: all cores this process may use)"""
+
+    def __post_init__(self) -> None:
+        self.validate()
 
     def validate(self) -> None:
-        if self.model not in MODELS:
-            raise ConfigError(f"C2C model must be one of {MODELS}, got {self.model!r}")
+        validate(self, "c2c")
         if self.radius is None and self.k < MIN_SIZE[self.model]:
-            raise ConfigError(f"C2C model {self.model!r} needs k >= {MIN_SIZE[self.model]}, got {self.k}")
-        if self.radius is not None and self.radius <= 0:
-            raise ConfigError(f"C2C radius must be > 0, got {self.radius}")
-        if self.quadric_solver not in ("cg", "exact"):
-            raise ConfigError(f"quadric_solver must be 'cg' or 'exact', got {self.quadric_solver!r}")
-        if self.quadric_frame not in ("axis", "local"):
-            raise ConfigError(f"quadric_frame must be 'axis' or 'local', got {self.quadric_frame!r}")
+            raise ConfigError(f"c2c model {self.model!r} (--model) needs k >= {MIN_SIZE[self.model]} "
+                              f"(--k), got {self.k}")
+
+
+def thread_count(threads: int) -> int:
+    """``threads``, or the cores this process may run on when it is 0."""
+    if threads > 0:
+        return threads
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def _as_points(a: np.ndarray, name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
+    """(N, 3) float array; single precision is kept (no copy of a large compared cloud)."""
+    a = np.asarray(a)
+    if a.dtype not in (np.float32, np.float64):
+        a = a.astype(np.float64)
     if a.ndim != 2 or a.shape[1] != 3:
         raise InputError(f"{name} must be an (N, 3) array of points, got shape {a.shape}")
     if len(a) == 0:
         raise InputError(f"{name} has no points")
     return a
+
+
+# Bit i of a 10-bit cell index moved to bit 3i: the three axes interleave into a Morton code.
+_SPREAD = np.zeros(1024, dtype=np.uint32)
+for _bit in range(10):
+    _SPREAD |= ((np.arange(1024, dtype=np.uint32) >> _bit) & 1) << (3 * _bit)
+
+
+def spatial_order(points: np.ndarray) -> np.ndarray:
+    """Indices visiting ``points`` along a Z-order curve (1024 cells on the longest side).
+
+    KD-tree queries made in this order touch the same tree nodes and reference points one
+    after the other; on 1 M scattered points that makes them 3-5x faster than file order,
+    and it keeps each block's nearest reference points local, so few models are fitted twice.
+    """
+    lo = points.min(0).astype(np.float64)
+    span = float((points.max(0) - lo).max())
+    scale = 1023.0 / span if span > 0 else 0.0
+    code = np.empty(len(points), dtype=np.uint32)
+    step = 1 << 16  # blocks keep the float temporaries small
+    for s in range(0, len(points), step):
+        block = points[s : s + step]
+        c = code[s : s + step]
+        c[:] = 0
+        for axis in range(3):
+            cell = np.minimum((block[:, axis] - lo[axis]) * scale, 1023).astype(np.uint32)
+            c |= _SPREAD[cell] << axis
+    order = np.argsort(code)  # not stable, but deterministic, and 3x faster
+    return order.astype(np.int32) if len(points) < 2**31 else order
 
 
 def c2c_distances(
@@ -93,49 +151,71 @@ def c2c_distances(
     options: C2COptions | None = None,
     tree: cKDTree | None = None,
 ) -> np.ndarray:
-    """Distance of every compared point to the reference cloud (NaN where undefined)."""
+    """Distance of every compared point to the reference cloud (NaN where undefined).
+
+    ``tree``: a KD-tree already built on ``reference`` (its own data is used).
+    """
     opt = options or C2COptions()
-    opt.validate()
     comp = _as_points(compared, "compared cloud")
-    ref = _as_points(reference, "reference cloud")
-    tree = tree if tree is not None else cKDTree(ref)
+    order = spatial_order(comp)  # before the tree: their temporaries never add up
+    if tree is None:
+        # 32 points a leaf: half the nodes (17 instead of 34 MB on 1 M points), same speed
+        tree = cKDTree(np.ascontiguousarray(_as_points(reference, "reference cloud"), dtype=np.float64),
+                       leafsize=32)
+    ref = tree.data  # float64, shared with the tree (no copy when the caller's was float64)
 
     ub = np.inf if opt.max_dist is None else float(opt.max_dist)
-    d_nn, i_nn = tree.query(comp, k=1, workers=opt.workers, distance_upper_bound=ub)
-    found = np.isfinite(d_nn)
-    dist = np.where(found, d_nn, np.nan if opt.max_dist is None else ub)
-    if opt.model == "none" or not found.any():
-        return dist
+    dist = np.empty(len(comp), dtype=np.float64)
 
-    # One model per distinct nearest reference point: many compared points share one.
-    idx_found = np.flatnonzero(found)
-    uniq, inverse = np.unique(i_nn[found], return_inverse=True)
-    order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
-    for start in range(0, len(uniq), opt.chunk):
-        stop = min(start + opt.chunk, len(uniq))
-        members = order[bounds[start] : bounds[stop]]
-        gidx = idx_found[members]
-        d_model = _model_distances(ref, tree, uniq[start:stop], comp[gidx], inverse[members] - start, opt)
-        cur = dist[gidx]
-        better = np.isfinite(d_model) & (d_model < cur)
-        cur[better] = d_model[better]
-        dist[gidx] = cur
+    def block(start: int) -> None:
+        idx = order[start : start + opt.chunk]
+        pts = comp[idx].astype(np.float64, copy=False)
+        d_nn, i_nn = tree.query(pts, k=1, workers=1, distance_upper_bound=ub)
+        found = np.isfinite(d_nn)
+        if not found.all():
+            d_nn[~found] = np.nan if opt.max_dist is None else ub
+        if opt.model != "none" and found.any():
+            if not found.all():
+                pts, i_nn = pts[found], i_nn[found]
+            # one model per distinct nearest reference point: many compared points share one;
+            # fitted in the order the curve meets them, which keeps the tree queries local
+            centres, first, owner = np.unique(i_nn, return_index=True, return_inverse=True)
+            by_first = np.argsort(first)
+            rank = np.empty_like(by_first)
+            rank[by_first] = np.arange(len(by_first))
+            centres, owner = centres[by_first], rank[owner]
+            d_model = _model_distances(ref, tree, centres, pts, owner, opt)
+            cur = d_nn[found]
+            better = d_model < cur  # NaN (no model) compares False
+            cur[better] = d_model[better]
+            d_nn[found] = cur
+        dist[idx] = d_nn
+
+    starts = range(0, len(comp), opt.chunk)
+    threads = min(thread_count(opt.threads), len(starts))
+    if threads == 1:
+        for s in starts:
+            block(s)
+    else:
+        # numpy and cKDTree release the GIL on whole blocks, so threads share the work
+        with ThreadPoolExecutor(threads) as pool:
+            for _ in pool.map(block, starts):
+                pass
     return dist
 
 
 def _neighbourhoods(
     ref: np.ndarray, tree: cKDTree, centres: np.ndarray, opt: C2COptions
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Neighbour coordinates (M, K, 3), validity mask (M, K) and squared distances to centre."""
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Neighbour coordinates (M, K, 3), validity mask (M, K) or None when all are valid, and
+    whether each neighbourhood reaches beyond its centre (not all points on it)."""
     if opt.radius is None:
         k = min(opt.k, len(ref))
-        d, j = tree.query(ref[centres], k=k, workers=opt.workers)
+        d, j = tree.query(ref[centres], k=k, workers=1)
         if k == 1:
             d, j = d[:, None], j[:, None]
-        mask = np.ones(j.shape, dtype=bool)
-        return ref[j], mask, d**2
-    lists = tree.query_ball_point(ref[centres], r=opt.radius, workers=opt.workers)
+        return ref[j], None, d[:, -1] > 0  # distances come sorted
+    lists = tree.query_ball_point(ref[centres], r=opt.radius, workers=1)
     counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
     kmax = int(counts.max(initial=1))
     j = np.zeros((len(lists), kmax), dtype=np.int64)
@@ -144,7 +224,48 @@ def _neighbourhoods(
     j[~mask] = centres.repeat(kmax - counts)  # padding, masked out below
     nb = ref[j]
     d2 = ((nb - ref[centres][:, None, :]) ** 2).sum(-1)
-    return nb, mask, np.where(mask, d2, 0.0)
+    return nb, mask, (np.where(mask, d2, 0.0) > 0).any(1)
+
+
+def smallest_eigenpairs(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending, (M, 3)) and the smallest one's unit eigenvector (M, 3) of
+    symmetric 3x3 matrices, in closed form (a few times faster than ``np.linalg.eigh``).
+
+    Eigenvalues from the trigonometric solution of the characteristic cubic; the eigenvector
+    is the longest cross product of two rows of ``cov - lambda_min I`` (they span the plane
+    orthogonal to it). Where that is ill-conditioned (two smallest eigenvalues nearly equal,
+    the normal of a line-like neighbourhood), LAPACK's answer is used instead.
+    """
+    a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a00 + a11 + a22) / 3
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+        phi = np.arccos(np.clip(det / (2 * p**3), -1.0, 1.0)) / 3
+    lmax = q + 2 * p * np.cos(phi)
+    lmin = q + 2 * p * np.cos(phi + 2 * np.pi / 3)
+    evals = np.stack([lmin, 3 * q - lmax - lmin, lmax], 1)
+    m00, m11, m22 = a00 - lmin, a11 - lmin, a22 - lmin
+    cands = np.stack([
+        np.stack([a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01], 1),
+        np.stack([a01 * m22 - a02 * a12, a02 * a02 - m00 * m22, m00 * a12 - a01 * a02], 1),
+        np.stack([m11 * m22 - a12 * a12, a12 * a02 - a01 * m22, a01 * a12 - m11 * a02], 1),
+    ])
+    norm2 = (cands * cands).sum(2)
+    best = norm2.argmax(0)
+    rows = np.arange(len(cov))
+    vec = cands[best, rows]
+    length = np.sqrt(norm2[best, rows])
+    spread = evals[:, 2] - evals[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vec /= length[:, None]
+        hard = ~(length > 1e-6 * spread * spread) | ~np.isfinite(vec).all(1)
+    if hard.any():
+        w, v = np.linalg.eigh(cov[hard])
+        evals[hard], vec[hard] = w, v[:, :, 0]
+    return evals, vec
 
 
 def _model_distances(
@@ -156,23 +277,31 @@ def _model_distances(
     opt: C2COptions,
 ) -> np.ndarray:
     """Distance of each point ``pts[i]`` to the model fitted around ``centres[owner[i]]``."""
-    nb, mask, d2 = _neighbourhoods(ref, tree, centres, opt)
-    w = mask.astype(np.float64)
-    count = w.sum(1)
-    ok = (count >= MIN_SIZE[opt.model]) & (d2.max(1) > 0)
-    g = (nb * w[..., None]).sum(1) / count[:, None]
-    q = (nb - g[:, None, :]) * w[..., None]
-    cov = np.einsum("mki,mkj->mij", q, q) / count[:, None, None]
-    evals, evecs = np.linalg.eigh(cov)
-    normal = evecs[:, :, 0]
+    nb, mask, ok = _neighbourhoods(ref, tree, centres, opt)
+    if mask is None:
+        count = np.full(len(nb), float(nb.shape[1]))
+        w = None
+        g = nb.mean(1)
+        # the plane needs only centred coordinates; the quadric also the original ones
+        q = np.subtract(nb, g[:, None, :], out=nb if opt.model == "ls" else None)
+    else:
+        w = mask.astype(np.float64)
+        count = w.sum(1)
+        g = (nb * w[..., None]).sum(1) / count[:, None]
+        q = (nb - g[:, None, :]) * w[..., None]
+    ok &= count >= MIN_SIZE[opt.model]
+    cov = np.matmul(q.transpose(0, 2, 1), q) / count[:, None, None]
+    evals, normal = smallest_eigenpairs(cov)
     # CloudCompare fits a plane through exactly three points by cross product and gives up
     # when they are collinear; the covariance's null space is then not a plane normal.
     ok &= ~((count == 3) & (evals[:, 1] <= 1e-12 * np.maximum(evals[:, 2], 1e-300)))
 
     p = pts - g[owner]
     if opt.model == "ls":
-        d = np.abs((p * normal[owner]).sum(1))
+        d = np.abs(np.einsum("ij,ij->i", p, normal[owner]))
     else:
+        if w is None:
+            w = np.ones(nb.shape[:2])
         if opt.quadric_frame == "axis" and opt.quadric_solver == "cg":
             coef, axes, okq = _fit_quadric_cc(nb, g, w, normal)
         else:
@@ -308,3 +437,76 @@ def summarize(distances: np.ndarray) -> dict[str, float | int]:
         "max": float(d.max()),
         "rms": float(np.sqrt((d * d).mean())),
     }
+
+
+def read_cloud(path: Path) -> np.ndarray:
+    """A PLY's points, kept in single precision when that is exact (PLY float: half the memory)."""
+    xyz, _ = read_ply(path)
+    single = xyz.astype(np.float32)
+    return single if np.array_equal(single, xyz) else xyz
+
+
+def c2c_files(
+    compared: Path, reference: Path, options: C2COptions | None = None,
+    out: Path | None = None, distances_out: Path | None = None,
+) -> dict:
+    """C2C of two PLY files -> summary (also written to ``out`` as JSON when given).
+
+    ``distances_out``: per-point distances as a float64 ``.npy`` in the compared file's point
+    order (NaN where undefined).
+    """
+    opt = options or C2COptions()
+    comp = read_cloud(Path(compared))
+    ref, _ = read_ply(reference)
+    logger.info("c2c %s (%d points) against %s (%d points), model %s k %d",
+                compared, len(comp), reference, len(ref), opt.model, opt.k)
+    n_comp, n_ref = len(comp), len(ref)
+    d = c2c_distances(comp, ref, opt)
+    del comp, ref
+    if distances_out is not None:
+        with atomic_path(Path(distances_out)) as tmp:
+            with tmp.open("wb") as fh:
+                np.save(fh, d)
+    summary = {"compared": str(compared), "reference": str(reference), "n_points": n_comp,
+               "n_reference": n_ref, "model": opt.model, "k": opt.k, "radius": opt.radius,
+               "max_dist": opt.max_dist, **summarize(d)}
+    if out is not None:
+        write_json(out, summary)
+    return summary
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("compared", type=Path, help="cloud whose points are measured (PLY)")
+    p.add_argument("reference", type=Path, help="reference cloud (PLY)")
+    p.add_argument("--out", type=Path, help="summary JSON to write (default: print it)")
+    p.add_argument("--distances-out", type=Path,
+                   help="per-point distances, float64 .npy in the compared cloud's order (NaN: none)")
+    add_options(p, C2COptions)
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    summary = c2c_files(args.compared, args.reference, from_args(C2COptions, args),
+                        out=args.out, distances_out=args.distances_out)
+    if args.out is None:
+        print(json.dumps(json_safe(summary)))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m subscene.evaluation.c2c COMPARED REFERENCE``: the distances alone, as
+    CloudCompare's ``-C2C_DIST`` computes them (what ``bench/bench_c2c.py --compare`` times)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m subscene.evaluation.c2c",
+        description="C2C distances of a compared cloud to a reference cloud, as CloudCompare's -C2C_DIST")
+    configure_parser(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return run_cli(args)
+    except SubsceneError as exc:
+        print(f"c2c: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
