@@ -288,3 +288,25 @@ def test_antialiasing_smooths_colour_without_moving_it():
     err = {d: np.abs(ndimage.shift(grey[1], (d, d), order=1) - grey[0])[5:-5, 5:-5].mean()
            for d in (-0.25, 0.0, 0.25)}
     assert err[0.0] < 0.8 * min(err[-0.25], err[0.25]), err
+
+
+def test_scene_seed_changes_background_and_placement_not_the_object():
+    # 64x48: every placement renders the car at the coarsest texture voxel (2 mm), so the
+    # volumes are comparable (the generator resamples textures with the object's pixel size).
+    a = build_scene("uncontrolled", ["car"], 0, 2, 64, 48, 1.0, 0.5, None)
+    b = build_scene("uncontrolled", ["car"], 0, 2, 64, 48, 1.0, 0.5, None, scene_seed=5)
+    multi = build_scene("multi", ["car", "car"], 0, 2, 64, 36, 1.0, 0.5, None)
+    try:
+        assert np.array_equal(a.objects[0].volume.rgb, b.objects[0].volume.rgb)
+        assert not np.allclose(a.objects[0].models[0], b.objects[0].models[0])  # start angle
+        # The texture is the toy's, not the scene ID's: two cars are the same car twice.
+        assert np.array_equal(multi.objects[0].volume.rgb, multi.objects[1].volume.rgb)
+    finally:
+        a.release()
+        b.release()
+        multi.release()
+    fa = [fr.rgb for _, fr in render_frames(build_scene("uncontrolled", ["car"], 0, 1, 160, 120,
+                                                        1.0, 0.5, None))]
+    fb = [fr.rgb for _, fr in render_frames(build_scene("uncontrolled", ["car"], 0, 1, 160, 120,
+                                                        1.0, 0.5, None, scene_seed=5))]
+    assert np.abs(fa[0].astype(int) - fb[0].astype(int)).mean() > 10

@@ -17,6 +17,7 @@ from subscene.core.errors import SubsceneError
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("subscene.synth.cli", "render a generated turntable/orbit scene with ground truth"),
+    "train-detector": ("subscene.detect.train", "train a detector for your objects from controlled videos (ONNX)"),
     "detect": ("subscene.detect", "detect objects frame by frame (MOT text + labels)"),
     "track": ("subscene.tracking.track", "Deep SORT tracking of detections (MOT text)"),
     "merge": ("subscene.tracking.merge", "merge re-identified and duplicate track IDs (paper's correction)"),

@@ -38,6 +38,7 @@ BACKENDS: dict[str, str] = {
     "onnx": "subscene.detect.onnx:OnnxBackend",
     "motion": "subscene.detect.motion:MotionBackend",
     "file": "subscene.detect.file:FileBackend",
+    "trained": "subscene.detect.onnx:TrainedBackend",
 }
 
 
@@ -106,13 +107,14 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("video", type=Path, help="input video")
     p.add_argument("--out", type=Path, required=True, help="output MOT detections (e.g. detections.txt)")
     p.add_argument("--backend", default=d.backend, help=f"detector: {', '.join(BACKENDS)} (default {d.backend})")
-    p.add_argument("--model", type=Path, help="tf-zoo: frozen_inference_graph.pb; onnx: model.onnx")
+    p.add_argument("--model", type=Path, help="tf-zoo: frozen_inference_graph.pb; onnx: model.onnx; "
+                   "trained: the train-detector folder")
     p.add_argument("--config", type=Path, help="tf-zoo: graph description .pbtxt")
     p.add_argument("--detections", type=Path, help="file backend: MOT detections to re-use")
     p.add_argument("--names", type=Path, help="class names, one per line (non-COCO models)")
     p.add_argument("--classes", default="", help="comma-separated class names or ids to keep (default all)")
     p.add_argument("--score-threshold", type=float, default=None,
-                   help="minimum score (default 0.5 tf-zoo/coco-ssd, 0.25 onnx, 0 motion/file)")
+                   help="minimum score (default 0.5 tf-zoo/coco-ssd, 0.25 onnx, 0.3 trained, 0 motion/file)")
     p.add_argument("--nms-iou", type=float, default=d.nms_iou, help="NMS IoU; 1 disables (default %(default)s)")
     p.add_argument("--class-agnostic-nms", action="store_true", help="NMS across classes too")
     p.add_argument("--stride", type=int, default=d.stride, help="process every N-th frame (default 1)")

@@ -43,9 +43,9 @@ class DetectOptions:
     """Options of ``subscene detect``; every field changes the detections written."""
 
     backend: str = "coco-ssd"
-    """detector: coco-ssd, tf-zoo, onnx, motion or file"""
+    """detector: coco-ssd, tf-zoo, onnx, trained (subscene train-detector), motion or file"""
     model: Path | None = None
-    """model file (tf-zoo: frozen_inference_graph.pb; onnx: model.onnx)"""
+    """model file (tf-zoo: frozen_inference_graph.pb; onnx: model.onnx; trained: its folder)"""
     config: Path | None = None
     """tf-zoo: the .pbtxt graph description that cv2.dnn needs beside the .pb"""
     detections: Path | None = None

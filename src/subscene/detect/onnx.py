@@ -13,6 +13,7 @@ letterboxed to the input size (aspect kept, grey padding), as those exports were
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -123,3 +124,35 @@ class OnnxBackend(Backend):
         boxes = np.stack([left, top, xywh[:, 2] / scale, xywh[:, 3] / scale], 1).reshape(-1, 4)
         return FrameDetections(boxes, scores.astype(float), cls.astype(int),
                                [self.label(int(c)) for c in cls])
+
+
+class TrainedBackend(OnnxBackend):
+    """``trained``: the detector written by ``subscene train-detector``, run as an ONNX model.
+
+    ``--model`` is the training folder (or its ``model.onnx``); the class names come from the
+    ``names.txt`` beside the model unless ``--names`` says otherwise. Inference is the onnx
+    backend's: the exported graph already holds the decoding into YOLOv8's raw layout.
+    """
+
+    name = "trained"
+    default_threshold = 0.3
+
+    def __init__(self, opts: DetectOptions) -> None:
+        from dataclasses import replace
+
+        from subscene.detect.train import MODEL_FILE, NAMES_FILE
+
+        if opts.model is None:
+            raise ConfigError("the trained backend needs --model: the folder that "
+                              "`subscene train-detector --out` wrote (or its model.onnx)")
+        model = Path(opts.model)
+        if model.is_dir():
+            model = model / MODEL_FILE
+        if not model.is_file():
+            raise InputError(f"trained detector not found: {model}; train one with `subscene "
+                             "train-detector --controlled CLASS=VIDEO ... --out FOLDER`")
+        names = opts.names if opts.names is not None else model.parent / NAMES_FILE
+        if not Path(names).is_file():
+            raise InputError(f"class names of the trained detector not found: {names} "
+                             "(train-detector writes names.txt beside model.onnx; or pass --names)")
+        super().__init__(replace(opts, model=model, names=Path(names), onnx_layout="yolov8"))

@@ -29,7 +29,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help=f"object name ({', '.join(OBJECTS)}); for multi two names separated "
                         "by a comma (default truck, or truck,car for multi)")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
-    p.add_argument("--seed", type=int, default=0, help="texture seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="object texture seed (default 0)")
+    p.add_argument("--scene-seed", type=int, default=None,
+                   help="background and placement seed: other background textures, start "
+                        "angles and object position (default: none, the background follows "
+                        "--seed and the layout is the demo's)")
     p.add_argument("--frames", type=int, default=None, help=f"frame count ({defaults})")
     p.add_argument("--size", default=None, help="WIDTHxHEIGHT (even numbers)")
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
@@ -52,7 +56,7 @@ def run_cli(args: argparse.Namespace) -> int:
     width = height = None
     if args.size:
         width, height = parse_size(args.size)
-    opts = SynthOptions(objects=objects, seed=args.seed, frames=args.frames, width=width,
+    opts = SynthOptions(objects=objects, seed=args.seed, scene_seed=args.scene_seed, frames=args.frames, width=width,
                         height=height, fps=args.fps, revolutions=args.revolutions,
                         fill=args.fill, elevation_deg=args.elevation,
                         antialias=args.antialias, log_every=args.log_every)

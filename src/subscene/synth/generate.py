@@ -37,7 +37,8 @@ class SynthOptions:
     """What to render. ``None`` means the kind's default (see ``DEFAULTS``)."""
 
     objects: tuple[str, ...] | None = None  # default: truck (multi: truck, car)
-    seed: int = 0  # textures; same seed -> byte-identical frames
+    seed: int = 0  # object textures; same seeds -> byte-identical frames
+    scene_seed: int | None = None  # background textures + placement (None: seed, demo layout)
     frames: int | None = None
     width: int | None = None
     height: int | None = None
@@ -212,7 +213,8 @@ def generate(kind: str, out: str | Path, options: SynthOptions | None = None) ->
     _check_out(out)
     assert opts.frames and opts.width and opts.height and opts.objects
     scene = build_scene(kind, list(opts.objects), opts.seed, opts.frames, opts.width,
-                        opts.height, opts.revolutions, opts.fill, opts.elevation_deg)
+                        opts.height, opts.revolutions, opts.fill, opts.elevation_deg,
+                        opts.scene_seed)
     t0 = time.perf_counter()
     try:
         with atomic_path(out) as tmp:
@@ -277,6 +279,7 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
 
     dump(tmp / "scene.json", {
         "kind": scene.kind, "objects": [o.name for o in scene.objects], "seed": opts.seed,
+        "scene_seed": opts.scene_seed,
         "frames": scene.n_frames, "width": cam.width, "height": cam.height, "fps": opts.fps,
         "revolutions": opts.revolutions, "antialias": opts.antialias,
         "generator": "subscene.synth",

@@ -141,17 +141,19 @@ def _clutter(seed: int, salt: int, w: int, h: int, density: float, dark: bool) -
 
 
 @lru_cache(maxsize=16)
-def _volume(name: str, seed: int, obj_id: int, voxel_mm: float) -> VolumeTexture:
+def _volume(name: str, seed: int, voxel_mm: float) -> VolumeTexture:
     spec = get_object(name)
-    return object_volume(spec.mesh(), seed, salt=obj_id, voxel_mm=voxel_mm, tint=spec.tint)
+    return object_volume(spec.mesh(), seed, salt=1, voxel_mm=voxel_mm, tint=spec.tint)
 
 
 def _scene_object(obj_id: int, name: str, seed: int, models: np.ndarray,
                   mm_per_px: float) -> SceneObject:
-    # Quantised so nearby render sizes share one texture (and the cache).
+    # Quantised so nearby render sizes share one texture (and the cache). The texture depends
+    # on the seed and the object only, not on its ID in the scene: the car of the multi video
+    # is the same toy as in the car's own videos (what a detector trained on one must find).
     voxel = float(np.clip(round(mm_per_px * 4) / 4, 0.5, 2.0))
     spec = get_object(name)
-    return SceneObject(obj_id, name, spec.mesh(), _volume(name, seed, obj_id, voxel), models,
+    return SceneObject(obj_id, name, spec.mesh(), _volume(name, seed, voxel), models,
                        spec.render_mesh())
 
 
@@ -197,33 +199,42 @@ def _intrinsics(width: int, height: int, f: float, near: float, far: float) -> C
 # --- the four kinds ---------------------------------------------------------------------------
 
 def _single(kind: str, name: str, seed: int, n: int, width: int, height: int,
-            revolutions: float, fill: float, elevation_deg: float) -> Scene:
+            revolutions: float, fill: float, elevation_deg: float, bg_seed: int,
+            place: np.random.Generator | None) -> Scene:
     L, W, H = get_object(name).size_mm
     diag = math.hypot(L, W)
     dist = 2.5 * max(diag, H) + 100.0
+    # Placement (a scene seed): start angle, size in the picture, where in the picture.
+    phase = float(place.uniform(0, 2 * np.pi)) if place else 0.0
+    if place:
+        fill *= float(place.uniform(0.8, 1.15))
     f = fill * width * dist / max(L, W)
     cam = _intrinsics(width, height, f, near=0.2 * dist, far=30 * dist)
     e = math.radians(elevation_deg)
     target = np.array([0.0, 0.0, 0.45 * H])
     t = np.arange(n)
+    # Looking past the object's centre moves it off the middle of the picture.
+    aim = (np.array([place.uniform(-0.12, 0.12) * width / f * dist, 0.0,
+                     place.uniform(-0.08, 0.08) * height / f * dist]) if place else np.zeros(3))
     if kind == "orbit":
-        phis = 2 * np.pi * revolutions * t / n
+        phis = phase + 2 * np.pi * revolutions * t / n
         eyes = target + dist * np.stack([np.sin(phis) * math.cos(e), -np.cos(phis) * math.cos(e),
                                          np.full(n, math.sin(e))], 1)
-        views = np.stack([look_at(eye, target) for eye in eyes])
+        views = np.stack([look_at(eye, target + rot_z(p)[:3, :3] @ aim)
+                          for eye, p in zip(eyes, phis, strict=True)])
         models = _static(n)
     else:
         eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
-        views = np.repeat(look_at(eye, target)[None], n, 0)
-        models = np.stack([rot_z(2 * np.pi * revolutions * k / n) for k in t])
+        views = np.repeat(look_at(eye, target + aim)[None], n, 0)
+        models = np.stack([rot_z(phase + 2 * np.pi * revolutions * k / n) for k in t])
     obj = _scene_object(1, name, seed, models, dist / f)
     radius = 0.5 * diag + 8.0
     parts = [_object_part(obj), _disc_part(seed, 21, radius, models, cam, 1)]
     if kind == "uncontrolled":
-        parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
+        parts += _table_and_wall(bg_seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                                  wall_y=radius + 0.4 * dist, wall_h=1.5 * dist)
     elif kind == "orbit":
-        parts += _orbit_scenery(seed, cam, n, dist)
+        parts += _orbit_scenery(bg_seed, cam, n, dist)
     light = np.array([0.35, -0.55, 0.76])
     return Scene(kind, cam, views, [obj], parts, light)
 
@@ -296,7 +307,7 @@ def _post_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, r
 
 
 def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolutions: float,
-           elevation_deg: float) -> Scene:
+           elevation_deg: float, bg_seed: int, place: np.random.Generator | None) -> Scene:
     """Truck and car on two turntables turning at different rates; a pillar in front of the
     truck hides part of it (most when it faces the camera); the car's turntable slides out of
     the picture on the right and comes back where it left.
@@ -334,38 +345,46 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     u = np.arange(n) / max(1, n - 1)
     path = _smooth_path(u, keys)
     t = np.arange(n)
-    m1 = np.stack([translate(x1, 0.0) @ rot_z(2 * np.pi * revolutions * k / n) for k in t])
-    m2 = np.stack([translate(px, py) @ rot_z(np.pi / 3 - 2 * np.pi * 1.5 * revolutions * k / n)
+    p1, p2 = (place.uniform(0, 2 * np.pi, 2) if place else (0.0, np.pi / 3))
+    m1 = np.stack([translate(x1, 0.0) @ rot_z(p1 + 2 * np.pi * revolutions * k / n) for k in t])
+    m2 = np.stack([translate(px, py) @ rot_z(p2 - 2 * np.pi * 1.5 * revolutions * k / n)
                    for k, (px, py) in zip(t, path, strict=True)])
     objs = [_scene_object(1, names[0], seed, m1, dist / f),
             _scene_object(2, names[1], seed, m2, dist / f)]
     parts = [_object_part(o) for o in objs]
     parts += [_disc_part(seed, 21, radii[0], m1, cam, 1), _disc_part(seed, 22, radii[1], m2, cam, 2)]
     # Discs translate with their object but their models also spin, which is what a turntable does.
-    parts += _table_and_wall(seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
+    parts += _table_and_wall(bg_seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                              wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
-    parts.append(_post_part(seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
+    parts.append(_post_part(bg_seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
     light = np.array([0.3, -0.6, 0.74])
     return Scene("multi", cam, views, objs, parts, light,
                  extra={"exit_x_mm": exit_x, "keyframes": keys})
 
 
 def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, height: int,
-                revolutions: float, fill: float, elevation_deg: float | None) -> Scene:
+                revolutions: float, fill: float, elevation_deg: float | None,
+                scene_seed: int | None = None) -> Scene:
+    """``seed`` gives the objects' textures (the physical toys); ``scene_seed`` the background
+    textures and the placement (start angles, size and position in the picture). Without a
+    scene seed the background follows ``seed`` and the placement is the fixed demo layout, so
+    a held-out scene shows the same objects before backgrounds and in poses never seen."""
     if kind not in KINDS:
         raise ConfigError(f"unknown scene kind {kind!r}; choose one of {', '.join(KINDS)}")
     for nm in names:
         get_object(nm)
+    bg_seed = seed if scene_seed is None else scene_seed
+    place = None if scene_seed is None else np.random.default_rng([scene_seed, 5])
     if kind == "multi":
         if len(names) != 2:
             raise ConfigError(f"kind 'multi' needs exactly two objects (e.g. truck,car), got "
                               f"{','.join(names) or 'none'}")
         # Low camera: the pillar in front of the truck hides a slice of its whole height.
         return _multi(names, seed, n, width, height, revolutions,
-                      12.0 if elevation_deg is None else elevation_deg)
+                      12.0 if elevation_deg is None else elevation_deg, bg_seed, place)
     if len(names) != 1:
         raise ConfigError(f"kind {kind!r} renders exactly one object, got {','.join(names)}")
     # Orbit looks lower so the walls and boxes behind the object are in view (parallax).
     default_elev = 15.0 if kind == "orbit" else 25.0
     return _single(kind, names[0], seed, n, width, height, revolutions, fill,
-                   default_elev if elevation_deg is None else elevation_deg)
+                   default_elev if elevation_deg is None else elevation_deg, bg_seed, place)

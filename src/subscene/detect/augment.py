@@ -1,0 +1,278 @@
+"""Training images for the detector: object crops pasted onto backgrounds they never stood on.
+
+Transfer from the black background of the controlled videos to clutter is the whole point, so
+every image is a new composite: a background (a random crop of other footage, a generated
+clutter texture, a smooth colour field with speckle, or plain black), warped in perspective
+like a table or wall; then 1-3 object crops at a random scale, flipped, with their own
+brightness/contrast (no hue change: colour is what tells the truck from the car), some cut by
+the image border; then occluders (poles, rectangles, blobs) in front of some objects; then
+blur, noise and JPEG compression over the whole image. A box is the tight box of the object's
+*visible* pixels, as in the generator's ground truth; an object hidden below
+``min_visible`` of its pixels is dropped from the labels and its remaining pixels are marked
+"ignore" so the network is neither taught nor punished there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from subscene.detect.labels import Crop, LabelledFrame, mask_box
+from subscene.synth.textures import clutter_image
+
+
+@dataclass
+class Sample:
+    """One composite: image (BGR uint8, input size), boxes (N, 4) left/top/w/h, classes (N,),
+    ignore (H, W) bool: pixels of objects dropped from the labels."""
+
+    image: np.ndarray
+    boxes: np.ndarray
+    classes: np.ndarray
+    ignore: np.ndarray
+
+
+class BackgroundPool:
+    """Backgrounds to crop from: user footage frames plus generated clutter textures."""
+
+    def __init__(self, footage: Sequence[np.ndarray], rng: np.random.Generator,
+                 n_textures: int = 10, texture_px: int = 512) -> None:
+        self.footage = list(footage)
+        # Seeds far from the scene generator's small demo seeds: the textures are of the same
+        # kind as the demo's wall and table, never the same pictures.
+        seeds = rng.integers(10_000, 2**31 - 1, n_textures)
+        self.textures = [clutter_image(int(s), 97, (texture_px, texture_px),
+                                       int(rng.uniform(0.5, 3.0) * texture_px ** 2 / 1000),
+                                       dark=bool(rng.random() < 0.25))[:, :, ::-1].copy()
+                         for s in seeds]
+
+    def sample(self, rng: np.random.Generator, w: int, h: int) -> np.ndarray:
+        r = rng.random()
+        if r < 0.08:
+            img = np.full((h, w, 3), rng.integers(0, 30), np.uint8)  # the controlled set-up
+        elif r < 0.25:
+            img = _colour_field(rng, w, h)
+        else:
+            pool = self.footage if self.footage and rng.random() < 0.5 else self.textures
+            img = _random_view(pool[int(rng.integers(len(pool)))], rng, w, h)
+        return _jitter(img, rng, 0.6, 1.3, 40)
+
+
+def _colour_field(rng: np.random.Generator, w: int, h: int) -> np.ndarray:
+    coarse = rng.integers(0, 256, (int(rng.integers(2, 6)), int(rng.integers(2, 6)), 3)).astype(np.uint8)
+    img = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC).astype(np.float32)
+    img += rng.normal(0, rng.uniform(2, 25), (h, w, 1)).astype(np.float32)
+    for _ in range(int(rng.integers(0, 12))):  # a few shapes and strokes
+        c = rng.integers(0, 256, 3).tolist()
+        p1 = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        p2 = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        if rng.random() < 0.5:
+            cv2.rectangle(img, p1, p2, c, -1 if rng.random() < 0.6 else 2)
+        else:
+            cv2.line(img, p1, p2, c, int(rng.integers(1, 6)), cv2.LINE_AA)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _random_view(src: np.ndarray, rng: np.random.Generator, w: int, h: int) -> np.ndarray:
+    """A random quadrilateral of ``src`` warped onto w x h: crop, scale, tilt like a plane."""
+    sh, sw = src.shape[:2]
+    cw = rng.uniform(0.3, 1.0) * sw
+    ch = min(sh, cw * h / w * rng.uniform(0.7, 1.4))
+    x0, y0 = rng.uniform(0, sw - cw), rng.uniform(0, max(1e-3, sh - ch))
+    quad = np.array([[x0, y0], [x0 + cw, y0], [x0 + cw, y0 + ch], [x0, y0 + ch]], np.float32)
+    quad += rng.uniform(-0.15, 0.15, (4, 2)).astype(np.float32) * [cw, ch]
+    dst = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32)
+    m = cv2.getPerspectiveTransform(quad, dst)
+    out = cv2.warpPerspective(src, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return out[:, ::-1].copy() if rng.random() < 0.5 else out
+
+
+def _jitter(img: np.ndarray, rng: np.random.Generator, lo: float, hi: float, shift: float) -> np.ndarray:
+    a = rng.uniform(lo, hi)
+    b = rng.uniform(-shift, shift)
+    return cv2.convertScaleAbs(img, alpha=a, beta=b)
+
+
+def _occluder(rng: np.random.Generator, h: int, w: int, box: tuple[int, int, int, int],
+              textures: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """A pole, rectangle or blob over part of ``box``: (mask bool [h, w], colour image)."""
+    left, top, bw, bh = box
+    mask = np.zeros((h, w), np.uint8)
+    kind = rng.random()
+    if kind < 0.5:  # a pole through the whole image height, like the demo's pillar
+        pw = max(2, int(bw * rng.uniform(0.08, 0.4)))
+        x = int(left + rng.uniform(0.1, 0.9) * bw - pw / 2)
+        cv2.rectangle(mask, (x, 0), (x + pw, h), 1, -1)
+    elif kind < 0.8:
+        rw, rh = int(bw * rng.uniform(0.2, 0.6)), int(bh * rng.uniform(0.3, 1.2))
+        x = int(left + rng.uniform(-0.2, 0.9) * bw)
+        y = int(top + rng.uniform(-0.2, 0.9) * bh)
+        cv2.rectangle(mask, (x, y), (x + rw, y + rh), 1, -1)
+    else:
+        cx, cy = int(left + rng.uniform(0, 1) * bw), int(top + rng.uniform(0, 1) * bh)
+        axes = (max(2, int(bw * rng.uniform(0.1, 0.35))), max(2, int(bh * rng.uniform(0.1, 0.5))))
+        cv2.ellipse(mask, (cx, cy), axes, float(rng.uniform(0, 180)), 0, 360, 1, -1)
+    if rng.random() < 0.5:
+        colour = np.empty((h, w, 3), np.uint8)
+        colour[:] = rng.integers(0, 256, 3)
+    else:
+        colour = _random_view(textures[int(rng.integers(len(textures)))], rng, w, h)
+    return mask.astype(bool), colour
+
+
+def _place(crop: Crop, rng: np.random.Generator, w: int, h: int, scale_range: tuple[float, float]
+           ) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Resized, maybe flipped crop and mask, and its top-left corner (may hang out of the image)."""
+    ch, cw = crop.mask.shape
+    side = rng.uniform(*scale_range) * w  # the object's longer side, in input pixels
+    s = side / max(cw, ch)
+    size = (max(2, round(cw * s)), max(2, round(ch * s)))
+    rgb = cv2.resize(crop.rgb, size, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+    mask = cv2.resize(crop.mask, size, interpolation=cv2.INTER_LINEAR)
+    if rng.random() < 0.5:
+        rgb, mask = rgb[:, ::-1], mask[:, ::-1]
+    rgb = _jitter(rgb, rng, 0.7, 1.3, 25)
+    nw, nh = size
+    # Mostly inside; sometimes cut by the border (objects leaving the view).
+    out = 0.5 if rng.random() < 0.15 else 0.0
+    x = int(rng.uniform(-out * nw, w - nw + out * nw)) if w > nw else int(rng.uniform(w - nw, 0))
+    y = int(rng.uniform(-out * nh, h - nh + out * nh)) if h > nh else int(rng.uniform(h - nh, 0))
+    return rgb, mask, x, y
+
+
+def _paste(canvas: np.ndarray, owner: np.ndarray, rgb: np.ndarray, mask: np.ndarray,
+           x: int, y: int, k: int) -> None:
+    """Alpha-blend ``rgb`` at (x, y); pixels where the mask is over half become object ``k``."""
+    h, w = owner.shape
+    nh, nw = mask.shape
+    x0, y0, x1, y1 = max(0, x), max(0, y), min(w, x + nw), min(h, y + nh)
+    if x1 <= x0 or y1 <= y0:
+        return
+    sub_m = mask[y0 - y:y1 - y, x0 - x:x1 - x].astype(np.float32) / 255.0
+    sub_rgb = rgb[y0 - y:y1 - y, x0 - x:x1 - x].astype(np.float32)
+    region = canvas[y0:y1, x0:x1].astype(np.float32)
+    a = sub_m[..., None]
+    canvas[y0:y1, x0:x1] = np.clip(a * sub_rgb + (1 - a) * region, 0, 255).astype(np.uint8)
+    owner[y0:y1, x0:x1][sub_m > 0.5] = k
+
+
+def letterbox_into(img: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, float, int, int]:
+    """Like the onnx backend: keep aspect, pad with grey 114; returns image, scale, pad x, y."""
+    h, w = img.shape[:2]
+    tw, th = size
+    s = min(tw / w, th / h)
+    nw, nh = round(w * s), round(h * s)
+    x0, y0 = (tw - nw) // 2, (th - nh) // 2
+    out = np.full((th, tw, 3), 114, np.uint8)
+    out[y0:y0 + nh, x0:x0 + nw] = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+    return out, s, x0, y0
+
+
+def composite(crops_by_class: Sequence[Sequence[Crop]], backgrounds: BackgroundPool,
+              rng: np.random.Generator, size: tuple[int, int],
+              scale_range: tuple[float, float] = (0.15, 0.65), max_objects: int = 3,
+              min_visible: float = 0.3) -> Sample:
+    """A fresh training image of ``size`` (w, h) with its labels (see the module doc)."""
+    tw, th = size
+    # A wide frame letterboxed into the input, as a 16:9 video reaches the network.
+    wide = rng.random() < 0.3
+    w, h = (tw, round(tw * 9 / 16)) if wide else (tw, th)
+    canvas = backgrounds.sample(rng, w, h)
+    owner = np.zeros((h, w), np.int16)  # 0 background, k = k-th pasted object
+    n = int(rng.integers(1, max_objects + 1))
+    classes, full = [], []
+    present = [c for c in range(len(crops_by_class)) if crops_by_class[c]]
+    for k in range(1, n + 1):
+        c = present[int(rng.integers(len(present)))]
+        group = crops_by_class[c]
+        rgb, mask, x, y = _place(group[int(rng.integers(len(group)))], rng, w, h, scale_range)
+        if rng.random() < 0.3:  # a dark disc below the object, like a turntable
+            _turntable(canvas, rng, x, y, mask.shape[1], mask.shape[0])
+        _paste(canvas, owner, rgb, mask, x, y, k)
+        classes.append(c)
+        full.append(int((mask > 127).sum()))
+    for k in range(1, n + 1):
+        if rng.random() < 0.35:
+            box = mask_box((owner == k).astype(np.uint8))
+            if box is None:
+                continue
+            occ, colour = _occluder(rng, h, w, box, backgrounds.textures)
+            canvas[occ] = colour[occ]
+            owner[occ] = 0
+    canvas = _finish(canvas, rng)
+    boxes, keep_cls = [], []
+    ignore = np.zeros((h, w), bool)
+    for k in range(1, n + 1):
+        vis = owner == k
+        nvis = int(vis.sum())
+        box = mask_box(vis.astype(np.uint8)) if nvis else None
+        if box is None:
+            continue
+        if nvis < min_visible * max(1, full[k - 1]) or min(box[2], box[3]) < 4:
+            ignore |= vis
+            continue
+        boxes.append(box)
+        keep_cls.append(classes[k - 1])
+    boxes_a = np.asarray(boxes, float).reshape(-1, 4)
+    if wide:
+        canvas, s, px, py = letterbox_into(canvas, size)
+        boxes_a = boxes_a * s + [px, py, 0, 0]
+        ig = np.zeros((th, tw), bool)
+        ig[py:py + round(h * s), px:px + round(w * s)] = cv2.resize(
+            ignore.astype(np.uint8), (round(w * s), round(h * s)), interpolation=cv2.INTER_NEAREST) > 0
+        ignore = ig
+    return Sample(canvas, boxes_a, np.asarray(keep_cls, int), ignore)
+
+
+def _turntable(canvas: np.ndarray, rng: np.random.Generator, x: int, y: int, nw: int, nh: int) -> None:
+    centre = (int(x + nw / 2), int(y + nh * rng.uniform(0.8, 1.0)))
+    axes = (max(2, int(nw * rng.uniform(0.5, 0.7))), max(1, int(nh * rng.uniform(0.1, 0.3))))
+    cv2.ellipse(canvas, centre, axes, 0, 0, 360, [int(v) for v in rng.integers(5, 30, 3)], -1)
+
+
+def _finish(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    img = _jitter(img, rng, 0.8, 1.2, 15)
+    if rng.random() < 0.35:
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.4))
+    if rng.random() < 0.3:
+        noise = rng.normal(0, rng.uniform(2, 8), img.shape).astype(np.float32)
+        img = np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+    if rng.random() < 0.5:  # video compression
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(35, 95))])
+        if ok:
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return img
+
+
+def frame_sample(frame: LabelledFrame, backgrounds: BackgroundPool, rng: np.random.Generator,
+                 size: tuple[int, int]) -> Sample:
+    """A MOT-labelled frame as a training image: random zoom/shift/flip, then letterboxed."""
+    img, boxes = frame.bgr, frame.boxes.astype(float).copy()
+    h, w = img.shape[:2]
+    z = rng.uniform(0.6, 1.0)
+    cw, ch = w * z, h * z
+    x0, y0 = rng.uniform(0, w - cw), rng.uniform(0, h - ch)
+    crop = img[int(y0):int(y0 + ch), int(x0):int(x0 + cw)]
+    b = boxes.copy()
+    b[:, 0] -= int(x0)
+    b[:, 1] -= int(y0)
+    x1 = np.clip(b[:, 0], 0, crop.shape[1])
+    y1 = np.clip(b[:, 1], 0, crop.shape[0])
+    x2 = np.clip(b[:, 0] + b[:, 2], 0, crop.shape[1])
+    y2 = np.clip(b[:, 1] + b[:, 3], 0, crop.shape[0])
+    keep = ((x2 - x1) * (y2 - y1)) >= 0.3 * b[:, 2] * b[:, 3]
+    ignore_boxes = np.stack([x1, y1, x2 - x1, y2 - y1], 1)[~keep]
+    b = np.stack([x1, y1, x2 - x1, y2 - y1], 1)[keep]
+    if rng.random() < 0.5:
+        crop = crop[:, ::-1]
+        b[:, 0] = crop.shape[1] - b[:, 0] - b[:, 2]
+        ignore_boxes[:, 0] = crop.shape[1] - ignore_boxes[:, 0] - ignore_boxes[:, 2]
+    crop = _finish(np.ascontiguousarray(crop), rng)
+    out, s, px, py = letterbox_into(crop, size)
+    ignore = np.zeros(out.shape[:2], bool)
+    for ib in ignore_boxes * s + [px, py, 0, 0]:
+        ignore[int(ib[1]):int(ib[1] + ib[3]) + 1, int(ib[0]):int(ib[0] + ib[2]) + 1] = True
+    return Sample(out, b * s + [px, py, 0, 0], frame.classes[keep], ignore)

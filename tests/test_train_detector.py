@@ -1,0 +1,183 @@
+"""subscene train-detector: labels from controlled videos, composites, training, ONNX export,
+resume, and the trained backend running the export through the onnx inference path."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from subscene.cli import main
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.mot import iou_xywh, read_gt, read_mot
+from subscene.core.video import read_frames
+from subscene.detect import DetectOptions, run_detect
+from subscene.detect.ap import average_precision, evaluate_detections
+from subscene.detect.augment import BackgroundPool, Sample, composite
+from subscene.detect.labels import (
+    controlled_crops,
+    mask_box,
+    mot_frames,
+    object_mask,
+    parse_class_map,
+)
+from subscene.detect.train import TrainOptions, make_targets, train_detector
+from subscene.synth import SynthOptions, generate
+
+TINY = dict(width=160, height=120, frames=12)
+# A tiny network input and a handful of steps: the whole suite trains in seconds.
+FAST = dict(input_size=(96, 72), batch=4, steps=3, time_limit=0.0, threads=1, frame_step=3,
+            checkpoint_every=2)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory) -> dict:
+    d = tmp_path_factory.mktemp("train")
+    return {
+        "truck": generate("controlled", d / "truck", SynthOptions(objects=("truck",), **TINY)),
+        "car": generate("controlled", d / "car", SynthOptions(objects=("car",), **TINY)),
+        "unc": generate("uncontrolled", d / "unc", SynthOptions(objects=("car",), scene_seed=7,
+                                                                 **TINY)),
+    }
+
+
+@pytest.fixture(scope="module")
+def trained(scenes, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("model") / "det"
+    train_detector([("truck", scenes["truck"].video), ("car", scenes["car"].video)], out,
+                   TrainOptions(**FAST))
+    return out
+
+
+def test_controlled_masks_give_the_ground_truth_boxes(scenes):
+    files = scenes["truck"]
+    gt = read_gt(files.gt_txt)
+    frames = read_frames(files.video, [1, 5, 9])
+    for f, bgr in frames.items():
+        box = mask_box(object_mask(bgr, 40, 0.0005))
+        r = gt[gt["frame"] == f].iloc[0]
+        iou = iou_xywh(np.array([box], float), np.array([[r.left, r.top, r.width, r.height]]))[0, 0]
+        assert iou > 0.9, (f, box, r)
+    crops = controlled_crops(files.video, cls=4, step=3)
+    assert len(crops) == 4 and all(c.cls == 4 for c in crops)
+    assert all(c.mask.shape == c.rgb.shape[:2] and c.mask.max() == 255 for c in crops)
+
+
+def test_a_video_without_an_object_on_black_is_rejected(scenes):
+    with pytest.raises(InputError, match="black background"):
+        controlled_crops(scenes["truck"].video, 0, threshold=255)
+
+
+def test_mot_labels_with_a_class_per_id(scenes):
+    files = scenes["unc"]
+    frames = mot_frames(files.video, files.gt_txt, {1: 0}, step=4)
+    assert len(frames) == 3 and all(len(f.boxes) == 1 and f.classes.tolist() == [0] for f in frames)
+    assert parse_class_map("1=truck, 2=car", "x") == {1: "truck", 2: "car"}
+    with pytest.raises(InputError, match="ID=CLASS"):
+        parse_class_map("truck", "--mot")
+    with pytest.raises(InputError, match="no rows with the IDs"):
+        mot_frames(files.video, files.gt_txt, {9: 0})
+
+
+def test_composites_label_the_visible_pixels(scenes):
+    crops = [controlled_crops(scenes["truck"].video, 0, 3), controlled_crops(scenes["car"].video, 1, 3)]
+    rng = np.random.default_rng(0)
+    pool = BackgroundPool([], rng, n_textures=2, texture_px=128)
+    n_boxes = 0
+    for _ in range(20):
+        s = composite(crops, pool, rng, (96, 72))
+        assert s.image.shape == (72, 96, 3) and s.ignore.shape == (72, 96)
+        assert set(s.classes.tolist()) <= {0, 1}
+        b = s.boxes
+        assert (b[:, 0] >= -0.5).all() and (b[:, 1] >= -0.5).all()
+        assert (b[:, 0] + b[:, 2] <= 96.5).all() and (b[:, 1] + b[:, 3] <= 72.5).all()
+        n_boxes += len(b)
+    assert n_boxes >= 20
+    one = Sample(np.zeros((72, 96, 3), np.uint8), np.array([[20.0, 10.0, 40.0, 30.0]]),
+                 np.array([1]), np.zeros((72, 96), bool))
+    t = make_targets([one], 2, (96, 72))
+    assert t["heat"].shape == (1, 2, 9, 12)
+    assert t["heat"][0, 0].max() == 0  # other class
+    peak = np.argwhere(t["heat"][0, 1].numpy() >= 0.999).tolist()
+    assert peak == [[25 // 8, 40 // 8]]  # the cell holding the box centre (40, 25)
+    assert t["boxes"][0, :, 3, 5].tolist() == [20.0, 10.0, 60.0, 40.0]
+
+
+def test_training_writes_an_onnx_model_and_resumes(trained, scenes):
+    names = (trained / "names.txt").read_text().split()
+    assert names == ["truck", "car"]
+    for f in ("model.onnx", "loss.png", "loss.csv", "checkpoint.pt", "train.json"):
+        assert (trained / f).is_file(), f
+    info = json.loads((trained / "train.json").read_text())
+    assert info["steps"] == 3 and info["classes"] == names
+    assert len((trained / "loss.csv").read_text().splitlines()) == 1 + 3
+    # A rerun with more steps continues from the checkpoint instead of starting over.
+    res = train_detector([("truck", scenes["truck"].video), ("car", scenes["car"].video)], trained,
+                         TrainOptions(**{**FAST, "steps": 5}))
+    assert res.steps == 5
+    assert len((trained / "loss.csv").read_text().splitlines()) == 1 + 5
+    with pytest.raises(ConfigError, match="no-resume"):
+        train_detector([("car", scenes["car"].video)], trained, TrainOptions(**{**FAST, "steps": 6}))
+
+
+def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, tmp_path):
+    out = tmp_path / "det.txt"
+    res = run_detect(scenes["unc"].video, out,
+                     DetectOptions(backend="trained", model=trained, score_threshold=0.0,
+                                   max_detections=3))
+    det = read_mot(out)
+    assert res.n_frames == 12 and len(det) == res.n_detections > 0
+    labels = set((out.parent / "det.labels.csv").read_text().split()[1:])
+    assert {ln.split(",")[2] for ln in labels} <= {"truck", "car"}
+    # The same file through the generic onnx backend gives the same boxes.
+    out2 = tmp_path / "det2.txt"
+    run_detect(scenes["unc"].video, out2,
+               DetectOptions(backend="onnx", model=trained / "model.onnx",
+                             names=trained / "names.txt", score_threshold=0.0, max_detections=3))
+    assert out2.read_text() == out.read_text()
+    with pytest.raises(InputError, match="train-detector"):
+        run_detect(scenes["unc"].video, tmp_path / "x.txt",
+                   DetectOptions(backend="trained", model=tmp_path / "missing"))
+
+
+def test_a_short_training_lowers_the_loss(scenes, tmp_path):
+    train_detector([("truck", scenes["truck"].video)], tmp_path / "m",
+                   TrainOptions(**{**FAST, "steps": 20, "lr": 4e-3}))
+    loss = np.loadtxt(tmp_path / "m" / "loss.csv", delimiter=",", skiprows=1)[:, 1]
+    assert loss[-5:].mean() < 0.75 * loss[:5].mean(), loss
+
+
+def test_ap_of_the_ground_truth_itself_is_one(scenes, tmp_path):
+    files = scenes["unc"]
+    gt = read_gt(files.gt_txt)
+    det = tmp_path / "det.txt"
+    det.write_text("".join(f"{r.frame},-1,{r.left},{r.top},{r.width},{r.height},0.9,-1,-1,-1\n"
+                           for r in gt.itertuples()))
+    idx = gt.groupby("frame").cumcount()
+    (tmp_path / "det.labels.csv").write_text("frame,det,label,score\n" + "".join(
+        f"{r.frame},{i},car,0.9\n" for r, i in zip(gt.itertuples(), idx, strict=True)))
+    res = evaluate_detections(det, files.gt_dir)
+    assert res.ap["car"] == 1.0 and not res.confusions
+    (tmp_path / "det.labels.csv").write_text("frame,det,label,score\n" + "".join(
+        f"{r.frame},{i},truck,0.9\n" for r, i in zip(gt.itertuples(), idx, strict=True)))
+    res = evaluate_detections(det, files.gt_dir)
+    assert res.ap["car"] == 0.0 and res.confusions[("car", "truck")] == len(gt)
+
+
+def test_average_precision_of_known_rankings():
+    assert average_precision(np.array([1, 1, 0]), np.array([0.9, 0.8, 0.1]), 2) == 1.0
+    assert average_precision(np.array([0, 1]), np.array([0.9, 0.8]), 1) == pytest.approx(0.5)
+    assert average_precision(np.array([1]), np.array([0.9]), 2) == pytest.approx(0.5)
+    assert np.isnan(average_precision(np.array([]), np.array([]), 0))
+
+
+def test_cli_names_bad_sources(tmp_path, capsys):
+    assert main(["train-detector", "--controlled", "truck", "--out", str(tmp_path / "o")]) == 2
+    assert "CLASS=VIDEO" in capsys.readouterr().err
+    assert main(["train-detector", "--out", str(tmp_path / "o")]) == 2
+    assert "nothing to learn from" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train-detector", "--help"])
+    assert "(default: 320,240)" in capsys.readouterr().out
