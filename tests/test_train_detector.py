@@ -11,7 +11,8 @@ import pytest
 
 from subscene.cli import main
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import iou_xywh, read_gt, read_mot
+from subscene.core.geometry import pairwise_iou
+from subscene.core.mot import read_gt, read_mot
 from subscene.core.video import read_frames
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.ap import average_precision, evaluate_detections
@@ -58,7 +59,7 @@ def test_controlled_masks_give_the_ground_truth_boxes(scenes):
     for f, bgr in frames.items():
         box = mask_box(object_mask(bgr, 40, 0.0005))
         r = gt[gt["frame"] == f].iloc[0]
-        iou = iou_xywh(np.array([box], float), np.array([[r.left, r.top, r.width, r.height]]))[0, 0]
+        iou = pairwise_iou(np.array([box], float), np.array([[r.left, r.top, r.width, r.height]]))[0, 0]
         assert iou > 0.9, (f, box, r)
     crops = controlled_crops(files.video, cls=4, step=3)
     assert len(crops) == 4 and all(c.cls == 4 for c in crops)

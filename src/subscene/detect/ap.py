@@ -9,7 +9,6 @@ is not required, and a detection on it is neither a hit nor a false alarm.
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +17,9 @@ import numpy as np
 import pandas as pd
 
 from subscene.core.errors import InputError
-from subscene.core.mot import iou_xywh, labels_path, read_gt, read_mot
+from subscene.core.geometry import pairwise_iou
+from subscene.core.groundtruth import object_names, read_gt_boxes
+from subscene.core.mot import labels_path, read_mot
 
 
 @dataclass
@@ -32,10 +33,10 @@ class APResult:
 
 def gt_classes(gt_dir: str | Path) -> dict[int, str]:
     """Ground-truth ID -> object name, from the generator's ``objects.json``."""
-    path = Path(gt_dir) / "objects.json"
-    if not path.is_file():
-        raise InputError(f"{path} not found: AP needs the class of every ground-truth ID")
-    return {int(k): v["name"] for k, v in json.loads(path.read_text()).items()}
+    names = object_names(gt_dir)
+    if not names:
+        raise InputError(f"{gt_dir}: no objects.json; AP needs the class of every ground-truth ID")
+    return names
 
 
 def read_detections(path: str | Path) -> pd.DataFrame:
@@ -69,7 +70,7 @@ def average_precision(hits: np.ndarray, scores: np.ndarray, n_gt: int) -> float:
 def evaluate_detections(detections: str | Path, gt_dir: str | Path, iou: float = 0.5,
                         min_visibility: float = 0.25, min_side: float = 8.0) -> APResult:
     det = read_detections(detections)
-    gt = read_gt(Path(gt_dir) / "gt.txt")
+    gt = read_gt_boxes(gt_dir)
     names = gt_classes(gt_dir)
     gt = gt.assign(label=[names.get(int(i), f"id{i}") for i in gt["id"]])
     gt = gt.assign(ignore=(gt["visibility"] < min_visibility)
@@ -85,7 +86,7 @@ def evaluate_detections(detections: str | Path, gt_dir: str | Path, iou: float =
         d = det_by.get(frame)
         gboxes = g[["left", "top", "width", "height"]].to_numpy(float) if g is not None else np.zeros((0, 4))
         dboxes = d[["left", "top", "width", "height"]].to_numpy(float) if d is not None else np.zeros((0, 4))
-        ious = iou_xywh(gboxes, dboxes) if len(gboxes) and len(dboxes) else np.zeros((len(gboxes), len(dboxes)))
+        ious = pairwise_iou(gboxes, dboxes) if len(gboxes) and len(dboxes) else np.zeros((len(gboxes), len(dboxes)))
         if g is not None:
             for i, r in enumerate(g.itertuples(index=False)):
                 if r.ignore:
