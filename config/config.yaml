@@ -35,6 +35,8 @@ merge:
 
 objects:
   min_frames: 50       # IDs seen in fewer frames are listed in objects.csv but not reconstructed
+  classes: []          # reconstruct only IDs of these detector classes (e.g. [truck, cell phone]); empty = all
+  exclude: [person]    # never reconstruct IDs of these classes (a hand holding the object); [] = none
 
 mask:
   samples: 40          # the paper used 200

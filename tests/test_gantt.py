@@ -11,7 +11,7 @@ import pytest
 from subscene.core.mot import write_gt, write_mot
 from subscene.tracking import gantt as profiles
 from subscene.tracking.gantt import (
-    ProfileOptions,
+    GanttOptions,
     assign_ids,
     frame_runs,
     gantt,
@@ -62,7 +62,7 @@ def test_ids_are_assigned_to_the_object_they_mostly_overlap() -> None:
     # a stricter overlap requirement drops IDs that overlap loosely
     shifted = df_of(track(6, range(1, 101), x0=15))  # IoU ~0.45 with the truck
     assert assign_ids(shifted, gt) == {6: None}
-    assert assign_ids(shifted, gt, ProfileOptions(iou=0.4)) == {6: 1}
+    assert assign_ids(shifted, gt, GanttOptions(iou=0.4)) == {6: 1}
 
 
 def test_table9_lists_ids_before_and_after_and_coverage() -> None:
@@ -189,3 +189,51 @@ def test_merging_a_fragmented_tracker_output_reaches_90_percent_coverage() -> No
     for gid in (1, 2):
         assert tab.loc[gid, "best_id_coverage_before"] < 0.5
         assert tab.loc[gid, "best_id_coverage"] >= 0.9
+
+
+def test_each_row_shows_the_ids_class(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    _, before, _ = scene()
+    fig, ax = plt.subplots()
+    try:
+        colours = dict.fromkeys(before["id"].unique().tolist(), (0.5, 0.5, 0.5, 1.0))
+        profiles._panel(ax, before, colours, "t", (0.0, 101.0), {3: "truck", 4: "car"})
+        labels = [t.get_text() for t in ax.get_yticklabels()]
+    finally:
+        plt.close(fig)
+    assert labels == ["3 truck", "4 car", "5", "7", "8", "9"]
+    assert ax.get_ylabel() == "track ID (class)"
+    # the CLI reads the classes from the tracks' labels sidecar
+    write_mot(before, tmp_path / "t.txt")
+    pd.DataFrame({"id": [3, 4], "label": ["truck", "car"], "n_frames": [48, 100]}).to_csv(
+        tmp_path / "t.labels.csv", index=False)
+    calls = []
+    real = profiles._panel
+    try:
+        profiles._panel = lambda ax, tracks, colours, title, xlim, classes=None: calls.append(
+            classes) or real(ax, tracks, colours, title, xlim, classes)
+        track_profiles(tmp_path / "t.txt", tmp_path / "t.txt", tmp_path / "g.png")
+    finally:
+        profiles._panel = real
+    assert calls == [{3: "truck", 4: "car"}] * 2
+
+
+def test_duplicate_rows_are_rejected_not_counted_twice(tmp_path) -> None:
+    from subscene.core.errors import InputError
+
+    gt, before, after = scene()
+    write_mot(pd.concat([before, before.iloc[[5]]]), tmp_path / "t.txt")
+    write_mot(after, tmp_path / "m.txt")
+    with pytest.raises(InputError, match=r"t.txt: id \d+ has more than one box in frame \d+"):
+        track_profiles(tmp_path / "t.txt", tmp_path / "m.txt", tmp_path / "g.png")
+    write_mot(before, tmp_path / "t.txt")
+    (tmp_path / "gt").mkdir()
+    write_gt(pd.concat([gt, gt]), tmp_path / "gt" / "gt.txt")
+    with pytest.raises(InputError, match=r"gt.*200 repeated"):
+        track_profiles(tmp_path / "t.txt", tmp_path / "m.txt", tmp_path / "g.png",
+                       gt=tmp_path / "gt")
+    assert not (tmp_path / "g.png").exists()

@@ -120,3 +120,39 @@ def test_named_tracks_and_errors(tmp_path, gt_path) -> None:
         metrics.MetricsOptions(iou=1.5)
     with pytest.raises(ConfigError):
         tracking_metrics(gt_path, {}, tmp_path / "m.csv")
+
+
+def test_repeated_rows_are_refused_not_scored_twice(tmp_path, gt_path) -> None:
+    tracks = as_tracks(gt_frame())
+    path = write_mot(pd.concat([tracks, tracks.iloc[[10, 11]]]), tmp_path / "t.txt")
+    with pytest.raises(InputError, match=r"t.txt: id 1 has more than one box in frame 11 "
+                                         r"\(2 repeated"):
+        compute_metrics(gt_path, path)
+    dup_gt = write_gt(pd.concat([gt_frame(), gt_frame().iloc[[0]]]), tmp_path / "gt2.txt")
+    with pytest.raises(InputError, match="gt2.txt: id 1 has more than one box in frame 1"):
+        compute_metrics(dup_gt, write_mot(tracks, tmp_path / "ok.txt"))
+    # the gt folder is accepted as well as its gt.txt
+    assert compute_metrics(tmp_path, tmp_path / "ok.txt")["idf1"] == pytest.approx(1.0)
+
+
+def test_a_non_finite_value_names_file_and_line(tmp_path, gt_path) -> None:
+    path = tmp_path / "t.txt"
+    path.write_text("1,1,10,0,40,30,1,-1,-1,-1\n2,1,nan,0,40,30,1,-1,-1,-1\n")
+    with pytest.raises(InputError, match=r"t.txt:2: left not a finite number"):
+        compute_metrics(gt_path, path)
+
+
+def test_metrics_runs_on_one_thread(tmp_path, gt_path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    tracks = write_mot(as_tracks(gt_frame()), tmp_path / "t.txt")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    code = ("import sys; from subscene.cli import main; "
+            f"assert main(['metrics', '--gt', {str(gt_path)!r}, '--tracks', {str(tracks)!r}, "
+            f"'--out', {str(tmp_path / 'm.csv')!r}]) == 0; "
+            "print(open('/proc/self/status').read().split('Threads:')[1].split()[0])")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "1"  # numpy's BLAS pool did not start a thread per core

@@ -11,7 +11,7 @@ import pytest
 from subscene.cli import main
 from subscene.core import matching
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import write_gt, write_mot
+from subscene.core.mot import labels_path, write_gt, write_mot
 from subscene.objects.objects import ObjectOptions, read_objects, select_objects
 from subscene.tracking.gantt import assign_ids
 
@@ -130,3 +130,62 @@ def test_objects_defaults_and_checks():
         ObjectOptions(min_frames=0)
     with pytest.raises(ConfigError, match="gt_iou"):
         ObjectOptions(gt_iou=0.0)
+
+
+def _with_labels(tmp_path: Path, tracks: pd.DataFrame, labels: dict[int, str]) -> Path:
+    merged = write_mot(tracks, tmp_path / "merged.txt")
+    n = tracks.groupby("id").size()
+    pd.DataFrame({"id": list(labels), "label": list(labels.values()),
+                  "n_frames": [int(n[i]) for i in labels]}).to_csv(
+        labels_path(merged), index=False)
+    return merged
+
+
+def test_a_hand_holding_the_box_does_not_become_the_subject(tmp_path):
+    # the person (hand and arm) is tracked longest; the box it holds is the subject
+    tracks = pd.concat([_tracks([(0, 0, 80, 120)] * 90, 1), _tracks([(30, 60, 40, 30)] * 70, 2),
+                        _tracks([(200, 0, 90, 60)] * 60, 3)])
+    merged = _with_labels(tmp_path, tracks, {1: "person", 2: "cell phone", 3: "dining table"})
+    df = select_objects(merged, tmp_path / "o.csv", ObjectOptions(min_frames=10, subject="box"))
+    by = df.set_index("object")
+    assert by["class"].to_dict() == {"id1": "person", "id2": "cell phone", "id3": "dining table"}
+    assert by.loc["id1", "status"] == "skipped" and "excluded" in by.loc["id1", "reason"]
+    assert by.loc["id2", "subject"] == "box" and by.loc["id3", "status"] == "ok"
+    # only the chosen classes: the table is listed but not reconstructed
+    df = select_objects(merged, tmp_path / "o.csv",
+                        ObjectOptions(min_frames=10, subject="box", classes=("cell phone",)))
+    by = df.set_index("object")
+    assert by["status"].tolist() == ["skipped", "ok", "skipped"]
+    assert "not one of objects classes (cell phone)" in by.loc["id3", "reason"]
+    assert read_objects(tmp_path / "o.csv")["class"].tolist() == [
+        "person", "cell phone", "dining table"]
+    # nothing excluded: the longest ID, the person, takes the name
+    df = select_objects(merged, tmp_path / "o.csv",
+                        ObjectOptions(min_frames=10, subject="box", exclude=()))
+    assert df.set_index("object").loc["id1", "subject"] == "box"
+
+
+def test_classes_from_the_cli_and_without_labels(tmp_path, capsys):
+    tracks = pd.concat([_tracks([(0, 0, 80, 120)] * 60, 1), _tracks([(30, 60, 40, 30)] * 60, 2)])
+    merged = _with_labels(tmp_path, tracks, {1: "cell phone", 2: "cup"})
+    out = tmp_path / "o.csv"
+    assert main(["objects", str(merged), "--out", str(out), "--classes", "cell phone,cup",
+                 "--exclude", "", "--subject", "x"]) == 0
+    assert read_objects(out)["status"].tolist() == ["ok", "ok"]
+    labels_path(merged).unlink()
+    # without labels every ID is kept (class unknown) unless classes are asked for
+    assert select_objects(merged, out, ObjectOptions(min_frames=10))["status"].tolist() == [
+        "ok", "ok"]
+    with pytest.raises(InputError, match="labels.csv not found"):
+        select_objects(merged, out, ObjectOptions(min_frames=10, classes=("cup",)))
+    with pytest.raises(ConfigError, match="both in classes"):
+        ObjectOptions(classes=("cup",), exclude=("cup",))
+
+
+def test_objects_defaults_are_the_configs():
+    import yaml
+
+    config = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
+    d = ObjectOptions()
+    assert config["objects"] == {"min_frames": d.min_frames, "classes": list(d.classes),
+                                 "exclude": list(d.exclude)}

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from test_detect import make_scene
 
-from subscene.core.errors import InputError
+from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import pairwise_iou
 from subscene.core.mot import labels_path, read_mot, write_mot
 from subscene.detect import DetectOptions, run_detect
@@ -147,6 +147,12 @@ def test_bad_inputs_leave_no_output(two_objects, tmp_path):
         run_track(video, late, out)
     with pytest.raises(InputError, match="video not found"):
         run_track(tmp_path / "nope.mp4", det, out)
+    for bad_row, field in (("2,-1,nan,1,20,20,0.9", "left"), ("2,-1,1,1,20,20,NaN", "conf"),
+                           ("nan,-1,1,1,20,20,0.9", "frame"), ("2,-1,1,1,inf,20,1", "width")):
+        holed = tmp_path / "nan.txt"
+        holed.write_text(f"1,-1,1,1,20,20,0.9,-1,-1,-1\n{bad_row}\n")
+        with pytest.raises(InputError, match=rf"nan.txt:2: {field} not a finite number"):
+            run_track(video, holed, out)
     assert not out.exists() and not labels_path(out).exists()
 
 
@@ -158,3 +164,8 @@ def test_cli(two_objects, tmp_path):
                          "--no-appearance", "--n-init", "2", "--nn-budget", "0"])
     assert track.run_cli(args) == 0
     assert read_mot(tmp_path / "t.txt")["id"].nunique() == 2
+    opts = track.from_args(TrackOptions, args)
+    assert (opts.appearance, opts.n_init, opts.nn_budget) == (False, 2, None)  # 0 keeps all
+    with pytest.raises(ConfigError, match=r"track max_age \(--max-age\)"):
+        track.from_args(TrackOptions, p.parse_args([str(video), "--detections", str(det),
+                                                    "--out", "x", "--max-age", "0"]))

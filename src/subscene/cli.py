@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import re
 import sys
 
@@ -31,6 +32,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("subscene.evaluation.evaluate", "register a cloud to a reference and measure C2C distances"),
     "tables": ("subscene.report.tables", "collect metrics into the paper's tables and figures"),
 }
+
+
+# Stages without parallel work. numpy's OpenBLAS starts one thread per core when it loads (dozens
+# on a cluster node, whatever the rule's `threads:`); for these one is enough. A user's own
+# setting of the variables wins.
+SINGLE_THREADED = ("merge", "gantt", "metrics", "objects")
+_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _limit_threads(command: str | None) -> None:
+    if command in SINGLE_THREADED:
+        for var in _THREAD_VARIABLES:
+            os.environ.setdefault(var, "1")
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -69,6 +83,7 @@ def _attach_negative_values(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = _attach_negative_values(sys.argv[1:] if argv is None else list(argv))
     command = next((a for a in argv if not a.startswith("-")), None)
+    _limit_threads(command)  # before the stage's module imports numpy
     parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
     logging.basicConfig(

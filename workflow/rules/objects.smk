@@ -9,6 +9,8 @@ checkpoint objects:
         "results/{video}/objects.csv",
     params:
         min_frames=config["objects"]["min_frames"],
+        classes=",".join(config["objects"]["classes"]),
+        exclude=",".join(config["objects"]["exclude"]),
         subject=lambda wc: samples.loc[wc.video, "subject"],
         gt=lambda wc, input: f"--gt {input.gt[0]}" if input.gt else "",
     conda:
@@ -19,4 +21,5 @@ checkpoint objects:
         "benchmarks/objects/{video}.tsv"
     shell:
         "subscene objects {input.merged} --out {output} --min-frames {params.min_frames}"
+        " --classes {params.classes:q} --exclude {params.exclude:q}"
         " --subject '{params.subject}' {params.gt} > {log} 2>&1"

@@ -50,7 +50,9 @@ properties:
     additionalProperties: false
     properties:
       min_frames: {type: integer, minimum: 2}
-    required: [min_frames]
+      classes: {type: array, items: {type: string, minLength: 1}}
+      exclude: {type: array, items: {type: string, minLength: 1}}
+    required: [min_frames, classes, exclude]
   mask:
     type: object
     additionalProperties: false

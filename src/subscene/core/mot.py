@@ -8,6 +8,7 @@ carry ``id = -1``. Ground truth from the generator uses the MOTChallenge gt layo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,6 +67,11 @@ def read_mot(path: str | Path) -> pd.DataFrame:
             vals += [-1.0] * (10 - len(vals))
             if len(parts) < 7:
                 vals[6] = 1.0
+            bad = [name for name, v in zip(MOT_COLUMNS[:7], vals, strict=False)
+                   if not math.isfinite(v)]
+            if bad:
+                raise InputError(f"{path}:{lineno}: {', '.join(bad)} not a finite number in "
+                                 f"{line!r}; fix or drop that row")
             if vals[0] < 1 or vals[0] != int(vals[0]):
                 raise InputError(f"{path}:{lineno}: frame must be a 1-based integer, got {parts[0]}")
             if vals[4] < 0 or vals[5] < 0:
@@ -78,6 +84,52 @@ def read_mot(path: str | Path) -> pd.DataFrame:
     df["frame"] = df["frame"].astype("int64")
     df["id"] = df["id"].astype("int64")
     return df.sort_values(["frame", "id"], kind="stable").reset_index(drop=True)
+
+
+def check_one_box_per_id_and_frame(df: pd.DataFrame, source: str | Path) -> pd.DataFrame:
+    """InputError when an ID (>= 0) has two boxes in one frame; ``df`` unchanged otherwise.
+
+    Tracks and ground truth have one box per ID and frame; a repeated (frame, id) pair (a file
+    concatenated twice, two trackers' outputs in one file) would count twice in IDF1 and in
+    the frames an object is seen, so objects, gantt and metrics reject it instead.
+    """
+    tracked = df.loc[df["id"] >= 0, ["frame", "id"]]
+    dup = tracked.duplicated(keep="first")
+    if dup.any():
+        first = tracked.loc[dup].iloc[0]
+        n = int(dup.sum())
+        raise InputError(
+            f"{source}: id {int(first['id'])} has more than one box in frame "
+            f"{int(first['frame'])}" + (f" ({n} repeated (frame, id) rows in all)" if n > 1 else "")
+            + "; tracks and ground truth need one box per ID and frame (was the file written "
+            "twice, or two files joined?)")
+    return df
+
+
+def read_track_labels(mot_path: str | Path) -> pd.DataFrame | None:
+    """The ``id,label,n_frames`` sidecar of a tracks file (None where there is none)."""
+    side = labels_path(mot_path)
+    if not side.is_file():
+        return None
+    try:
+        labels = pd.read_csv(side, keep_default_na=False, dtype={"label": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"{side}: unreadable labels table ({exc}); fix or delete it") from exc
+    if not {"id", "label"} <= set(labels.columns):
+        raise InputError(f"{side}: labels table needs columns id,label; has {list(labels.columns)}")
+    try:
+        labels["id"] = labels["id"].astype("int64")
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{side}: column id must hold integer track IDs ({exc})") from exc
+    return labels
+
+
+def track_classes(mot_path: str | Path) -> dict[int, str]:
+    """Track ID -> class label from the tracks' sidecar; {} where there is none."""
+    labels = read_track_labels(mot_path)
+    if labels is None:
+        return {}
+    return dict(zip(labels["id"].astype(int), labels["label"].astype(str), strict=True))
 
 
 def format_mot(df: pd.DataFrame) -> str:

@@ -18,16 +18,21 @@ import pandas as pd
 
 from subscene.core import matching
 from subscene.core.atomic import atomic_path
-from subscene.core.errors import InputError
+from subscene.core.errors import ConfigError, InputError
 from subscene.core.groundtruth import object_names, read_gt_boxes
-from subscene.core.mot import read_mot
+from subscene.core.mot import (
+    check_one_box_per_id_and_frame,
+    labels_path,
+    read_mot,
+    track_classes,
+)
 from subscene.core.options import add_options, from_args, opt, validate
 
 log = logging.getLogger(__name__)
 
 OBJECT_COLUMNS = [
-    "object", "track_id", "first", "last", "n_frames", "status", "reason", "gt_id", "subject",
-    "gt_iou", "gt_fraction",
+    "object", "track_id", "first", "last", "n_frames", "class", "status", "reason", "gt_id",
+    "subject", "gt_iou", "gt_fraction",
 ]
 
 
@@ -37,15 +42,38 @@ class ObjectOptions:
 
     min_frames: int = opt(50, min=1)
     """IDs seen in fewer frames than this are listed but skipped: too few views for SfM"""
+    classes: tuple[str, ...] = ()
+    """reconstruct only IDs of these classes (the detector's labels, e.g. "truck,cell phone");
+    empty: every class"""
+    exclude: tuple[str, ...] = ("person",)
+    """never reconstruct IDs of these classes: a hand holding the object is not the subject
+    (give "" to exclude nothing)"""
     subject: str = ""
-    """name given to the longest-lived object when there is no ground truth"""
+    """name given to the longest-lived reconstructed object when there is no ground truth"""
     gt_iou: float = opt(matching.MATCH_IOU, gt=0.0, max=1.0)
     """IoU of a track box with a gt box for that frame to count as the gt object's"""
     gt_fraction: float = opt(matching.MATCH_FRACTION, min=0.0, max=1.0)
     """an ID is a gt object when it matches it in more than this fraction of its frames"""
 
     def __post_init__(self) -> None:
+        for name in ("classes", "exclude"):
+            value = getattr(self, name)
+            items = (value,) if isinstance(value, str) else tuple(value)
+            object.__setattr__(self, name, tuple(str(v).strip() for v in items if str(v).strip()))
+        both = set(self.classes) & set(self.exclude)
+        if both:
+            raise ConfigError(f"objects: {sorted(both)} both in classes (--classes) and in "
+                              f"exclude (--exclude); keep each class in one list")
         validate(self, "objects")
+
+    def class_reason(self, label: str) -> str:
+        """Why an ID of class ``label`` is not reconstructed ("" when it may be)."""
+        shown = repr(label) if label else "(no label)"
+        if label in self.exclude:
+            return f"class {shown} is excluded (objects exclude: {', '.join(self.exclude)})"
+        if self.classes and label not in self.classes:
+            return f"class {shown} is not one of objects classes ({', '.join(self.classes)})"
+        return ""
 
 
 def object_name(track_id: int) -> str:
@@ -61,18 +89,26 @@ def select_objects(merged: str | Path, out: str | Path, options: ObjectOptions |
     """
     options = options or ObjectOptions()
     merged, out = Path(merged), Path(out)
-    tracks = read_mot(merged)
+    tracks = check_one_box_per_id_and_frame(read_mot(merged), merged)
+    classes = track_classes(merged)
+    if options.classes and not classes and len(tracks):
+        raise InputError(f"{labels_path(merged)} not found: objects classes "
+                         f"({', '.join(options.classes)}) need the tracks' class labels "
+                         f"(written by `subscene track` and `subscene merge`)")
     names: dict[int, str] = {}
     matches = pd.DataFrame(columns=matching.MATCH_COLUMNS)
     if gt_dir is not None:
-        gt = read_gt_boxes(gt_dir)
+        gt = check_one_box_per_id_and_frame(read_gt_boxes(gt_dir), gt_dir)
         names = object_names(gt_dir)
         matches = matching.match_tracks(tracks, gt, options.gt_iou, options.gt_fraction)
     by_id = matches.set_index("id")
     rows = []
     for tid, g in tracks.groupby("id"):
         n = int(g["frame"].nunique())
-        ok = n >= options.min_frames
+        label = classes.get(int(tid), "")
+        reason = options.class_reason(label) if classes else ""
+        if not reason and n < options.min_frames:
+            reason = f"only {n} frames (< min_frames {options.min_frames})"
         gid, giou, gfrac = -1, 0.0, 0.0
         if tid in by_id.index:
             m = by_id.loc[tid]
@@ -80,14 +116,14 @@ def select_objects(merged: str | Path, out: str | Path, options: ObjectOptions |
         rows.append({
             "object": object_name(int(tid)), "track_id": int(tid),
             "first": int(g["frame"].min()), "last": int(g["frame"].max()), "n_frames": n,
-            "status": "ok" if ok else "skipped",
-            "reason": "" if ok else f"only {n} frames (< min_frames {options.min_frames})",
+            "class": label, "status": "skipped" if reason else "ok", "reason": reason,
             "gt_id": gid, "subject": names.get(gid, "") if gid > 0 else "",
             "gt_iou": round(giou, 4), "gt_fraction": round(gfrac, 4),
         })
     df = pd.DataFrame(rows, columns=OBJECT_COLUMNS)
     if not names and options.subject and (df["status"] == "ok").any():
-        # Without ground truth the subject named in the sample sheet is the object seen longest.
+        # Without ground truth the sample sheet's subject is the reconstructed ID seen longest:
+        # of an allowed class, so a hand holding the object does not take its name.
         longest = df[df["status"] == "ok"]["n_frames"].idxmax()
         df.loc[longest, "subject"] = options.subject
     elif names:
@@ -110,7 +146,8 @@ def read_objects(path: str | Path) -> pd.DataFrame:
     if not path.is_file():
         raise InputError(f"objects table not found: {path} (run `subscene objects` first)")
     return pd.read_csv(path, keep_default_na=False,
-                       dtype={"object": str, "subject": str, "reason": str, "status": str})
+                       dtype={"object": str, "subject": str, "reason": str, "status": str,
+                              "class": str})
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:

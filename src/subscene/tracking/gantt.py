@@ -27,7 +27,8 @@ from subscene.core import groundtruth, matching
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError
 from subscene.core.groundtruth import read_gt_boxes, read_objects_json
-from subscene.core.mot import read_mot
+from subscene.core.mot import check_one_box_per_id_and_frame, read_mot, track_classes
+from subscene.core.options import add_options, from_args, opt, validate
 
 logger = logging.getLogger(__name__)
 
@@ -38,22 +39,26 @@ TABLE_COLUMNS = ["object", "gt_id", "ids_before", "ids_after", "n_ids_before", "
 
 
 @dataclass(frozen=True)
-class ProfileOptions:
-    iou: float = matching.MATCH_IOU
-    """IoU with a gt box for a track box to count as that object."""
-    min_fraction: float = matching.MATCH_FRACTION
-    """An ID belongs to an object when it matches it in more than this fraction of its frames."""
-    dpi: int = 120
+class GanttOptions:
+    """How track IDs are matched to true objects, and the chart's resolution."""
+
+    iou: float = opt(matching.MATCH_IOU, gt=0.0, max=1.0)
+    """IoU with a gt box for a track box to count as that object"""
+    min_fraction: float = opt(matching.MATCH_FRACTION, min=0.0, flag="--min-fraction")
+    """an ID belongs to an object when it matches it in more than this fraction of its frames
+    (in [0, 1))"""
+    dpi: int = opt(120, min=20, max=1200)
+    """PNG resolution"""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.iou <= 1.0:
-            raise ConfigError(f"gantt --iou must be in (0, 1], got {self.iou}")
-        if not 0.0 <= self.min_fraction < 1.0:
-            raise ConfigError(f"gantt min_fraction must be in [0, 1), got {self.min_fraction}")
+        validate(self, "gantt")
+        if not self.min_fraction < 1.0:
+            raise ConfigError(f"gantt min_fraction (--min-fraction): {self.min_fraction!r} must "
+                              f"be below 1 (no ID matches in more than all of its frames)")
 
 
 @dataclass(frozen=True)
-class ProfileResult:
+class GanttResult:
     gantt: Path
     table: Path | None
     markdown: Path | None
@@ -70,10 +75,10 @@ def frame_runs(frames) -> list[tuple[int, int]]:
     return [(int(s), int(e - s + 1)) for s, e in zip(starts, ends, strict=True)]
 
 
-def assign_ids(tracks: pd.DataFrame, gt: pd.DataFrame, options: ProfileOptions | None = None
+def assign_ids(tracks: pd.DataFrame, gt: pd.DataFrame, options: GanttOptions | None = None
                ) -> dict[int, int | None]:
     """Track ID -> the gt object ID it mostly overlaps, or None ("Other")."""
-    options = options or ProfileOptions()
+    options = options or GanttOptions()
     return matching.assign_ids(tracks, gt, options.iou, options.min_fraction)
 
 
@@ -108,10 +113,10 @@ def _ids_text(ids: list[int]) -> str:
 
 
 def id_table(before: pd.DataFrame, after: pd.DataFrame, gt: pd.DataFrame,
-             names: dict[int, str] | None = None, options: ProfileOptions | None = None
+             names: dict[int, str] | None = None, options: GanttOptions | None = None
              ) -> pd.DataFrame:
     """Paper Table 9 as a tidy frame: one row per true object, then one "Other" row."""
-    options = options or ProfileOptions()
+    options = options or GanttOptions()
     names = names or {}
     a_before, a_after = assign_ids(before, gt, options), assign_ids(after, gt, options)
     cover_before = _best_cover(before, gt, a_before, options.iou)
@@ -144,7 +149,7 @@ def id_table(before: pd.DataFrame, after: pd.DataFrame, gt: pd.DataFrame,
 
 
 def merged_id_table(before: pd.DataFrame, after: pd.DataFrame,
-                    options: ProfileOptions | None = None) -> pd.DataFrame:
+                    options: GanttOptions | None = None) -> pd.DataFrame:
     """Table 9 without ground truth: each merged ID is an object; which IDs did it gather?"""
     pseudo_gt = after[["frame", "id", "left", "top", "width", "height"]]
     tab = id_table(before, after, pseudo_gt, {int(i): f"id{int(i)}" for i in after["id"].unique()},
@@ -180,7 +185,7 @@ def table_markdown(table: pd.DataFrame) -> str:
 
 
 def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str,
-           xlim: tuple[float, float]) -> None:
+           xlim: tuple[float, float], classes: dict[int, str] | None = None) -> None:
     ids = sorted(int(i) for i in tracks["id"].unique())
     frames_of = {int(i): f.to_numpy() for i, f in tracks.groupby("id")["frame"]}
     # fixed limits: autoscaling after each of thousands of bars dominates the run time
@@ -192,8 +197,9 @@ def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str,
         ax.broken_barh([(s - 0.5, n) for s, n in runs], (y - 0.4, 0.8), facecolors=colours[tid])
     step = max(1, len(ids) // 40)  # keep tick labels readable with many IDs
     ax.set_yticks(range(0, len(ids), step))
-    ax.set_yticklabels([str(i) for i in ids[::step]])
-    ax.set_ylabel("track ID")
+    classes = classes or {}
+    ax.set_yticklabels([f"{i} {classes[i]}" if classes.get(i) else str(i) for i in ids[::step]])
+    ax.set_ylabel("track ID (class)" if classes else "track ID")
     ax.set_title(f"{title} ({len(ids)} IDs)")
     ax.grid(axis="x", alpha=0.3)
 
@@ -201,12 +207,14 @@ def _panel(ax, tracks: pd.DataFrame, colours: dict[int, tuple], title: str,
 def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
           assignment: tuple[dict[int, int | None], dict[int, int | None]] | None = None,
           names: dict[int, str] | None = None, dpi: int = 120,
-          merged_into: dict[int, int | None] | None = None) -> Path:
+          merged_into: dict[int, int | None] | None = None,
+          classes: tuple[dict[int, str], dict[int, str]] | None = None) -> Path:
     """Write the two-panel Gantt chart (paper Figure 10 a/b) as PNG.
 
     Bars are coloured by true object when ``assignment`` (before, after: ID -> gt ID) is
     given, else by ID; ``merged_into`` (before ID -> merged ID) then gives each original ID
-    the colour of the merged ID that absorbed it.
+    the colour of the merged ID that absorbed it. ``classes`` (before, after: ID -> the
+    detector's class) labels each row "ID class".
     """
     import matplotlib
 
@@ -246,8 +254,9 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
     try:
         frames = pd.concat([before["frame"], after["frame"]])
         xlim = (float(frames.min()) - 1, float(frames.max()) + 1) if len(frames) else (0.0, 1.0)
-        _panel(axes[0], before, colour_sets[0], "(a) without correction", xlim)
-        _panel(axes[1], after, colour_sets[1], "(b) with correction", xlim)
+        classes = classes or ({}, {})
+        _panel(axes[0], before, colour_sets[0], "(a) without correction", xlim, classes[0])
+        _panel(axes[1], after, colour_sets[1], "(b) with correction", xlim, classes[1])
         for ax in axes:
             ax.set_xlabel("frame")
         if handles:
@@ -264,25 +273,27 @@ def gantt(before: pd.DataFrame, after: pd.DataFrame, out: str | Path,
 
 
 def track_profiles(before: str | Path, after: str | Path, out: str | Path,
-                   options: ProfileOptions | None = None, gt: str | Path | None = None,
+                   options: GanttOptions | None = None, gt: str | Path | None = None,
                    table: str | Path | None = None, names: str | Path | None = None
-                   ) -> ProfileResult:
+                   ) -> GanttResult:
     """Gantt chart of ``before``/``after`` tracks and, with ``table``, Table 9 (CSV at
     ``table``, Markdown beside it with suffix ``.md``).
 
     Without ``gt`` the table's objects are the merged IDs themselves (``id<N>``): it lists the
     original IDs each merged ID gathers, and its coverage columns are empty.
     """
-    options = options or ProfileOptions()
-    before_df, after_df = read_mot(before), read_mot(after)
-    gt_df = read_gt_boxes(gt) if gt is not None else None
+    options = options or GanttOptions()
+    before_df = check_one_box_per_id_and_frame(read_mot(before), before)
+    after_df = check_one_box_per_id_and_frame(read_mot(after), after)
+    gt_df = check_one_box_per_id_and_frame(read_gt_boxes(gt), gt) if gt is not None else None
     name_map = object_names(Path(gt) if gt else None, Path(names) if names else None)
     assignment = merged_into = None
     if gt_df is not None:
         assignment = (assign_ids(before_df, gt_df, options), assign_ids(after_df, gt_df, options))
     else:
         merged_into = assign_ids(before_df, after_df, options)
-    png = gantt(before_df, after_df, out, assignment, name_map, options.dpi, merged_into)
+    png = gantt(before_df, after_df, out, assignment, name_map, options.dpi, merged_into,
+                (track_classes(before), track_classes(after)))
     csv_path = md_path = None
     if table is not None:
         if gt_df is not None:
@@ -300,28 +311,26 @@ def track_profiles(before: str | Path, after: str | Path, out: str | Path,
             logger.info("%s: IDs before %s, after %s; best merged ID %s covers %.1f %% of %d frames",
                      r.object, r.ids_before or "-", r.ids_after or "-", r.best_id,
                      100 * r.best_id_coverage, r.frames_visible)
-    return ProfileResult(png, csv_path, md_path)
+    return GanttResult(png, csv_path, md_path)
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    d = ProfileOptions()
     p.add_argument("--before", type=Path, required=True, help="tracks before merging (MOT text)")
     p.add_argument("--after", type=Path, required=True, help="merged tracks (MOT text)")
     p.add_argument("--out", type=Path, required=True, help="Gantt chart PNG")
-    p.add_argument("--gt", type=Path, default=None, help="ground truth (MOTChallenge gt.txt)")
+    p.add_argument("--gt", type=Path, default=None,
+                   help="ground truth: a gt folder or its gt.txt (MOTChallenge); without it the "
+                        "bars are coloured by merged ID (default: none)")
     p.add_argument("--table", type=Path, default=None,
                    help="ID table CSV (paper Table 9; objects = merged IDs without --gt); Markdown "
-                        "written beside it")
+                        "written beside it (default: none)")
     p.add_argument("--names", type=Path, default=None,
                    help="objects.json naming the gt IDs (default: objects.json beside --gt)")
-    p.add_argument("--iou", type=float, default=d.iou,
-                   help="IoU for a track box to match a gt box (default: %(default)s)")
-    p.add_argument("--dpi", type=int, default=d.dpi, help="PNG resolution (default: %(default)s)")
+    add_options(p, GanttOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    res = track_profiles(args.before, args.after, args.out,
-                         ProfileOptions(iou=args.iou, dpi=args.dpi), gt=args.gt,
-                         table=args.table, names=args.names)
+    res = track_profiles(args.before, args.after, args.out, from_args(GanttOptions, args),
+                         gt=args.gt, table=args.table, names=args.names)
     print(f"wrote {res.gantt}" + (f", {res.table}, {res.markdown}" if res.table else ""))
     return 0

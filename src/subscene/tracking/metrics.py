@@ -29,6 +29,9 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import pairwise_iou
+from subscene.core.groundtruth import gt_files
+from subscene.core.mot import check_one_box_per_id_and_frame, read_mot
+from subscene.core.options import add_options, from_args, opt, validate
 
 logger = logging.getLogger(__name__)
 
@@ -47,12 +50,13 @@ RATIOS = {"idf1", "idp", "idr", "recall", "precision", "mota", "motp", "motp_iou
 
 @dataclass(frozen=True)
 class MetricsOptions:
-    iou: float = 0.5
-    """Minimum IoU between a track box and a gt box to count as a match."""
+    """How track boxes are matched to gt boxes."""
+
+    iou: float = opt(0.5, gt=0.0, max=1.0)
+    """minimum IoU between a track box and a gt box to count as a match"""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.iou <= 1.0:
-            raise ConfigError(f"metrics --iou must be in (0, 1], got {self.iou}")
+        validate(self, "metrics")
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,9 @@ def _load(path: Path, gt: bool) -> pd.DataFrame:
 
     if not path.is_file():
         raise InputError(f"{'ground truth' if gt else 'tracks'} file not found: {path}")
+    # Our reader first: it names the line of a malformed or non-finite value, and a repeated
+    # (frame, id) pair would be scored twice by motmetrics (IDF1 shifts) instead of refused.
+    check_one_box_per_id_and_frame(read_mot(path), path)
     try:
         with warnings.catch_warnings():
             # motmetrics 1.4 subtracts a tuple from two columns; pandas 3 only warns about it
@@ -104,11 +111,14 @@ def accumulate(gt: pd.DataFrame, tracks: pd.DataFrame, iou: float = 0.5):
 
 def compute_metrics(gt: str | Path, tracks: str | Path, options: MetricsOptions | None = None
                     ) -> dict[str, float]:
-    """All ``MOT_METRICS`` (plus ``num_ids``, ``motp_iou``) of one tracks file."""
+    """All ``MOT_METRICS`` (plus ``num_ids``, ``motp_iou``) of one tracks file.
+
+    ``gt`` is a MOTChallenge gt.txt or the gt folder holding it.
+    """
     import motmetrics as mm
 
     options = options or MetricsOptions()
-    gt_df, tr_df = _load(Path(gt), True), _load(Path(tracks), False)
+    gt_df, tr_df = _load(gt_files(gt)[0], True), _load(Path(tracks), False)
     if gt_df.empty:
         raise InputError(f"{gt}: ground truth has no rows (with flag 1); nothing to score against")
     acc = accumulate(gt_df, tr_df, options.iou)
@@ -177,18 +187,18 @@ def parse_named(items: list[str]) -> dict[str, Path]:
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--gt", type=Path, required=True, help="ground truth (MOTChallenge gt.txt)")
+    p.add_argument("--gt", type=Path, required=True,
+                   help="ground truth: MOTChallenge gt.txt or the gt folder holding it")
     p.add_argument("--tracks", action="append", required=True, metavar="NAME=FILE",
                    help="tracks to score (MOT text), repeatable: --tracks before=tracks.txt "
                         "--tracks after=merged.txt")
     p.add_argument("--out", type=Path, required=True,
                    help="tidy CSV name,metric,value (Markdown written beside it)")
-    p.add_argument("--iou", type=float, default=MetricsOptions.iou,
-                   help="minimum IoU of a match (default: %(default)s)")
+    add_options(p, MetricsOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
     res = tracking_metrics(args.gt, parse_named(args.tracks), args.out,
-                           MetricsOptions(iou=args.iou))
+                           from_args(MetricsOptions, args))
     print(res.markdown.read_text(), end="")
     return 0
