@@ -338,3 +338,27 @@ def test_invariants_on_random_tracks(mode: str, seed: int) -> None:
         assert (first[new], new) < (first[old], old)
     # the frames each true ID covers are preserved (one box per frame and final ID)
     assert len(merged) == len(src.drop_duplicates(["frame", "id"]))
+
+
+def test_an_overlap_merges_only_at_a_gap_longer_than_it() -> None:
+    # 9 appears on top of 4 three frames before 4's end (frames 48-50 hold both)
+    df = frame_of(track(4, range(1, 51)), track(9, range(48, 101), x0=1))
+    merged, _ = merge_dataframe(df, MergeOptions(gaps=(1, 2)))
+    assert final_ids(merged) == {4, 9}
+    merged, log = merge_dataframe(df, MergeOptions(gaps=(1, 2, 3)))
+    assert final_ids(merged) == {4}
+    assert log[["old_id", "new_id", "gap", "frame"]].values.tolist() == [[9, 4, 3, 48]]
+
+
+@pytest.mark.parametrize("second_start, case", [(53, "reappears 2 frames later"),
+                                                (49, "takes over 2 frames before the end")])
+def test_each_handoff_is_found_from_both_ids(second_start: int, case: str) -> None:
+    df = frame_of(track(4, range(1, 51)), track(9, range(second_start, 101), x0=1)
+                  ).reset_index(drop=True)
+    st = merge._State(df)
+    seen_from_a = {(p, appears) for p, _, _, appears in merge._handoff_events(st, 4, 3)}
+    seen_from_b = {(p, appears) for p, _, _, appears in merge._handoff_events(st, 9, 3)}
+    assert seen_from_a == {(9, second_start)}, case
+    assert seen_from_b == {(4, second_start)}, case
+    # beyond the gap neither side sees it
+    assert not list(merge._handoff_events(st, 4, 1)) and not list(merge._handoff_events(st, 9, 1))

@@ -51,7 +51,7 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import box_iou
-from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, write_mot
+from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, read_track_labels, write_mot
 from subscene.core.options import add_options, from_args, opt, parse_list, validate
 
 logger = logging.getLogger(__name__)
@@ -193,59 +193,97 @@ def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
         yield x, sum(st.ious(r, x, common).tolist()) / len(common), common[0]
 
 
-def _handoff_events(st: _State, r: int, g: int) -> Iterator[tuple[int, int, int, int]]:
-    fr = st.rows[r]
-    for t in fr:
-        if t + 1 not in fr:  # r's run ends at t: who appears within g frames?
-            seen = set(st.roots_at(t))  # IDs present somewhere in [t, s): not appearing at s
-            for d in range(1, g + 1):
-                s = t + d
-                if s in fr:  # r itself comes back: a gap inside one track
-                    break
-                here = st.roots_at(s)
-                for x in here - seen:
-                    yield x, st.row(r, t), st.row(x, s), s
-                seen |= here
-            # ... or appeared up to g - 1 frames before r vanished, on top of it, and goes on
-            for x in st.roots_at(t):
-                if x == r or st.last[x] <= t:
-                    continue
-                fx = st.rows[x]
-                s = t
-                while s - 1 in fx and s > t - g + 1:
-                    s -= 1
-                if s - 1 not in fx:  # x's run through t starts at s, within the window
-                    yield x, st.row(r, t), st.row(x, t), s
-        if t - 1 not in fr:  # r's run starts at t: who vanished within g frames before?
-            seen = set(st.roots_at(t))  # IDs present somewhere in (s, t]: not vanishing at s
-            for d in range(1, g + 1):
-                s = t - d
-                if s in fr:
-                    break
-                here = st.roots_at(s)
-                for x in here - seen:
-                    yield x, st.row(x, s), st.row(r, t), t
-                seen |= here
-            # ... or vanishes up to g - 1 frames after r appeared on top of it
-            for e in range(t, t + g):
-                if e not in fr or st.last[r] <= e:
-                    break
-                for x in st.roots_at(e):
-                    if x != r and e + 1 not in st.rows[x]:
-                        yield x, st.row(x, e), st.row(r, e), t
+# A candidate merge of two IDs, A vanishing and B taking over (paper §3's Γ and Ω):
+# (partner, row_a, row_b, appears) with ``partner`` the other ID than the one whose events are
+# listed, ``row_a``/``row_b`` the input rows of the two boxes compared and ``appears`` the
+# frame where B's run starts. A plain tuple: there are millions on long crowded videos.
+_Event = tuple[int, int, int, int]
 
 
-def _paper_events(st: _State, r: int, g: int) -> Iterator[tuple[int, int, int, int]]:
-    fr = st.rows[r]
-    for t in fr:
-        if t + g not in fr:  # r ∈ Γ_t = O_t − O_{t+g}; partners in Ω_t = O_{t+g} − O_t
-            for x in st.roots_at(t + g):
-                if x != r and t not in st.rows[x]:
-                    yield x, st.row(r, t), st.row(x, t + g), t + g
-        if t - g not in fr:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
-            for x in st.roots_at(t - g):
-                if x != r and t not in st.rows[x]:
-                    yield x, st.row(x, t - g), st.row(r, t), t
+def _reappears_later(st: _State, a: int, end: int, gap: int) -> Iterator[_Event]:
+    """A (``a``) is seen at ``end`` and absent on ``(end, end+d]``; B is seen at ``end+d`` and
+    absent on ``[end, end+d)``, for ``1 <= d <= gap``. Boxes: A at ``end``, B at ``end+d``."""
+    present_since_end = set(st.roots_at(end))  # seen on [end, frame): they do not appear at frame
+    for frame in range(end + 1, end + gap + 1):
+        if frame in st.rows[a]:
+            return  # A itself comes back: a hole inside one track, not a handoff
+        here = st.roots_at(frame)
+        for b in here - present_since_end:
+            yield (b, st.row(a, end), st.row(b, frame), frame)
+        present_since_end |= here
+
+
+def _vanished_earlier(st: _State, b: int, start: int, gap: int) -> Iterator[_Event]:
+    """The same handoff seen from B (``b``), whose run starts at ``start``: A is seen at
+    ``start-d`` and absent on ``(start-d, start]``, B absent on ``[start-d, start)``."""
+    present_until_start = set(st.roots_at(start))  # seen on (frame, start]: they do not vanish
+    for frame in range(start - 1, start - gap - 1, -1):
+        if frame in st.rows[b]:
+            return  # B was there before: a hole inside one track
+        here = st.roots_at(frame)
+        for a in here - present_until_start:
+            yield (a, st.row(a, frame), st.row(b, start), start)
+        present_until_start |= here
+
+
+def _overlapping_takeover_at_end(st: _State, a: int, end: int, gap: int) -> Iterator[_Event]:
+    """Handoff with overlap, seen from A (``a``), whose run ends at ``end``: B's run through
+    ``end`` started at most ``gap - 1`` frames before it, and B goes on after ``end``. Boxes:
+    both at ``end``."""
+    earliest_start = end - gap + 1
+    for b in st.roots_at(end):
+        if b == a or st.last[b] <= end:
+            continue
+        b_frames = st.rows[b]
+        start = end
+        while start - 1 in b_frames and start > earliest_start:
+            start -= 1
+        if start - 1 not in b_frames:  # B's run really starts there, inside the window
+            yield (b, st.row(a, end), st.row(b, end), start)
+
+
+def _overlapping_takeover_at_start(st: _State, b: int, start: int, gap: int) -> Iterator[_Event]:
+    """The same, seen from B (``b``), whose run starts at ``start``: A's run ends at a frame
+    ``end`` of ``[start, start + gap - 1]`` while B is there from ``start`` to ``end`` and goes
+    on after it. Boxes: both at ``end``."""
+    for end in range(start, start + gap):
+        if end not in st.rows[b] or st.last[b] <= end:
+            return
+        for a in st.roots_at(end):
+            if a != b and end + 1 not in st.rows[a]:
+                yield (a, st.row(a, end), st.row(b, end), start)
+
+
+def _handoff_events(st: _State, root: int, gap: int) -> Iterator[_Event]:
+    """Every handoff of the module docstring's ``"handoff"`` mode that involves ``root``.
+
+    Each end of one of its runs of consecutive frames makes ``root`` the A of a handoff, each
+    start its B; every case is searched from both of its IDs, so whichever of the two is
+    looked at first finds the pair.
+    """
+    frames = st.rows[root]
+    for frame in frames:
+        if frame + 1 not in frames:  # a run ends here: root is A
+            yield from _reappears_later(st, root, frame, gap)
+            yield from _overlapping_takeover_at_end(st, root, frame, gap)
+        if frame - 1 not in frames:  # a run starts here: root is B
+            yield from _vanished_earlier(st, root, frame, gap)
+            yield from _overlapping_takeover_at_start(st, root, frame, gap)
+
+
+def _paper_events(st: _State, r: int, g: int) -> Iterator[_Event]:
+    """The literal formula: Γ_t = O_t − O_{t+g} (vanishing), Ω_t = O_{t+g} − O_t (appearing);
+    boxes at ``t`` and ``t+g``."""
+    frames = st.rows[r]
+    for t in frames:
+        if t + g not in frames:  # r ∈ Γ_t; partners in Ω_t
+            for b in st.roots_at(t + g):
+                if b != r and t not in st.rows[b]:
+                    yield (b, st.row(r, t), st.row(b, t + g), t + g)
+        if t - g not in frames:  # r ∈ Ω_{t-g}; partners in Γ_{t-g}
+            for a in st.roots_at(t - g):
+                if a != r and t not in st.rows[a]:
+                    yield (a, st.row(a, t - g), st.row(r, t), t)
 
 
 def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
@@ -341,16 +379,11 @@ def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
     return out, log_df
 
 
-def _merge_labels(src: Path, merged: pd.DataFrame, log_df: pd.DataFrame) -> pd.DataFrame | None:
+def _merge_labels(tracks: Path, merged: pd.DataFrame, log_df: pd.DataFrame) -> pd.DataFrame | None:
     """Carry the tracks' ``id,label,n_frames`` sidecar over to the merged IDs."""
-    if not src.is_file():
+    labels = read_track_labels(tracks)
+    if labels is None:
         return None
-    try:
-        labels = pd.read_csv(src)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: unreadable labels table ({exc}); fix or delete it") from exc
-    if not {"id", "label"} <= set(labels.columns):
-        raise InputError(f"{src}: labels table needs columns id,label; has {list(labels.columns)}")
     final = dict(zip(log_df["old_id"].astype(int), log_df["new_id"].astype(int), strict=True))
     labels = labels.assign(
         new_id=[final.get(int(i), int(i)) for i in labels["id"]],
@@ -380,7 +413,7 @@ def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | No
     tracks, out = Path(tracks), Path(out)
     df = read_mot(tracks)
     merged, log_df = merge_dataframe(df, options, source=str(tracks))
-    labels_df = _merge_labels(labels_path(tracks), merged, log_df)  # fail before writing
+    labels_df = _merge_labels(tracks, merged, log_df)  # fail before writing
     write_mot(merged, out)
     written_log = labels = None
     if log is not None:
