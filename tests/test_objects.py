@@ -185,7 +185,13 @@ def test_classes_from_the_cli_and_without_labels(tmp_path, capsys):
 def test_objects_defaults_are_the_configs():
     import yaml
 
-    config = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
+    repo = Path(__file__).parents[1]
+    config = yaml.safe_load((repo / "config" / "config.yaml").read_text())
     d = ObjectOptions()
     assert config["objects"] == {"min_frames": d.min_frames, "classes": list(d.classes),
                                  "exclude": list(d.exclude)}
+    # a config written before these keys existed gets the same defaults from the schema
+    schema = yaml.safe_load((repo / "workflow" / "schemas" / "config.schema.yaml").read_text())
+    keys = schema["properties"]["objects"]["properties"]
+    assert (keys["classes"]["default"], keys["exclude"]["default"]) == (
+        list(d.classes), list(d.exclude))

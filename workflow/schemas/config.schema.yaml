@@ -50,9 +50,9 @@ properties:
     additionalProperties: false
     properties:
       min_frames: {type: integer, minimum: 2}
-      classes: {type: array, items: {type: string, minLength: 1}}
-      exclude: {type: array, items: {type: string, minLength: 1}}
-    required: [min_frames, classes, exclude]
+      classes: {type: array, items: {type: string, minLength: 1}, default: []}
+      exclude: {type: array, items: {type: string, minLength: 1}, default: [person]}
+    required: [min_frames]
   mask:
     type: object
     additionalProperties: false
