@@ -102,9 +102,9 @@ def test_cli_writes_tidy_csv_and_markdown(tmp_path, gt_path) -> None:
     value = tidy.set_index(["name", "metric"])["value"]
     assert value["before", "idf1"] == 1.0 and value["after", "num_misses"] == 200
     md = (tmp_path / "tracking_metrics.md").read_text().splitlines()
-    assert md[0].startswith("| Tracks | IDs | IDF1 |")
-    assert md[2].startswith("| before | 2 | 100.0 |")
-    assert md[3].startswith("| after | 0 | 0.0 | – |")
+    assert md[0].startswith("| Tracks | IDs | HOTA | DetA | AssA | IDF1 |")
+    assert md[2].startswith("| before | 2 | 100.0 | 100.0 | 100.0 | 100.0 |")
+    assert md[3].startswith("| after | 0 | 0.0 | 0.0 | 0.0 | 0.0 | – |")
 
 
 def test_named_tracks_and_errors(tmp_path, gt_path) -> None:
@@ -156,3 +156,79 @@ def test_metrics_runs_on_one_thread(tmp_path, gt_path) -> None:
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "1"  # numpy's BLAS pool did not start a thread per core
+
+
+def _hota_case() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Two objects over 12 frames; object 1's track misses frame 5 and switches ID at frame 8,
+    boxes a few pixels off, and a false positive in three frames."""
+    gt, tr = [], []
+    for f in range(1, 13):
+        gt.append(dict(frame=f, id=1, left=10.0 + 4 * f, top=10.0, width=40.0, height=30.0))
+        gt.append(dict(frame=f, id=2, left=200.0 - 3 * f, top=20.0, width=30.0, height=40.0))
+        if f != 5:
+            tr.append(dict(frame=f, id=7 if f < 8 else 8, left=12.0 + 4 * f + (f % 3), top=11.0,
+                           width=38.0, height=30.0))
+        tr.append(dict(frame=f, id=3, left=201.0 - 3 * f, top=18.0 + (f % 4), width=30.0,
+                       height=40.0))
+        if f in (3, 4, 9):
+            tr.append(dict(frame=f, id=9, left=400.0, top=300.0, width=20.0, height=20.0))
+    return pd.DataFrame(gt), pd.DataFrame(tr)
+
+
+def test_hota_of_simple_cases_by_hand() -> None:
+    from subscene.tracking.hota import hota
+
+    gt = pd.DataFrame(boxes(1, range(1, 11)))
+    assert hota(gt, gt)["hota"] == pytest.approx(1.0)
+    # one ID for the first half, another for the second: DetA 1, AssA (5/10 + 5/10) / 2
+    switched = gt.assign(id=[1] * 5 + [2] * 5)
+    m = hota(gt, switched)
+    assert (m["deta"], m["assa"], m["hota"]) == pytest.approx((1.0, 0.5, 0.5 ** 0.5))
+    assert hota(gt, gt.iloc[:0])["hota"] == 0.0 and hota(gt, gt.iloc[:0])["loca"] == 1.0
+
+
+def test_hota_equals_trackeval_on_a_small_case() -> None:
+    from subscene.tracking import hota as hota_module
+
+    gt, tracks = _hota_case()
+    mine = hota_module.hota(gt, tracks)
+    # TrackEval 1.3 (trackeval.metrics.HOTA) on this case, means over its 19 thresholds
+    assert mine["hota"] == pytest.approx(0.69591213052, abs=1e-10)
+    assert mine["deta"] == pytest.approx(0.739200566748, abs=1e-10)
+    assert mine["assa"] == pytest.approx(0.656949648368, abs=1e-10)
+    assert mine["loca"] == pytest.approx(0.883967400621, abs=1e-10)
+
+
+def test_hota_equals_trackeval_at_every_threshold() -> None:
+    from subscene.tracking import hota as hota_module
+
+    # TrackEval pulls in opencv-python 5, which breaks the project's OpenCV 4: not a
+    # requirement; where it is installed (pip install --no-deps trackeval) this compares live.
+    trackeval = pytest.importorskip("trackeval.metrics", reason="TrackEval not installed")
+    gt, tracks = _hota_case()
+    frames = hota_module.frames_of(gt, tracks)
+    gi = hota_module._dense(g for g, _, _ in frames)
+    ti = hota_module._dense(t for _, t, _ in frames)
+    ref = trackeval.HOTA().eval_sequence({
+        "num_timesteps": len(frames), "num_gt_ids": len(gi), "num_tracker_ids": len(ti),
+        "num_gt_dets": len(gt), "num_tracker_dets": len(tracks),
+        "gt_ids": [np.array([gi[int(i)] for i in g]) for g, _, _ in frames],
+        "tracker_ids": [np.array([ti[int(i)] for i in t]) for _, t, _ in frames],
+        "similarity_scores": [iou for _, _, iou in frames]})
+    arrays = hota_module.hota_arrays(frames)
+    for mine_key, ref_key in (("hota", "HOTA"), ("deta", "DetA"), ("assa", "AssA"),
+                              ("loca", "LocA"), ("assre", "AssRe"), ("asspr", "AssPr")):
+        assert np.allclose(arrays[mine_key], ref[ref_key], atol=1e-12)
+
+
+def test_hota_is_in_the_tidy_csv_and_markdown(tmp_path, gt_path) -> None:
+    tracks = as_tracks(gt_frame())
+    tracks.loc[(tracks["id"] == 1) & (tracks["frame"] > 50), "id"] = 9
+    res = tracking_metrics(gt_path, {"before": write_mot(tracks, tmp_path / "t.txt")},
+                           tmp_path / "m.csv")
+    got = res.table.set_index("metric")["value"]
+    # object 1 keeps its ID for half its frames (association 0.5), object 2 throughout (1)
+    assert got["deta"] == pytest.approx(1.0) and got["assa"] == pytest.approx(0.75)
+    assert got["hota"] == pytest.approx(0.75 ** 0.5)
+    header = res.markdown.read_text().splitlines()[0]
+    assert header.startswith("| Tracks | IDs | HOTA | DetA | AssA | IDF1 |")

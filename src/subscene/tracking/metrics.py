@@ -1,4 +1,5 @@
-"""Tracking metrics against ground truth (IDF1, MOTA, MOTP, ID switches, ...) with py-motmetrics.
+"""Tracking metrics against ground truth: IDF1, MOTA, MOTP, ID switches, ... with py-motmetrics,
+and HOTA (DetA, AssA, LocA, ...) as TrackEval defines it (:mod:`subscene.tracking.hota`).
 
 Files are read with ``motmetrics.io.loadtxt(path, fmt="mot15-2D")``, unchanged (gt rows with
 flag 0 are ignored, as MOTChallenge does, through ``min_confidence=1``). A track box matches
@@ -12,7 +13,9 @@ no numpy function has to be patched back. All metric definitions are motmetrics'
 Output: a tidy CSV ``name,metric,value`` (one row per tracks file and metric) and a Markdown
 table beside it (``.md``, one row per tracks file). ``motp`` is motmetrics' mean matched
 distance ``1 - IoU`` (lower is better); ``motp_iou = 1 - motp`` is the MOTChallenge-style
-overlap. ``num_ids`` counts the distinct track IDs in the file.
+overlap. ``num_ids`` counts the distinct track IDs in the file. HOTA needs no IoU threshold
+(it averages over 19); ``hota``, ``deta``, ``assa``, ``loca``, ``detre``, ``detpr``, ``assre``,
+``asspr`` are its means over them.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from subscene.core.geometry import pairwise_iou
 from subscene.core.groundtruth import gt_files
 from subscene.core.mot import check_one_box_per_id_and_frame, read_mot
 from subscene.core.options import add_options, from_args, opt, validate
+from subscene.tracking.hota import HOTA_FIELDS, hota
 
 logger = logging.getLogger(__name__)
 
@@ -40,12 +44,13 @@ MOT_METRICS = ["idf1", "idp", "idr", "recall", "precision", "num_unique_objects"
                "num_misses", "num_switches", "num_fragmentations", "mota", "motp",
                "num_transfer", "num_ascend", "num_migrate", "num_objects", "num_predictions"]
 # Markdown column -> metric, in the order MOTChallenge papers print them.
-MARKDOWN_COLUMNS = {"IDs": "num_ids", "IDF1": "idf1", "IDP": "idp", "IDR": "idr",
+MARKDOWN_COLUMNS = {"IDs": "num_ids", "HOTA": "hota", "DetA": "deta", "AssA": "assa",
+                    "IDF1": "idf1", "IDP": "idp", "IDR": "idr",
                     "MOTA": "mota", "MOTP (IoU)": "motp_iou", "ID sw.": "num_switches",
                     "Frag.": "num_fragmentations", "MT": "mostly_tracked",
                     "PT": "partially_tracked", "ML": "mostly_lost", "FP": "num_false_positives",
                     "FN": "num_misses", "Recall": "recall", "Precision": "precision"}
-RATIOS = {"idf1", "idp", "idr", "recall", "precision", "mota", "motp", "motp_iou"}
+RATIOS = {"idf1", "idp", "idr", "recall", "precision", "mota", "motp", "motp_iou", *HOTA_FIELDS}
 
 
 @dataclass(frozen=True)
@@ -66,19 +71,22 @@ class MetricsResult:
     table: pd.DataFrame
 
 
-def _load(path: Path, gt: bool) -> pd.DataFrame:
+def _load(path: Path, gt: bool) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(motmetrics' frame, ours) of one file; gt rows with flag 0 are left out of both."""
     import motmetrics as mm
 
     if not path.is_file():
         raise InputError(f"{'ground truth' if gt else 'tracks'} file not found: {path}")
     # Our reader first: it names the line of a malformed or non-finite value, and a repeated
     # (frame, id) pair would be scored twice by motmetrics (IDF1 shifts) instead of refused.
-    check_one_box_per_id_and_frame(read_mot(path), path)
+    ours = check_one_box_per_id_and_frame(read_mot(path), path)
+    if gt:
+        ours = ours.loc[ours["conf"] != 0].reset_index(drop=True)  # MOTChallenge flag 0: ignore
     try:
         with warnings.catch_warnings():
             # motmetrics 1.4 subtracts a tuple from two columns; pandas 3 only warns about it
             warnings.simplefilter("ignore")
-            return mm.io.loadtxt(str(path), fmt="mot15-2D", min_confidence=1 if gt else -1)
+            return mm.io.loadtxt(str(path), fmt="mot15-2D", min_confidence=1 if gt else -1), ours
     except (ValueError, TypeError, pd.errors.ParserError) as exc:
         raise InputError(
             f"{path}: not readable as MOTChallenge text "
@@ -111,14 +119,14 @@ def accumulate(gt: pd.DataFrame, tracks: pd.DataFrame, iou: float = 0.5):
 
 def compute_metrics(gt: str | Path, tracks: str | Path, options: MetricsOptions | None = None
                     ) -> dict[str, float]:
-    """All ``MOT_METRICS`` (plus ``num_ids``, ``motp_iou``) of one tracks file.
+    """All ``MOT_METRICS`` (plus ``num_ids``, ``motp_iou``) and HOTA's of one tracks file.
 
     ``gt`` is a MOTChallenge gt.txt or the gt folder holding it.
     """
     import motmetrics as mm
 
     options = options or MetricsOptions()
-    gt_df, tr_df = _load(gt_files(gt)[0], True), _load(Path(tracks), False)
+    (gt_df, gt_boxes), (tr_df, tr_boxes) = _load(gt_files(gt)[0], True), _load(Path(tracks), False)
     if gt_df.empty:
         raise InputError(f"{gt}: ground truth has no rows (with flag 1); nothing to score against")
     acc = accumulate(gt_df, tr_df, options.iou)
@@ -126,6 +134,7 @@ def compute_metrics(gt: str | Path, tracks: str | Path, options: MetricsOptions 
     values = {m: float(summary.loc["x", m]) for m in MOT_METRICS}
     values["motp_iou"] = 1.0 - values["motp"] if np.isfinite(values["motp"]) else float("nan")
     values["num_ids"] = float(tr_df.index.get_level_values("Id").nunique())
+    values.update(hota(gt_boxes, tr_boxes))
     return values
 
 
@@ -159,8 +168,9 @@ def tracking_metrics(gt: str | Path, tracks: dict[str, str | Path], out: str | P
     for name, path in tracks.items():
         values = compute_metrics(gt, path, options)
         rows += [{"name": name, "metric": m, "value": v} for m, v in values.items()]
-        logger.info("%s: IDF1 %.3f, MOTA %.3f, %d IDs, %d switches", name, values["idf1"],
-                 values["mota"], values["num_ids"], values["num_switches"])
+        logger.info("%s: HOTA %.3f, IDF1 %.3f, MOTA %.3f, %d IDs, %d switches", name,
+                    values["hota"], values["idf1"], values["mota"], values["num_ids"],
+                    values["num_switches"])
     tidy = pd.DataFrame(rows, columns=["name", "metric", "value"])
     md = out.with_suffix(".md")
     with atomic_path(out) as tmp:
