@@ -21,5 +21,5 @@ checkpoint objects:
         "benchmarks/objects/{video}.tsv"
     shell:
         "subscene objects {input.merged} --out {output} --min-frames {params.min_frames}"
-        " --classes {params.classes:q} --exclude {params.exclude:q}"
+        " --classes={params.classes:q} --exclude={params.exclude:q}"
         " --subject '{params.subject}' {params.gt} > {log} 2>&1"
