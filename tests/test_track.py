@@ -169,3 +169,18 @@ def test_cli(two_objects, tmp_path):
     with pytest.raises(ConfigError, match=r"track max_age \(--max-age\)"):
         track.from_args(TrackOptions, p.parse_args([str(video), "--detections", str(det),
                                                     "--out", "x", "--max-age", "0"]))
+
+
+def test_track_and_merge_defaults_are_the_configs():
+    import yaml
+
+    from subscene.tracking.merge import MergeOptions
+
+    config = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
+    d = TrackOptions()
+    assert config["track"] == {"max_age": d.max_age, "n_init": d.n_init,
+                               "max_iou_distance": d.max_iou_distance,
+                               "max_cosine_distance": d.max_cosine_distance,
+                               "nn_budget": d.nn_budget, "appearance": d.appearance}
+    m = MergeOptions()
+    assert config["merge"] == {"gaps": list(m.gaps), "iou": m.iou}
