@@ -67,13 +67,15 @@ def run_detect(video: str | Path, out: str | Path, opts: DetectOptions | None = 
     opts = opts or DetectOptions()
     opts.validate()
     video, out = Path(video), Path(out)
-    info = probe(video)  # a missing or undecodable video fails before any model is loaded
+    # A missing or undecodable video fails before any model is loaded. The header's frame
+    # count is only an estimate for progress messages: backends number frames as they decode.
+    info = probe(video, exact=False)
     if out.resolve() == video.resolve():
         raise ConfigError(f"--out {out} would overwrite the input video")
     if opts.detections is not None and Path(opts.detections).resolve() == out.resolve():
         raise ConfigError(f"--out {out} is the --detections input; write to another path")
     backend = get_backend(opts)
-    logger.info("detect %s with %s (%dx%d, %d frames, stride %d)", video, backend.name,
+    logger.info("detect %s with %s (%dx%d, about %d frames, stride %d)", video, backend.name,
                 info.width, info.height, info.n_frames, opts.stride)
     progress = Progress(f"detect[{backend.name}]", info.n_frames, opts.log_every)
     results: list[tuple[int, FrameDetections]] = []

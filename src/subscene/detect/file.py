@@ -14,7 +14,7 @@ import pandas as pd
 
 from subscene.core.errors import InputError
 from subscene.core.mot import labels_path, read_mot
-from subscene.core.video import probe
+from subscene.core.video import require_frames
 from subscene.detect.common import Backend, DetectOptions, FrameDetections, existing_file
 
 
@@ -41,12 +41,9 @@ class FileBackend(Backend):
         return {(int(f), int(d)): str(lb) for f, d, lb in zip(lab["frame"], lab["det"], lab["label"], strict=True)}
 
     def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
-        info = probe(video)
         df = self.df
-        if len(df) and int(df["frame"].max()) > info.n_frames:
-            bad = int(df["frame"].max())
-            raise InputError(f"{self.path}: detections on frame {bad}, but {video} has only "
-                             f"{info.n_frames} frames; is this the right video?")
+        if len(df):
+            require_frames(video, int(df["frame"].max()), f"{self.path}: detections")
         # File order within a frame defines the sidecar's det index; read_mot sorted stably.
         for frame, g in df.groupby("frame", sort=True):
             frame = int(frame)

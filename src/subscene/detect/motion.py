@@ -166,7 +166,9 @@ class MotionBackend(Backend):
         cands = [g for g in GAP_CANDIDATES if g < n_frames] or [1]
         starts = np.linspace(1, max(1, n_frames - cands[-1]), num=min(5, n_frames)).astype(int)
         wanted = {int(t) + g for t in starts for g in [0, *cands] if int(t) + g <= n_frames}
-        frames = {f: self._prep(img, scale) for f, img in read_frames(video, wanted).items()}
+        # n_frames is the header's estimate: frames it promises past the end are skipped.
+        frames = {f: self._prep(img, scale)
+                  for f, img in read_frames(video, wanted, missing="skip").items()}
         changed = []
         for g in cands:
             vals = [float(np.mean(np.abs(frames[t] - frames[t + g]) > self.opts.motion_threshold))
@@ -179,7 +181,7 @@ class MotionBackend(Backend):
         return gap
 
     def run(self, video: Path) -> Iterator[tuple[int, FrameDetections]]:
-        info = probe(video)
+        info = probe(video, exact=False)
         scale = min(1.0, WORK_SIDE / max(info.width, info.height))
         stride = self.opts.stride
         g = self.opts.motion_gap or self.choose_gap(video, info.n_frames, scale)

@@ -173,12 +173,20 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     if rows.empty:
         known = sorted(tracks["id"].unique().tolist())
         raise InputError(f"{merged}: no track with id {track_id} (ids present: {known[:20]})")
-    info = probe(video)
+    # The header's frame count only spreads the background samples; frames it promises past
+    # the end of the video are left out (phone files often claim one more than they hold).
+    info = probe(video, exact=False)
     frames = sample_frames(rows["frame"].to_numpy(), options.n_samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
     bg_frames = background_frames(info.n_frames) if options.refine == "static" else np.array([], int)
     # One decoding pass serves the sampled views and the background samples.
-    decoded = read_frames(video, sorted(set(frames.tolist()) | set(bg_frames.tolist())))
+    decoded = read_frames(video, sorted(set(frames.tolist()) | set(bg_frames.tolist())),
+                          missing="skip")
+    lost = [int(f) for f in frames if int(f) not in decoded]
+    if lost:
+        raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but {video} "
+                         "has no such frames; were the tracks made from another video?")
+    bg_frames = np.array([f for f in bg_frames if int(f) in decoded], int)
     images = {int(f): decoded[int(f)] for f in frames}
     by_frame = rows.set_index("frame")
     background = known = None
