@@ -53,7 +53,8 @@ def test_mask_blackens_outside_padded_box_and_writes_colmap_masks(tmp_path):
     video = tmp_path / "v.mp4"
     boxes = _video(video)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
-    res = sample_and_mask(video, merged, 7, tmp_path / "obj", MaskOptions(n_samples=6, pad=0.2))
+    res = sample_and_mask(video, merged, 7, tmp_path / "obj",
+                          MaskOptions(n_samples=6, pad=0.2, refine="none"))
     names = sorted(p.name for p in res.images.iterdir())
     assert len(names) == 6 and names[0] == "000001.jpg" and names[-1] == "000030.jpg"
     assert sorted(p.name for p in res.masks.iterdir()) == [n + ".png" for n in names]
@@ -112,3 +113,80 @@ def test_static_refinement_drops_background_inside_the_box(tmp_path):
         pad_region[max(y - 4, 0):y + h + 4, max(x - 4, 0):x + w + 4] = False
         # The padding is background seen in other frames: (almost) all of it is dropped.
         assert (mask[pad_region] == 255).mean() < 0.05
+
+
+def _turning_behind_a_post(path: Path, n: int = 40, size=(160, 120)):
+    """An object that stays in its box and changes every frame (it turns), with a static post
+    in front of it; the object's box always covers the post."""
+    rng = np.random.default_rng(1)
+    bg = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, size)
+    box = (50, 30, 60, 60)
+    post = (slice(25, 100), slice(74, 86))
+    for _ in range(n):
+        img = bg.copy()
+        img[30:90, 50:110] = cv2.resize(rng.integers(0, 255, (6, 6, 3), dtype=np.uint8), (60, 60),
+                                        interpolation=cv2.INTER_NEAREST)
+        img[post] = (40, 160, 220)
+        writer.write(img)
+    writer.release()
+    return [box] * n, post
+
+
+def test_static_refinement_drops_a_static_occluder_inside_the_box(tmp_path):
+    """Issue 8: a pillar in front of a turning object is static, hence background, although
+    the object's box covers it in every frame (no frame shows the background there)."""
+    video = tmp_path / "v.mp4"
+    boxes, post = _turning_behind_a_post(video)
+    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    res = sample_and_mask(video, merged, 7, tmp_path / "obj",
+                          MaskOptions(n_samples=8, pad=0.1, refine="static"))
+    for row in pd.read_csv(res.frames_csv).itertuples():
+        mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        in_box = np.zeros_like(mask)
+        in_box[30:90, 50:110] = True
+        occluder = np.zeros_like(mask)
+        occluder[post] = True
+        assert mask[occluder & in_box].mean() < 0.05
+        assert mask[in_box & ~occluder].mean() > 0.95  # the object itself stays
+
+
+def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
+    """The generated multi scene: the pillar's pixels inside the truck's box are blacked out
+    (from 77 % kept to 4 % at 480x270 before/after), the truck's own pixels are kept."""
+    from subscene.core.mot import read_gt
+    from subscene.synth.generate import SynthOptions, generate
+    from subscene.synth.render import Instance, Renderer
+    from subscene.synth.scenes import build_scene
+
+    w, h, n = 320, 180, 48
+    scene_dir = generate("multi", tmp_path / "multi",
+                         SynthOptions(seed=0, width=w, height=h, frames=n)).root
+    scene = build_scene("multi", ["truck", "car"], 0, n, w, h, 1.0, 0.5, None)
+    post = scene.parts[-1]  # the pillar: scenery (id 0) in the generator's instance masks
+    renderer = Renderer(scene.light)
+    try:
+        pillar = renderer.render([Instance(post.drawable, post.models[0], 9)], scene.views[0],
+                                 scene.camera, colour=False).ids == 9
+    finally:
+        renderer.release()
+        scene.release()
+    gt = read_gt(scene_dir / "gt" / "gt.txt")
+    tracks = gt.assign(conf=1.0, x=-1, y=-1, z=-1)[
+        ["frame", "id", "left", "top", "width", "height", "conf", "x", "y", "z"]]
+    merged = write_mot(tracks, tmp_path / "merged.txt")
+    res = sample_and_mask(scene_dir / "video.mp4", merged, 1, tmp_path / "truck",
+                          MaskOptions(n_samples=12, refine="static"))
+    kept = {"pillar": [0, 0], "truck": [0, 0]}
+    for row in pd.read_csv(res.frames_csv).itertuples():
+        mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        ids = cv2.imread(str(scene_dir / "gt" / "masks" / f"{row.frame:06d}.png"),
+                         cv2.IMREAD_UNCHANGED)
+        box = np.zeros_like(mask)
+        box[row.top:row.top + row.height, row.left:row.left + row.width] = True
+        for name, where in (("pillar", pillar & box & (ids == 0)), ("truck", ids == 1)):
+            kept[name][0] += int((mask & where).sum())
+            kept[name][1] += int(where.sum())
+    assert kept["pillar"][1] > 0
+    assert kept["pillar"][0] / kept["pillar"][1] < 0.15, kept
+    assert kept["truck"][0] / kept["truck"][1] > 0.98, kept

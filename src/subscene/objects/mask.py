@@ -21,9 +21,10 @@ import numpy as np
 import pandas as pd
 
 from subscene.core.atomic import atomic_path
-from subscene.core.errors import ConfigError, InputError
+from subscene.core.errors import InputError
 from subscene.core.mot import read_mot
-from subscene.core.video import probe, read_frames
+from subscene.core.options import add_options, from_args, opt, validate
+from subscene.core.video import iter_frames, probe
 
 log = logging.getLogger(__name__)
 
@@ -32,24 +33,27 @@ REFINE_METHODS = ("none", "static", "grabcut")
 
 @dataclass(frozen=True)
 class MaskOptions:
-    n_samples: int = 40
-    """Frames sampled uniformly over the object's lifetime (the paper used 200)."""
-    pad: float = 0.1
-    """Box padding as a fraction of the box size, so that the object's silhouette survives."""
-    refine: str = "none"
-    """Refine the mask inside the padded box: 'static' drops pixels that match the static
-    background (fixed camera only), 'grabcut' runs GrabCut seeded by the tracked box."""
-    static_threshold: float = 18.0
-    """'static': grey-level difference from the background that counts as the object."""
-    jpeg_quality: int = 95
+    """Options of ``subscene mask``; the workflow's ``mask:`` config passes the same fields."""
+
+    n_samples: int = opt(40, min=2, flag="--samples")
+    """frames sampled uniformly over the object's lifetime (the paper used 200)"""
+    pad: float = opt(0.1, min=0.0, max=2.0)
+    """box padding as a fraction of the box size, so that the object's silhouette survives"""
+    refine: str = opt("static", choices=REFINE_METHODS)
+    """what to keep inside the padded box: static = drop pixels that match the static
+    background (fixed camera; a static occluder in front of the object goes too), grabcut =
+    GrabCut seeded by the tracked box, none = the whole box (the paper's subscene)"""
+    static_threshold: float = opt(18.0, gt=0.0, max=255.0)
+    """static: colour difference (0-255, largest channel) from the background that counts as
+    the object"""
+    background_samples: int = opt(60, min=3)
+    """static: frames spread over the video to learn the background from (fewer for very
+    large frames, to bound memory)"""
+    jpeg_quality: int = opt(95, min=1, max=100)
+    """JPEG quality of the written images"""
 
     def __post_init__(self) -> None:
-        if self.n_samples < 2:
-            raise ConfigError(f"mask n_samples must be >= 2, got {self.n_samples}")
-        if not 0 <= self.pad <= 2:
-            raise ConfigError(f"mask pad must be in [0, 2], got {self.pad}")
-        if self.refine not in REFINE_METHODS:
-            raise ConfigError(f"mask refine must be one of {REFINE_METHODS}, got {self.refine!r}")
+        validate(self, "mask")
 
 
 @dataclass(frozen=True)
@@ -70,7 +74,23 @@ def sample_frames(frames: np.ndarray, n: int) -> np.ndarray:
     return frames[np.unique(idx)]
 
 
-def padded_box(box: np.ndarray, pad: float, width: int, height: int) -> tuple[int, int, int, int]:
+Box = tuple[int, int, int, int]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive
+
+# Pixels kept around each view for its mask: room for the morphology at the box edge, and for
+# GrabCut a ring of background to learn its colour model from.
+VIEW_MARGIN = 8
+GRABCUT_CONTEXT = 0.25
+# The background samples of a 4K video would take gigabytes; fewer (never under 15) keep them
+# within this many bytes. 1080p keeps all 60.
+BACKGROUND_BUDGET = 400 * 2**20
+MIN_BACKGROUND_SAMPLES = 15
+# A pixel no box ever uncovers is background when it holds one value (within the threshold)
+# in at least this share of the samples: a static occluder in front of the object, or a
+# patch of wall the object's box always covers. A turning object's pixel does not.
+STABLE_FRACTION = 0.9
+
+
+def padded_box(box: np.ndarray, pad: float, width: int, height: int) -> Box:
     left, top, w, h = (float(v) for v in box)
     x0 = int(np.floor(max(0.0, left - pad * w)))
     y0 = int(np.floor(max(0.0, top - pad * h)))
@@ -79,9 +99,18 @@ def padded_box(box: np.ndarray, pad: float, width: int, height: int) -> tuple[in
     return x0, y0, x1, y1
 
 
-def box_mask(image: np.ndarray, box: tuple[int, int, int, int], refine: str,
-             inner: np.ndarray) -> np.ndarray:
-    """255 inside the kept region, 0 elsewhere."""
+def _grow(box: Box, margin: int, width: int, height: int) -> Box:
+    x0, y0, x1, y1 = box
+    return max(0, x0 - margin), max(0, y0 - margin), min(width, x1 + margin), min(height, y1 + margin)
+
+
+def _shift(box: Box, origin: tuple[int, int]) -> Box:
+    ox, oy = origin
+    return box[0] - ox, box[1] - oy, box[2] - ox, box[3] - oy
+
+
+def box_mask(image: np.ndarray, box: Box, refine: str, inner: np.ndarray) -> np.ndarray:
+    """255 inside the kept region, 0 elsewhere (``image`` may be a crop: boxes in its pixels)."""
     h, w = image.shape[:2]
     mask = np.zeros((h, w), np.uint8)
     x0, y0, x1, y1 = box
@@ -107,47 +136,65 @@ def box_mask(image: np.ndarray, box: tuple[int, int, int, int], refine: str,
     return mask
 
 
-def background_frames(n_frames: int, max_samples: int = 60) -> np.ndarray:
-    """Frames, spread over the whole video, from which the static background is learnt."""
-    return sample_frames(np.arange(1, n_frames + 1), max_samples)
+def static_background(samples: dict[int, np.ndarray], tracks: pd.DataFrame, pad: float,
+                      region: Box, size: tuple[int, int], threshold: float,
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The static background of ``region`` from frames sampled over the video.
 
+    ``samples`` maps frame -> BGR crop of ``region`` (x0, y0, x1, y1 of a ``size`` = (width,
+    height) frame). Where no tracked box covers a pixel in some samples, the background is the
+    median of those samples. Where boxes always cover it, it is background only if it barely
+    changes over the whole video (see STABLE_FRACTION): a pillar in front of a turning object
+    is static and belongs to the background although the object's box always contains it.
 
-def static_background(images: dict[int, np.ndarray], tracks: pd.DataFrame, pad: float
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel median of ``images`` (frame -> BGR) where no tracked box covers the pixel.
-
-    Returns the background image and a mask of pixels that were ever uncovered (only there is
-    the background known). With a fixed camera this is the second motion system the paper
-    removes: a pixel inside an object's box that equals this background is not the object.
+    Returns the background (float32, region-sized), where it is known, and where it is known
+    only from that steadiness (static occluders, see :func:`static_mask`). With a fixed camera
+    this is the second motion system the paper removes: a pixel of an object's box that equals
+    this background is not the object.
     """
-    frames = sorted(images)
-    height, width = images[frames[0]].shape[:2]
-    # uint8 frames and a row-chunked median keep memory near one copy of the samples (a 4K
-    # video would need gigabytes as one float stack).
-    stack = np.stack([images[f] for f in frames])
-    covered = np.zeros(stack.shape[:3], bool)
-    by_frame = {f: g for f, g in tracks.groupby("frame")}
+    frames = sorted(samples)
+    width, height = size
+    rx0, ry0, rx1, ry1 = region
+    rh, rw = ry1 - ry0, rx1 - rx0
+    covered = np.zeros((len(frames), rh, rw), bool)
+    by_frame = {int(f): g for f, g in tracks.groupby("frame")}
     for i, f in enumerate(frames):
-        for box in by_frame.get(int(f), tracks.iloc[:0])[["left", "top", "width", "height"]].to_numpy(float):
-            x0, y0, x1, y1 = padded_box(box, pad, width, height)
-            covered[i, y0:y1, x0:x1] = True
-    known = ~covered.all(axis=0)
-    background = np.zeros(stack.shape[1:], np.float32)
-    rows = 64
+        g = by_frame.get(int(f))
+        if g is None:
+            continue
+        for box in g[["left", "top", "width", "height"]].to_numpy(float):
+            x0, y0, x1, y1 = _shift(padded_box(box, pad, width, height), (rx0, ry0))
+            covered[i, max(y0, 0):max(y1, 0), max(x0, 0):max(x1, 0)] = True
+    background = np.zeros((rh, rw, 3), np.float32)
+    known = np.zeros((rh, rw), bool)
+    steady_only = np.zeros((rh, rw), bool)
+    rows = 32
     with warnings.catch_warnings():
-        # All-NaN columns (never uncovered) are expected; they are marked unknown below.
+        # All-NaN columns (never uncovered) are expected; the stable test decides them.
         warnings.simplefilter("ignore", RuntimeWarning)
-        for y in range(0, stack.shape[1], rows):
-            chunk = stack[:, y:y + rows].astype(np.float32)
-            chunk[covered[:, y:y + rows]] = np.nan
-            background[y:y + rows] = np.nanmedian(chunk, axis=0)
-    background[~known] = 0
-    return background, known
+        for y in range(0, rh, rows):
+            # Row chunks: memory stays near one copy of the uint8 samples even for 4K frames.
+            chunk = np.stack([samples[f][y:y + rows] for f in frames]).astype(np.float32)
+            cov = covered[:, y:y + rows]
+            seen = (~cov).any(axis=0)
+            everything = np.median(chunk, axis=0)
+            steady = (np.abs(chunk - everything).max(axis=3) <= threshold).mean(axis=0)
+            stable = ~seen & (steady >= STABLE_FRACTION)
+            chunk[cov] = np.nan
+            uncovered = np.nanmedian(chunk, axis=0)
+            background[y:y + rows] = np.where(seen[..., None], uncovered,
+                                              np.where(stable[..., None], everything, 0))
+            known[y:y + rows] = seen | stable
+            steady_only[y:y + rows] = stable
+    return background, known, steady_only
 
 
-def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray,
-                box: tuple[int, int, int, int], threshold: float) -> np.ndarray:
-    """255 where the padded box holds something other than the static background."""
+def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray, box: Box,
+                threshold: float, occluder: np.ndarray | None = None) -> np.ndarray:
+    """255 where the padded box holds something other than the static background.
+
+    ``image``, ``background``, ``known`` and ``occluder`` (pixels that are background only
+    because they never change, though a box always covers them) cover the same pixels."""
     h, w = image.shape[:2]
     x0, y0, x1, y1 = box
     diff = np.abs(image.astype(np.float32) - background).max(axis=2)
@@ -161,64 +208,129 @@ def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray,
     region = cv2.dilate(region, np.ones((5, 5), np.uint8))
     out = np.zeros((h, w), np.uint8)
     out[y0:y1, x0:x1] = region[y0:y1, x0:x1]
+    if occluder is not None:
+        # The margin is for the object's silhouette against the background; grown over a
+        # static occluder it would keep the occluder's edge, whose features do not move with
+        # the object and mislead SfM.
+        out[occluder & (diff <= threshold)] = 0
     return out
+
+
+@dataclass
+class _View:
+    frame: int
+    tracked: np.ndarray  # left, top, width, height
+    box: Box  # padded, in frame pixels
+    crop_box: Box  # what is kept of the frame
+    crop: np.ndarray | None = None
+
+
+def _union(boxes: list[Box]) -> Box:
+    a = np.asarray(boxes)
+    return int(a[:, 0].min()), int(a[:, 1].min()), int(a[:, 2].max()), int(a[:, 3].max())
 
 
 def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: str | Path,
                     options: MaskOptions) -> MaskResult:
-    """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track."""
+    """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track.
+
+    One pass over the video, holding only crops: each sampled view's box (written to ``raw/``
+    as soon as it is decoded) and, for the static refinement, background samples of the
+    region the object's boxes span. Memory does not grow with the length of the video.
+    """
     out = Path(out)
     tracks = read_mot(merged)
     rows = tracks[tracks["id"] == int(track_id)].drop_duplicates("frame")
     if rows.empty:
-        known = sorted(tracks["id"].unique().tolist())
-        raise InputError(f"{merged}: no track with id {track_id} (ids present: {known[:20]})")
-    # The header's frame count only spreads the background samples; frames it promises past
-    # the end of the video are left out (phone files often claim one more than they hold).
+        known_ids = sorted(tracks["id"].unique().tolist())
+        raise InputError(f"{merged}: no track with id {track_id} (ids present: {known_ids[:20]})")
+    # The header's frame count only spreads the background samples; every frame number used
+    # comes from decoding (phone files often claim a frame more than they hold).
     info = probe(video, exact=False)
+    W, H = info.width, info.height
     frames = sample_frames(rows["frame"].to_numpy(), options.n_samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
-    bg_frames = background_frames(info.n_frames) if options.refine == "static" else np.array([], int)
-    # One decoding pass serves the sampled views and the background samples.
-    decoded = read_frames(video, sorted(set(frames.tolist()) | set(bg_frames.tolist())),
-                          missing="skip")
-    lost = [int(f) for f in frames if int(f) not in decoded]
-    if lost:
-        raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but {video} "
-                         "has no such frames; were the tracks made from another video?")
-    bg_frames = np.array([f for f in bg_frames if int(f) in decoded], int)
-    images = {int(f): decoded[int(f)] for f in frames}
     by_frame = rows.set_index("frame")
-    background = known = None
-    if options.refine == "static":
-        log.info("estimating the static background from %d frames", len(bg_frames))
-        # Tight boxes: the padding is mostly background, and its pixels must be learnt.
-        background, known = static_background({int(f): decoded[int(f)] for f in bg_frames},
-                                               tracks, pad=0.0)
-    del decoded
+    margin = VIEW_MARGIN
+    views: dict[int, _View] = {}
+    for f in frames:
+        tracked = by_frame.loc[int(f), ["left", "top", "width", "height"]].to_numpy(float)
+        box = padded_box(tracked, options.pad, W, H)
+        if options.refine == "grabcut":
+            margin = max(VIEW_MARGIN, int(GRABCUT_CONTEXT * max(box[2] - box[0], box[3] - box[1])))
+        views[int(f)] = _View(int(f), tracked, box, _grow(box, margin, W, H))
+
+    static = options.refine == "static"
+    region = _union([v.crop_box for v in views.values()])
+    rx0, ry0, rx1, ry1 = region
+    bg_max = options.background_samples
+    if static:
+        per_sample = (rx1 - rx0) * (ry1 - ry0) * 3
+        bg_max = int(np.clip(BACKGROUND_BUDGET // max(per_sample, 1), MIN_BACKGROUND_SAMPLES,
+                             options.background_samples))
+    step = max(1, -(-info.n_frames // bg_max))
+    samples: dict[int, np.ndarray] = {}
+    last_view = max(views)
     records = []
     with atomic_path(out) as tmp:
         for sub in ("images", "masks", "raw"):
             (tmp / sub).mkdir(parents=True)
         params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
-        for i, frame in enumerate(frames, start=1):
-            img = images[int(frame)]
-            tracked = by_frame.loc[int(frame), ["left", "top", "width", "height"]].to_numpy(float)
-            box = padded_box(tracked, options.pad, info.width, info.height)
-            if background is not None:
-                mask = static_mask(img, background, known, box, options.static_threshold)
+        for idx, frame in iter_frames(video):
+            view = views.get(idx)
+            if view is not None:
+                name = f"{idx:06d}.jpg"
+                if not cv2.imwrite(str(tmp / "raw" / name), frame, params):
+                    raise InputError(f"could not write {out / 'raw' / name}")
+                cx0, cy0, cx1, cy1 = view.crop_box
+                view.crop = frame[cy0:cy1, cx0:cx1].copy()
+            if static and (idx - 1) % step == 0:
+                samples[idx] = frame[ry0:ry1, rx0:rx1].copy()
+                if len(samples) >= 2 * bg_max:
+                    # The video is longer than its header said: thin the samples out evenly.
+                    step *= 2
+                    samples = {f: s for f, s in samples.items() if (f - 1) % step == 0}
+            if not static and idx >= last_view:
+                break
+        lost = sorted(f for f, v in views.items() if v.crop is None)
+        if lost:
+            raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but "
+                             f"{video} has no such frames; were the tracks made from another video?")
+        background = known = occluder = None
+        if static:
+            keep = sample_frames(np.array(sorted(samples)), bg_max)
+            samples = {int(f): samples[int(f)] for f in keep}
+            log.info("estimating the static background from %d frames", len(samples))
+            # Tight boxes: the padding is mostly background, and its pixels must be learnt.
+            background, known, occluder = static_background(
+                samples, tracks, 0.0, region, (W, H), options.static_threshold)
+            del samples
+        for i, view in enumerate(views[f] for f in sorted(views)):
+            crop = view.crop
+            assert crop is not None
+            cx0, cy0, cx1, cy1 = view.crop_box
+            box = _shift(view.box, (cx0, cy0))
+            if background is not None and known is not None and occluder is not None:
+                sub = (slice(cy0 - ry0, cy1 - ry0), slice(cx0 - rx0, cx1 - rx0))
+                local = static_mask(crop, background[sub], known[sub], box,
+                                    options.static_threshold, occluder[sub])
             else:
-                mask = box_mask(img, box, options.refine, tracked)
-            name = f"{int(frame):06d}.jpg"
-            masked = np.where(mask[..., None] > 0, img, 0).astype(np.uint8)
-            for sub, data in (("images", masked), ("raw", img)):
-                if not cv2.imwrite(str(tmp / sub / name), data, params):
-                    raise InputError(f"could not write {out / sub / name}")
+                inner = view.tracked - np.array([cx0, cy0, 0, 0], float)
+                local = box_mask(crop, box, options.refine, inner)
+            mask = np.zeros((H, W), np.uint8)
+            mask[cy0:cy1, cx0:cx1] = local
+            masked = np.zeros((H, W, 3), np.uint8)
+            masked[cy0:cy1, cx0:cx1] = np.where(local[..., None] > 0, crop, 0)
+            view.crop = None
+            name = f"{view.frame:06d}.jpg"
+            if not cv2.imwrite(str(tmp / "images" / name), masked, params):
+                raise InputError(f"could not write {out / 'images' / name}")
             cv2.imwrite(str(tmp / "masks" / f"{name}.png"), mask)
-            records.append({"frame": int(frame), "image": name, "left": box[0], "top": box[1],
-                            "width": box[2] - box[0], "height": box[3] - box[1]})
-            if i % 50 == 0:
-                log.info("  %d/%d frames written", i, len(frames))
+            records.append({"frame": view.frame, "image": name, "left": view.box[0],
+                            "top": view.box[1], "width": view.box[2] - view.box[0],
+                            "height": view.box[3] - view.box[1]})
+            if (i + 1) % 50 == 0:
+                log.info("  %d/%d frames written", i + 1, len(views))
         pd.DataFrame(records).to_csv(tmp / "frames.csv", index=False)
     return MaskResult(images=out / "images", masks=out / "masks", raw=out / "raw",
                       frames_csv=out / "frames.csv", n_images=len(records))
@@ -227,17 +339,15 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
 # --- CLI -------------------------------------------------------------------------------------
 
 def configure_mask_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("video", type=Path)
+    p.add_argument("video", type=Path, help="video file or folder of images")
     p.add_argument("--tracks", type=Path, required=True, help="merged tracks (MOT text)")
     p.add_argument("--id", type=int, required=True, dest="track_id", help="merged track id")
     p.add_argument("--out", type=Path, required=True, help="object folder to write")
-    p.add_argument("--samples", type=int, default=MaskOptions.n_samples)
-    p.add_argument("--pad", type=float, default=MaskOptions.pad)
-    p.add_argument("--refine", choices=REFINE_METHODS, default=MaskOptions.refine)
+    add_options(p, MaskOptions)
 
 
 def run_mask_cli(args: argparse.Namespace) -> int:
     res = sample_and_mask(args.video, args.tracks, args.track_id, args.out,
-                          MaskOptions(n_samples=args.samples, pad=args.pad, refine=args.refine))
+                          from_args(MaskOptions, args))
     print(f"wrote {res.n_images} images to {res.images}, masks to {res.masks}")
     return 0
