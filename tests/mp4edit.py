@@ -3,7 +3,8 @@
 OpenCV writes plain constant-rate mp4s with the ``moov`` box after ``mdat``, so boxes of the
 movie header can change size without moving any sample. Three edits, each reproducing a
 real-world oddity: a last frame that does not decode (header count one too many),
-rotation metadata (portrait phone video) and a variable frame rate.
+rotation metadata (portrait phone video) and a variable frame rate. A fourth,
+:func:`repeat_video`, makes a long video for the price of a short one (bench_video.py).
 """
 
 from __future__ import annotations
@@ -152,3 +153,57 @@ def set_frame_durations(path: Path, durations: list[int]) -> Path:
 def media_timescale(path: Path) -> int:
     mdhd = _find(parse(path.read_bytes()), (b"moov", b"trak", b"mdia", b"mdhd"))[1]
     return struct.unpack(">I", mdhd[12:16])[0]
+
+
+def _u32s(body: bytes, start: int, n: int) -> list[int]:
+    return list(struct.unpack(f">{n}I", body[start:start + 4 * n]))
+
+
+def repeat_video(src: Path, dst: Path, times: int) -> Path:
+    """``dst`` plays the frames of ``src`` ``times`` times over.
+
+    Its sample tables list the same encoded frames again (each repetition starts on the first
+    frame, a keyframe), so a 10-minute video costs the encoding of one minute and little disk,
+    while a reader still decodes every frame of the 10 minutes.
+    """
+    boxes = parse(src.read_bytes())
+    _check_layout(boxes)
+    trak = _find(boxes, (b"moov", b"trak"))
+    trak[1] = [b for b in trak[1] if b[0] != b"edts"]
+    stbl = {b[0]: b for b in _find(boxes, STBL)[1]}
+    uniform, n = struct.unpack(">II", stbl[b"stsz"][1][4:12])
+    head = stbl[b"stsz"][1][:4]
+    if uniform:
+        stbl[b"stsz"][1] = head + struct.pack(">II", uniform, n * times)
+    else:
+        sizes = _u32s(stbl[b"stsz"][1], 12, n)
+        stbl[b"stsz"][1] = head + struct.pack(f">II{n * times}I", 0, n * times, *(sizes * times))
+    n_runs = struct.unpack(">I", stbl[b"stts"][1][4:8])[0]
+    runs = stbl[b"stts"][1][8:8 + 8 * n_runs]
+    stbl[b"stts"][1] = stbl[b"stts"][1][:4] + struct.pack(">I", n_runs * times) + runs * times
+    n_chunks = struct.unpack(">I", stbl[b"stco"][1][4:8])[0]
+    chunks = _u32s(stbl[b"stco"][1], 8, n_chunks)
+    stbl[b"stco"][1] = stbl[b"stco"][1][:4] + struct.pack(f">I{n_chunks * times}I",
+                                                            n_chunks * times, *(chunks * times))
+    n_stsc = struct.unpack(">I", stbl[b"stsc"][1][4:8])[0]
+    stsc = [struct.unpack(">III", stbl[b"stsc"][1][8 + 12 * i:20 + 12 * i]) for i in range(n_stsc)]
+    entries = [(first + k * n_chunks, spc, sdi) for k in range(times) for first, spc, sdi in stsc]
+    stbl[b"stsc"][1] = stbl[b"stsc"][1][:4] + struct.pack(">I", len(entries)) + b"".join(
+        struct.pack(">III", *e) for e in entries)
+    if b"stss" in stbl:
+        n_key = struct.unpack(">I", stbl[b"stss"][1][4:8])[0]
+        keys = _u32s(stbl[b"stss"][1], 8, n_key)
+        assert keys[0] == 1, "the first frame must be a keyframe"
+        allk = [k + r * n for r in range(times) for k in keys]
+        stbl[b"stss"][1] = stbl[b"stss"][1][:4] + struct.pack(f">I{len(allk)}I", len(allk), *allk)
+    for path, at in (((b"moov", b"mvhd"), 16), ((b"moov", b"trak", b"tkhd"), 20),
+                     ((b"moov", b"trak", b"mdia", b"mdhd"), 16)):
+        box = _find(boxes, path)
+        body = bytearray(box[1])
+        assert body[0] == 0, f"{path[-1]!r} version 0 expected"
+        body[at:at + 4] = struct.pack(">I", struct.unpack(">I", body[at:at + 4])[0] * times)
+        box[1] = bytes(body)
+    data = bytearray(src.read_bytes())
+    moov_at = next(b[2] for b in boxes if b[0] == b"moov")
+    dst.write_bytes(bytes(data[:moov_at]) + serialize([b for b in boxes if b[0] == b"moov"]))
+    return dst
