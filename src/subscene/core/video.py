@@ -20,7 +20,7 @@ Everything streams: one decoded frame at a time is held, whatever the length of 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -200,13 +200,16 @@ def iter_frames(path: str | Path, stride: int = 1) -> Iterator[tuple[int, np.nda
         cap.release()
 
 
-def read_frames(path: str | Path, frames: Iterable[int], missing: str = "error"
+def read_frames(path: str | Path, frames: Iterable[int], missing: str = "error",
+                transform: Callable[[np.ndarray], np.ndarray] | None = None,
                 ) -> dict[int, np.ndarray]:
     """Read the given 1-based frames in one sequential pass (seeking is unreliable in mp4).
 
     ``missing="skip"`` leaves out frames past the end (the caller spread them over a header
-    estimate); ``"error"`` names them in an InputError.
+    estimate); ``"error"`` names them in an InputError. ``transform`` is applied to each
+    frame as it is decoded, so only its (smaller) results are held.
     """
+    keep = transform or (lambda img: img)
     wanted = {int(f) for f in frames}
     out: dict[int, np.ndarray] = {}
     if not wanted:
@@ -217,13 +220,14 @@ def read_frames(path: str | Path, frames: Iterable[int], missing: str = "error"
         size = None
         for f in sorted(wanted):
             if 1 <= f <= len(files):
-                out[f] = _read_image(files[f - 1], f, size)
-                size = size or (out[f].shape[1], out[f].shape[0])
+                img = _read_image(files[f - 1], f, size)
+                size = size or (img.shape[1], img.shape[0])
+                out[f] = keep(img)
     else:
         last = max(wanted)
         for idx, frame in iter_frames(path):
             if idx in wanted:
-                out[idx] = frame
+                out[idx] = keep(frame)
             if idx >= last:
                 break
     gone = sorted(wanted - set(out))

@@ -167,8 +167,9 @@ class MotionBackend(Backend):
         starts = np.linspace(1, max(1, n_frames - cands[-1]), num=min(5, n_frames)).astype(int)
         wanted = {int(t) + g for t in starts for g in [0, *cands] if int(t) + g <= n_frames}
         # n_frames is the header's estimate: frames it promises past the end are skipped.
-        frames = {f: self._prep(img, scale)
-                  for f, img in read_frames(video, wanted, missing="skip").items()}
+        # Prepared as decoded: 40 full 4K frames would hold a gigabyte.
+        frames = read_frames(video, wanted, missing="skip",
+                             transform=lambda img: self._prep(img, scale))
         changed = []
         for g in cands:
             vals = [float(np.mean(np.abs(frames[t] - frames[t + g]) > self.opts.motion_threshold))
