@@ -9,6 +9,7 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/synth.smk"
+include: "workflow/rules/train_detector.smk"
 include: "workflow/rules/detect.smk"
 include: "workflow/rules/track.smk"
 include: "workflow/rules/merge.smk"

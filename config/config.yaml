@@ -12,9 +12,19 @@ synth:
   multi_size: 960x540
   fps: 30
 
+# The detector of `detect.backend: trained`: a CNN taught by the controlled videos of the sample
+# sheet (one class per subject), on the CPU; the demo's takes up to 10 min on 2 cores.
+train_detector:
+  steps: 600           # optimiser steps of `batch` composite images
+  time_limit: 600      # seconds; training stops at whichever budget runs out first
+  batch: 16
+  input_size: [320, 240]   # network input width, height (frames are letterboxed into it)
+  seed: 0
+  frame_step: 2        # every N-th frame of each controlled video gives a view
+
 detect:
-  backend: motion      # generated objects look like nothing COCO knows; use coco-ssd for real footage
-  model: ""            # tf-zoo / onnx: model file
+  backend: trained     # the detector trained above (COCO SSD finds nothing on generated objects); coco-ssd for real footage, motion for background subtraction
+  model: ""            # tf-zoo / onnx: model file; trained: a train-detector folder (default: the one this workflow trains)
   config: ""           # tf-zoo: pbtxt
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all
   score: null         # null = the backend's default (0.5 COCO models, 0.25 onnx, 0 motion)

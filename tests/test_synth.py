@@ -181,6 +181,15 @@ def test_multi_has_exit_reentry_and_occlusion(multi: SceneFiles):
     gone = sorted(set(range(1, n + 1)) - frames2)
     assert gone, "object 2 never leaves the view"
     assert min(frames2) < gone[0] and max(frames2) > gone[-1], "object 2 does not come back"
+    # Two losses of the car: the exit at the right edge, then the panel hiding it in place.
+    runs = np.split(np.array(gone), np.flatnonzero(np.diff(gone) > 1) + 1)
+    assert len(runs) == 2, runs
+    car = gt[gt.id == 2].set_index("frame")
+    exit_run, hidden_run = runs
+    assert car.loc[exit_run[0] - 1, "left"] + car.loc[exit_run[0] - 1, "width"] >= 319
+    # hidden in the middle of the picture, not at the border: the panel, not the exit
+    before, after = car.loc[hidden_run[0] - 1], car.loc[hidden_run[-1] + 1]
+    assert before.left + before.width < 319 and after.left + after.width < 319
     truck = gt[gt.id == 1]
     assert len(truck) == n
     # The truck never touches the border, so its visibility < 1 comes from the pillar in front.

@@ -4,13 +4,14 @@ resume, and the trained backend running the export through the onnx inference pa
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from subscene.cli import main
-from subscene.core.errors import ConfigError, InputError
+from subscene.core.errors import InputError
 from subscene.core.geometry import pairwise_iou
 from subscene.core.mot import read_gt, read_mot
 from subscene.core.video import read_frames
@@ -106,7 +107,7 @@ def test_composites_label_the_visible_pixels(scenes):
     assert t["boxes"][0, :, 3, 5].tolist() == [20.0, 10.0, 60.0, 40.0]
 
 
-def test_training_writes_an_onnx_model_and_resumes(trained, scenes):
+def test_training_writes_an_onnx_model_and_resumes(trained, scenes, tmp_path):
     names = (trained / "names.txt").read_text().split()
     assert names == ["truck", "car"]
     for f in ("model.onnx", "loss.png", "loss.csv", "checkpoint.pt", "train.json"):
@@ -119,8 +120,11 @@ def test_training_writes_an_onnx_model_and_resumes(trained, scenes):
                          TrainOptions(**{**FAST, "steps": 5}))
     assert res.steps == 5
     assert len((trained / "loss.csv").read_text().splitlines()) == 1 + 5
-    with pytest.raises(ConfigError, match="no-resume"):
-        train_detector([("car", scenes["car"].video)], trained, TrainOptions(**{**FAST, "steps": 6}))
+    # Other sources: the checkpoint is not theirs, training starts afresh.
+    other = tmp_path / "other"
+    shutil.copytree(trained, other)
+    res = train_detector([("car", scenes["car"].video)], other, TrainOptions(**{**FAST, "steps": 2}))
+    assert res.steps == 2 and (other / "names.txt").read_text().split() == ["car"]
 
 
 def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, tmp_path):
@@ -182,3 +186,31 @@ def test_cli_names_bad_sources(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train-detector", "--help"])
     assert "(default: 320,240)" in capsys.readouterr().out
+
+
+def test_workflow_trains_once_from_the_controlled_videos(tmp_path):
+    """`detect.backend: trained`: one train_detector job fed by the sample sheet's controlled
+    videos (class = subject), and every detect job runs its output."""
+    import re
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    cfg = (repo / ".test" / "config.yaml").read_text()
+    cfg, n = re.subn(r"(?m)^  backend: .*$", "  backend: trained", cfg)
+    assert n == 1
+    (tmp_path / "config.yaml").write_text(cfg)
+    (tmp_path / ".test").mkdir()
+    shutil.copy(repo / ".test" / "samples.tsv", tmp_path / ".test" / "samples.tsv")
+    res = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(repo / "Snakefile"),
+                          "--directory", str(tmp_path), "--configfile", str(tmp_path / "config.yaml"),
+                          "-n", "-p", "--cores", "2"], capture_output=True, text=True, timeout=300)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out[-3000:]
+    assert re.search(r"(?m)^train_detector\s+1$", out), out[-3000:]
+    train_cmd = next(ln for ln in out.splitlines() if "subscene train-detector" in ln)
+    assert "--controlled truck=results/synth/truck_controlled/video.mp4" in train_cmd
+    assert "uncontrolled" not in train_cmd and "multi" not in train_cmd
+    detects = [ln for ln in out.splitlines() if "subscene detect" in ln]
+    assert len(detects) == 3 and all("--backend trained" in ln and "--model results/detector" in ln
+                                     for ln in detects)

@@ -4,7 +4,9 @@
 def detect_model_args(wildcards):
     d = config["detect"]
     args = []
-    if d.get("model"):
+    if d["backend"] == "trained":
+        args += ["--model", detector_model()]
+    elif d.get("model"):
         args += ["--model", d["model"]]
     if d.get("config"):
         args += ["--config", d["config"]]
@@ -18,6 +20,7 @@ def detect_model_args(wildcards):
 rule detect:
     input:
         video=video_file,
+        detector=detector_files,
     output:
         mot="results/{video}/detections.txt",
         labels="results/{video}/detections.labels.csv",

@@ -19,7 +19,7 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      backend: {enum: [coco-ssd, tf-zoo, onnx, motion, file]}
+      backend: {enum: [coco-ssd, tf-zoo, onnx, trained, motion, file]}
       model: {type: string}
       config: {type: string}
       classes: {type: array, items: {type: [string, integer]}}
@@ -27,6 +27,22 @@ properties:
       nms: {type: number, minimum: 0, maximum: 1}
       stride: {type: integer, minimum: 1}
     required: [backend, nms, stride]
+  train_detector:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      steps: {type: integer, minimum: 1, default: 600}
+      time_limit: {type: number, minimum: 0, default: 600}
+      batch: {type: integer, minimum: 1, default: 16}
+      input_size:
+        type: array
+        items: {type: integer, minimum: 32, multipleOf: 8}
+        minItems: 2
+        maxItems: 2
+        default: [320, 240]
+      seed: {type: integer, default: 0}
+      frame_step: {type: integer, minimum: 1, default: 2}
   track:
     type: object
     additionalProperties: false

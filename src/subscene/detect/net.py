@@ -24,7 +24,7 @@ from subscene.tracking.embedder import MobileNetV2Bottleneck
 STRIDE = 8
 # features[i] ends at stride 8 (i = 6, 32 channels), 16 (i = 13, 96) and 32 (i = 16, 160).
 _TAPS = ((0, 7, 32), (7, 14, 96), (14, 17, 160))
-FROZEN = 4  # features[0:4] keep their ImageNet weights: half the backward pass, same accuracy
+FROZEN = 7  # default: features[0:7] (the whole stride-8 stage) keep their ImageNet weights
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 BOX_SCALE = 16.0  # softplus output 1 = 16 px: starts the regression near typical half-sizes
@@ -38,9 +38,10 @@ def _conv(cin: int, cout: int, k: int = 3) -> nn.Sequential:
 class Detector(nn.Module):
     """Image (ImageNet-normalised) -> (heatmap logits [B, C, H/8, W/8], ltrb [B, 4, H/8, W/8])."""
 
-    def __init__(self, n_classes: int, width: int = 64) -> None:
+    def __init__(self, n_classes: int, width: int = 64, frozen: int = FROZEN) -> None:
         super().__init__()
         self.n_classes = n_classes
+        self.frozen = frozen
         feats = MobileNetV2Bottleneck().features
         self.stages = nn.ModuleList([nn.Sequential(*feats[a:b]) for a, b, _ in _TAPS])
         self.lateral = nn.ModuleList([nn.Conv2d(c, width, 1) for _, _, c in _TAPS])
@@ -69,7 +70,7 @@ class Detector(nn.Module):
         out = []
         for k, (a, _, _) in enumerate(_TAPS):
             for i, layer in enumerate(self.stages[k]):
-                if (a + i < FROZEN) == frozen:
+                if (a + i < self.frozen) == frozen:
                     out += list(layer.parameters())
         return out
 
@@ -86,8 +87,12 @@ class Detector(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         taps = []
-        for stage in self.stages:
-            x = stage(x)
+        for k, stage in enumerate(self.stages):
+            if k == 0 and self.frozen >= _TAPS[0][1]:
+                with torch.no_grad():  # nothing to learn there: no autograd graph either
+                    x = stage(x)
+            else:
+                x = stage(x)
             taps.append(x)
         y = self.lateral[-1](taps[-1])
         for k in range(len(taps) - 2, -1, -1):

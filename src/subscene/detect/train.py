@@ -73,12 +73,16 @@ class TrainOptions:
     """share of images that are MOT-labelled frames, when --mot sources are given"""
     head_width: int = opt(64, min=8)
     """channels of the fused stride-8 feature map and head"""
+    frozen_layers: int = opt(7, min=0, max=17)
+    """MobileNetV2 layers features[0:N] kept at their ImageNet weights (7: the whole stride-8
+    stage; fewer learn more but cost more backward passes)"""
     threads: int = opt(2, min=1)
     """torch threads"""
     checkpoint_every: int = opt(50, min=1)
     """write checkpoint.pt, loss.csv and loss.png every N steps"""
     resume: bool = True
-    """continue from the output folder's checkpoint.pt when it was trained on the same classes"""
+    """continue from the output folder's checkpoint.pt when it was trained on the same sources
+    with the same options (else start afresh); a larger --steps trains an existing model on"""
 
     def __post_init__(self) -> None:
         validate(self, "train-detector")
@@ -302,13 +306,19 @@ def _save_curve(out: Path, history: list[dict]) -> None:
     plt.close(fig)
 
 
+def _fingerprint(opts: TrainOptions, src: Sources) -> dict:
+    """What a resumed run must share with the checkpoint (the budget may grow)."""
+    keep = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()
+            if k not in ("steps", "time_limit", "threads", "checkpoint_every", "resume")}
+    return {"options": keep, "classes": src.classes, "sources": src.described}
+
+
 def _checkpoint(out: Path, model: Detector, optim: torch.optim.Optimizer, step: int,
-                seconds: float, history: list[dict], classes: list[str], opts: TrainOptions,
+                seconds: float, history: list[dict], fingerprint: dict,
                 rng: np.random.Generator) -> None:
     with atomic_path(out / CHECKPOINT_FILE) as tmp:
         torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step,
-                    "seconds": seconds, "history": history, "classes": classes,
-                    "input_size": list(opts.input_size), "head_width": opts.head_width,
+                    "seconds": seconds, "history": history, "fingerprint": fingerprint,
                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, tmp)
     _save_curve(out, history)
 
@@ -330,7 +340,7 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
         raise InputError("no training views were found in the given sources")
 
     torch.manual_seed(opts.seed)
-    model = Detector(n_classes, opts.head_width)
+    model = Detector(n_classes, opts.head_width, opts.frozen_layers)
     model.load_backbone(torch.load(bundled_weights(), map_location="cpu", weights_only=True))
     model.freeze()
     optim = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=opts.lr,
@@ -338,13 +348,15 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
     rng = np.random.default_rng(opts.seed)
     step, seconds, history = 0, 0.0, []
     ckpt_path = out / CHECKPOINT_FILE
-    if opts.resume and ckpt_path.is_file():
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if (ck.get("classes") != src.classes or ck.get("input_size") != list(size)
-                or ck.get("head_width") != opts.head_width):
-            raise ConfigError(f"{ckpt_path} was trained on classes {ck.get('classes')} at input "
-                              f"{ck.get('input_size')}, not {src.classes} at {list(size)}; delete it "
-                              "or pass --no-resume to start afresh")
+    fingerprint = _fingerprint(opts, src)
+    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if (
+        opts.resume and ckpt_path.is_file()) else None
+    if ck is not None and ck.get("fingerprint") != fingerprint:
+        # Other sources or options: the checkpoint belongs to another model.
+        logger.warning("train-detector: %s was trained on other sources or options; starting "
+                       "afresh", ckpt_path)
+        ck = None
+    if ck is not None:
         model.load_state_dict(ck["model"])
         optim.load_state_dict(ck["optim"])
         step, seconds, history = int(ck["step"]), float(ck["seconds"]), list(ck["history"])
@@ -398,10 +410,10 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
             remaining = min(remaining, max(0.0, opts.time_limit - seconds))
         bar.update(step, history[-1]["loss"], ips, remaining)
         if step % opts.checkpoint_every == 0:
-            _checkpoint(out, model, optim, step, seconds, history, src.classes, opts, rng)
+            _checkpoint(out, model, optim, step, seconds, history, fingerprint, rng)
     bar.close()
     seconds = time.perf_counter() - t_start
-    _checkpoint(out, model, optim, step, seconds, history, src.classes, opts, rng)
+    _checkpoint(out, model, optim, step, seconds, history, fingerprint, rng)
     model.eval()
     model_path = export_onnx(model, out / MODEL_FILE, size)
     with atomic_path(out / NAMES_FILE) as tmp:

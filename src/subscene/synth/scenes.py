@@ -290,6 +290,37 @@ MULTI_OUT = 0.012  # ... waiting this long outside ...
 MULTI_BACK = 0.05  # ... and slides back to its place
 MULTI_POST_WIDTH = 0.4  # pillar in front of the truck, as a fraction of the truck's width
 MULTI_POST_GAP_MM = 15.0  # between the truck's turntable and the pillar
+# A panel slides in from the right edge in front of the car, hides it completely, and slides
+# back out the way it came: (start, in, hold, out) as fractions of the video.
+MULTI_PANEL = (0.58, 0.04, 0.005, 0.04)
+MULTI_PANEL_GAP_MM = 12.0  # between the car's turntable and the panel
+
+
+def _panel_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
+                height: float, half_w_mm: float) -> Part:
+    """A board in front of the object at ``x_obj`` that slides in from the right image edge,
+    covers the object whole, waits and slides back out to the right.
+
+    Going and coming back the same way, the object's last visible part before it is hidden
+    and its first one after are the same side: what a tracker sees when a hand or a sheet is
+    held in front of the turntable for a moment.
+    """
+    y = -(radius + MULTI_PANEL_GAP_MM)
+    z_panel = (view @ np.array([0.0, y, 0.0, 1.0]))[2]
+    z_obj = (view @ np.array([0.0, 0.0, 0.0, 1.0]))[2]
+    half = 1.25 * radius  # wider than the object seen from the camera (it is nearer)
+    cover = x_obj * z_panel / z_obj
+    away = half_w_mm * z_panel / z_obj + 1.2 * half  # wholly out of the picture
+    start, t_in, hold, t_out = MULTI_PANEL
+    keys = [(0.0, away, 0.0), (start, away, 0.0), (start + t_in, cover, 0.0),
+            (start + t_in + hold, cover, 0.0), (start + t_in + hold + t_out, away, 0.0),
+            (1.0, away, 0.0)]
+    path = _smooth_path(np.arange(n) / max(1, n - 1), keys)
+    mesh = box((-half, y - 4.0, -DISC_MM), (half, y + 4.0, height), step=height / 4)
+    t = max(256, _tex_px(cam) // 4)
+    models = np.stack([translate(px, 0.0) for px, _ in path])
+    return Part(Drawable(mesh, image=_clutter(seed, 24, t, t, 1.2, False), ambient=0.65),
+                models, 0, np.stack(mesh.bounds))
 
 
 def _post_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
@@ -308,14 +339,17 @@ def _post_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, r
 
 def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolutions: float,
            elevation_deg: float, bg_seed: int, place: np.random.Generator | None) -> Scene:
-    """Truck and car on two turntables turning at different rates; a pillar in front of the
-    truck hides part of it (most when it faces the camera); the car's turntable slides out of
-    the picture on the right and comes back where it left.
+    """Truck and car on two turntables turning at different rates, with what made the paper's
+    tracker lose its objects: a pillar in front of the truck hides part of it (most when it
+    faces the camera; a detector may miss it there); the car's turntable slides out of the
+    picture on the right and comes back where it left (exit and re-entry); later a panel
+    slides in front of the car, hides it completely for a moment and slides away again.
 
-    Trackable on purpose: the car is out of view for a few frames only and crosses the image
-    edge slowly, so its last box before and first box after the exit are alike (the merge's
-    IoU test), and the pillar is thin enough that the truck's blob halves on either side of it
-    are still one object to the motion detector.
+    The losses are short on purpose, as in the paper's video: the car is out of view or hidden
+    for a few frames only, and comes back the way it left, so its last box before and first
+    box after are alike, which is what the merge correction's IoU test can repair. The pillar
+    is thin enough that the truck's blob halves on either side of it are still one object to
+    the motion detector.
     """
     specs = [get_object(nm) for nm in names]
     radii = [0.5 * math.hypot(s.size_mm[0], s.size_mm[1]) + 6.0 for s in specs]
@@ -357,6 +391,7 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     parts += _table_and_wall(bg_seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                              wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
     parts.append(_post_part(bg_seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
+    parts.append(_panel_part(bg_seed, cam, view, n, x2, radii[1], 2.2 * hmax, half_w_mm))
     light = np.array([0.3, -0.6, 0.74])
     return Scene("multi", cam, views, objs, parts, light,
                  extra={"exit_x_mm": exit_x, "keyframes": keys})

@@ -1,0 +1,67 @@
+# train_detector: one detector for the whole sample sheet, taught by its controlled videos
+# (the object on a turntable before black: boxes and masks without hand work), one class per
+# subject. `detect.backend: trained` runs it on every video; it never sees the frames of the
+# uncontrolled or multi videos it is measured on.
+
+DETECTOR = "results/detector"
+
+
+def training_videos():
+    rows = samples[samples["role"] == "controlled"]
+    return {v: f"results/synth/{v}/video.mp4" if is_synth(v) else samples.loc[v, "source"]
+            for v in rows.index}
+
+
+def training_sources(wildcards, input):
+    args = []
+    for video, path in zip(training_videos(), input.videos):
+        args += ["--controlled", f"{samples.loc[video, 'subject'] or video}={path}"]
+    return args
+
+
+def detector_model():
+    """The detector folder that `detect.backend: trained` runs: config `detect.model` when
+    set (a detector trained elsewhere), else the one this workflow trains."""
+    return config["detect"].get("model") or DETECTOR
+
+
+def detector_files(wildcards):
+    if config["detect"]["backend"] != "trained":
+        return []
+    if config["detect"].get("model"):
+        return []
+    return [f"{DETECTOR}/model.onnx", f"{DETECTOR}/names.txt"]
+
+
+rule train_detector:
+    input:
+        videos=lambda wc: list(training_videos().values()),
+    output:
+        model=f"{DETECTOR}/model.onnx",
+        names=f"{DETECTOR}/names.txt",
+        info=f"{DETECTOR}/train.json",
+        loss=report(f"{DETECTOR}/loss.png", category="Detection",
+                    caption="../report/train_detector.rst"),
+    params:
+        sources=training_sources,
+        steps=config["train_detector"]["steps"],
+        time_limit=config["train_detector"]["time_limit"],
+        batch=config["train_detector"]["batch"],
+        input_size=",".join(map(str, config["train_detector"]["input_size"])),
+        seed=config["train_detector"]["seed"],
+        frame_step=config["train_detector"]["frame_step"],
+    conda:
+        CONDA_ENV
+    log:
+        "logs/train_detector.log",
+    benchmark:
+        "benchmarks/train_detector.tsv"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    shell:
+        "subscene train-detector {params.sources:q} --out {DETECTOR:q}"
+        " --steps {params.steps:q} --time-limit {params.time_limit:q} --batch {params.batch:q}"
+        " --input-size {params.input_size:q} --seed {params.seed:q}"
+        " --frame-step {params.frame_step:q} --threads {threads} > {log:q} 2>&1"
