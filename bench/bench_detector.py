@@ -23,7 +23,7 @@ from pathlib import Path
 SUBJECTS = ("truck", "car", "airplane", "banana", "broccoli")
 
 
-def held_out(scenes: Path, frames: int) -> dict[str, Path]:
+def held_out(scenes: Path, frames: int, only: set[str] | None = None) -> dict[str, Path]:
     from subscene.synth import SynthOptions, generate
 
     plan = {}
@@ -33,6 +33,8 @@ def held_out(scenes: Path, frames: int) -> dict[str, Path]:
     plan["multi"] = ("multi", ("truck", "car"), 103, 15.0, (960, 540))
     out = {}
     for name, (kind, objs, seed, elev, size) in plan.items():
+        if only and name not in only:
+            continue
         root = scenes / name
         if not (root / "scene.json").is_file():
             w, h = size or (640, 480)
@@ -57,12 +59,15 @@ def speed(model: Path, work: Path, n_frames: int, threads: int) -> list[dict]:
                                                          width=w, height=h, scene_seed=104,
                                                          log_every=0))
         for backend, extra in (("trained", {"model": model}), ("coco-ssd", {}), ("motion", {})):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = run_detect(video / "video.mp4", work / f"det_{backend}_{w}.txt",
                              DetectOptions(backend=backend, **extra))
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            # CPU ms per frame (all threads, model load included) says what a frame costs
+            # on a machine shared with other jobs, where frames/s says little.
             rows.append({"backend": backend, "size": f"{w}x{h}", "frames": res.n_frames,
-                         "fps_loop": round(res.fps, 1), "fps_with_load": round(res.n_frames / wall, 1)})
+                         "fps_loop": round(res.fps, 1), "fps_with_load": round(res.n_frames / wall, 1),
+                         "cpu_ms_per_frame": round(1000 * cpu / max(1, res.n_frames), 1)})
             logging.info("speed %s", rows[-1])
     return rows
 
@@ -75,6 +80,7 @@ def main() -> None:
     ap.add_argument("--speed-frames", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2, help="onnxruntime/torch threads")
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--only", default="", help="comma-separated scene names (default all)")
     ap.add_argument("--out", type=Path, default=Path("/tmp/bench_detector.json"))
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -91,7 +97,8 @@ def main() -> None:
         info = json.loads(train_info.read_text())
         result["training"] = {k: info.get(k) for k in ("steps", "seconds", "images_per_s",
                                                        "cpu_seconds_this_run", "final_loss")}
-    for name, root in held_out(args.scenes, args.frames).items():
+    only = {x for x in args.only.split(",") if x}
+    for name, root in held_out(args.scenes, args.frames, only).items():
         det = args.scenes / f"{name}.det.txt"
         res = run_detect(root / "video.mp4", det, DetectOptions(backend="trained", model=args.model))
         ev = evaluate_detections(det, root / "gt")
@@ -117,10 +124,10 @@ def markdown(result: dict) -> str:
             lines.append(f"| {name} | {c} | {ap:.3f} | {r['n_gt'][c]} | {wrong or 0} | "
                          f"{r['missed'].get(c, 0)} |")
     if "speed" in result:
-        lines += ["", "| backend | frame size | frames/s (loop) | frames/s (with model load) |",
-                  "|---|---|---|---|"]
-        lines += [f"| {r['backend']} | {r['size']} | {r['fps_loop']} | {r['fps_with_load']} |"
-                  for r in result["speed"]]
+        lines += ["", "| backend | frame size | frames/s (loop) | frames/s (with model load) | "
+                      "CPU ms/frame |", "|---|---|---|---|---|"]
+        lines += [f"| {r['backend']} | {r['size']} | {r['fps_loop']} | {r['fps_with_load']} | "
+                  f"{r['cpu_ms_per_frame']} |" for r in result["speed"]]
     return "\n".join(lines)
 
 
