@@ -266,3 +266,15 @@ def test_options_name_the_flag() -> None:
         C2COptions(threads=-1)
     with pytest.raises(ConfigError, match="--k"):
         C2COptions(model="ls", k=2)
+
+
+def test_non_finite_points_are_named() -> None:
+    from subscene.core.errors import InputError
+
+    ref = _surface(100, np.random.default_rng(0))
+    comp = ref[:5].copy()
+    comp[2, 1] = np.nan
+    with pytest.raises(InputError, match="compared cloud has 1 points with NaN"):
+        c2c_distances(comp, ref)
+    with pytest.raises(InputError, match="reference cloud"):
+        c2c_distances(ref[:5], np.vstack([ref, [[np.inf, 0, 0]]]))

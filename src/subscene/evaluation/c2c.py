@@ -79,7 +79,7 @@ class C2COptions:
     quadric_solver: str = opt("cg", choices=("cg", "exact"))
     """cg: CloudCompare's own conjugate gradient (same stopping rule, float inputs), so results
     match it point by point; exact: exact least squares"""
-    chunk: int = opt(16384, min=1)
+    chunk: int = opt(8192, min=1)
     """compared points processed at once by one thread (bounds memory: ~1 kB per point)"""
     threads: int = opt(0, min=0)
     """threads (0: all cores this process may use)"""
@@ -113,6 +113,9 @@ def _as_points(a: np.ndarray, name: str) -> np.ndarray:
         raise InputError(f"{name} must be an (N, 3) array of points, got shape {a.shape}")
     if len(a) == 0:
         raise InputError(f"{name} has no points")
+    if not (np.isfinite(a.min()) and np.isfinite(a.max())):  # two passes, no (N, 3) temporary
+        bad = int((~np.isfinite(a).all(1)).sum())
+        raise InputError(f"{name} has {bad} points with NaN or infinite coordinates; drop them first")
     return a
 
 
