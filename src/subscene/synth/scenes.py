@@ -390,8 +390,9 @@ def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolut
     # Discs translate with their object but their models also spin, which is what a turntable does.
     parts += _table_and_wall(bg_seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
                              wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
-    parts.append(_post_part(bg_seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
     parts.append(_panel_part(bg_seed, cam, view, n, x2, radii[1], 2.2 * hmax, half_w_mm))
+    # The pillar stays the last part (tests and tools find it there).
+    parts.append(_post_part(bg_seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
     light = np.array([0.3, -0.6, 0.74])
     return Scene("multi", cam, views, objs, parts, light,
                  extra={"exit_x_mm": exit_x, "keyframes": keys})
