@@ -8,6 +8,10 @@ shown beside it, and ``field(metadata=...)`` adds what argparse and validation n
 - ``min`` / ``max`` (inclusive) and ``gt`` (exclusive lower bound) for numbers;
 - ``cli=False`` to keep a field out of the command line (set by code only).
 
+A stage that nests another stage's options (reconstruct's CPU stereo settings) adds them with
+``prefix="dense_"``: ``--dense-<flag>`` on the command line, ``dense_<field>`` in the namespace,
+read back with ``from_args(Cls, args, prefix="dense_")``.
+
 Types understood: ``bool`` (``--x/--no-x``), ``int``, ``float``, ``str``, ``Path``, their
 ``| None`` forms, and ``tuple[int, ...]`` / ``tuple[float, ...]`` / ``tuple[str, ...]`` given
 comma-separated (``--gaps 0,1,2``; values may hold spaces, e.g. ``--classes "cell phone,cup"``).
@@ -97,8 +101,9 @@ def parse_list(text: str, element: type, what: str) -> tuple[Any, ...]:
     return tuple(_scalar(element, p, what) for p in parts)
 
 
-def flag_of(f: dataclasses.Field) -> str:
-    return f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+def flag_of(f: dataclasses.Field, prefix: str = "") -> str:
+    flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+    return "--" + prefix.replace("_", "-") + flag[2:] if prefix else flag
 
 
 def _default_text(value: Any) -> str:
@@ -120,7 +125,7 @@ def _default(f: dataclasses.Field) -> Any:
 
 
 def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = (),
-                group: str | None = None) -> None:
+                group: str | None = None, prefix: str = "") -> None:
     """One command-line option per field of ``cls``; help shows the meaning and the default.
 
     Values stay unparsed (argparse ``type`` is not used for lists) so :func:`from_args` can
@@ -141,8 +146,8 @@ def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...
         if default is not dataclasses.MISSING:
             help_text += f" (default: {_default_text(default)})"
         help_text = help_text.replace("%", "%%")
-        flag = flag_of(f)
-        kwargs: dict[str, Any] = {"dest": f.name, "help": help_text.strip()}
+        flag = flag_of(f, prefix)
+        kwargs: dict[str, Any] = {"dest": prefix + f.name, "help": help_text.strip()}
         if default is dataclasses.MISSING:
             kwargs["required"] = True
         else:
@@ -160,15 +165,15 @@ def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...
         target.add_argument(flag, metavar=metavar, **kwargs)
 
 
-def from_args(cls: type[T], args: argparse.Namespace, **overrides: Any) -> T:
+def from_args(cls: type[T], args: argparse.Namespace, prefix: str = "", **overrides: Any) -> T:
     """Build ``cls`` from parsed arguments: fields not given keep the dataclass default."""
     hints = _resolved_types(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
-        if f.name in overrides or not hasattr(args, f.name):
+        if f.name in overrides or not hasattr(args, prefix + f.name):
             continue
-        raw = getattr(args, f.name)
-        values[f.name] = coerce(hints[f.name], raw, flag_of(f))
+        raw = getattr(args, prefix + f.name)
+        values[f.name] = coerce(hints[f.name], raw, flag_of(f, prefix))
     values.update(overrides)
     return cls(**values)
 
