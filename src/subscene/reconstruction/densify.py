@@ -1,18 +1,25 @@
 """CPU densification of a sparse COLMAP model by rectified two-view stereo (no CUDA needed).
 
-COLMAP's patch-match MVS needs CUDA. On CPU we instead pair each registered view with a
-neighbour at a useful baseline, rectify the pair with OpenCV from COLMAP's poses and
-intrinsics (undistorting at the same time), run semi-global matching with a left-right check
-inside the object's pixels, triangulate, and keep only points that the depth maps of other
-pairs confirm (multi-view depth agreement). A voxel grid bounds the output and a statistical
-outlier filter removes stragglers. The disparity search range of each pair comes from the
-sparse points both views see, which keeps SGBM fast and free of gross mismatches.
+COLMAP's patch-match MVS needs CUDA. On CPU, :func:`densify` runs three phases:
+
+1. **pair** (:func:`select_pairs`): each registered view with a neighbour at a useful
+   baseline (angle seen from the scene centre near a target, many shared sparse points);
+2. **match** (:func:`_match_pairs`): rectify each pair with OpenCV from COLMAP's poses and
+   intrinsics (undistorting at the same time), run semi-global matching with a left-right
+   check inside the object's pixels, and triangulate: a point cloud and a depth map per pair.
+   The disparity search range of a pair comes from the sparse points both views see, which
+   keeps SGBM fast and free of gross mismatches;
+3. **fuse** (:func:`_consistent_points`, :func:`_fuse`): keep only points that the depth maps
+   of other pairs confirm (multi-view depth agreement), average them on a voxel grid that
+   bounds the output, and drop stragglers with a statistical outlier filter.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,41 +28,54 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from subscene.core.colmap_io import opencv_camera
-from subscene.core.errors import InputError
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.options import opt, validate
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class DensifyOptions:
     """CPU stereo densification settings."""
 
-    max_image_size: int = 640
+    max_image_size: int = opt(640, min=16, flag="--max-size")
     """longest image side for stereo matching (larger images are downscaled; speed)"""
-    min_angle_deg: float = 4.0
+    min_angle_deg: float = opt(4.0, min=0.0)
     """smallest angle between the two views of a pair, seen from the scene centre"""
-    max_angle_deg: float = 25.0
-    target_angle_deg: float = 10.0
+    max_angle_deg: float = opt(25.0, gt=0.0)
+    """largest angle between the two views of a pair"""
+    target_angle_deg: float = opt(10.0, gt=0.0)
     """preferred pair angle: wider is more precise, narrower matches more pixels"""
-    block_size: int = 5
+    block_size: int = opt(5, min=1)
     """SGBM window size (odd)"""
-    max_lr_diff: float = 1.0
+    max_lr_diff: float = opt(1.0, min=0.0)
     """left-right consistency: largest disagreement in pixels"""
-    black_threshold: int = 10
+    black_threshold: int = opt(10, min=0, max=255)
     """pixels whose channels are all at or below this are masked background (ignored)"""
-    mask_erode_px: int = 2
+    mask_erode_px: int = opt(2, min=0)
     """shrink the valid region so windows at the object's outline do not straddle the black"""
-    min_consistent: int = 2
+    min_consistent: int = opt(2, min=1)
     """depth maps (the pair's own included) that must agree on a point to keep it"""
-    depth_tolerance: float = 0.01
+    depth_tolerance: float = opt(0.01, gt=0.0)
     """relative depth agreement for the multi-view check"""
-    check_pairs: int = 8
+    check_pairs: int = opt(8, min=0)
     """other pairs (nearest by viewing direction) a point is checked against"""
-    voxel_fraction: float = 0.0015
+    voxel_fraction: float = opt(0.0015, gt=0.0)
     """voxel size as a fraction of the scene's extent (sparse points, 2-98 percentiles)"""
-    outlier_k: int = 16
-    outlier_std: float = 2.0
-    max_pairs: int = 200
+    outlier_k: int = opt(16, min=1)
+    """statistical outlier filter: neighbours of each fused point"""
+    outlier_std: float = opt(2.0, gt=0.0)
+    """statistical outlier filter: keep mean neighbour distances within mean + this x SD"""
+    max_pairs: int = opt(200, min=1)
+    """most stereo pairs matched"""
+    threads: int = opt(-1, min=-1, cli=False)
+    """OpenCV and KD-tree threads (-1: all cores); reconstruct passes its own --threads"""
+
+    def __post_init__(self) -> None:
+        validate(self, "densify")
+        if self.block_size % 2 == 0:
+            raise ConfigError(f"densify block_size (--dense-block-size): {self.block_size} is "
+                              "even; SGBM needs an odd window")
 
 
 @dataclass
@@ -67,6 +87,12 @@ class DenseCloud:
     seconds: float
     n_vertical: int = 0  # pairs rectified one above the other (matched on transposed images)
 
+    @classmethod
+    def empty(cls, seconds: float = 0.0) -> DenseCloud:
+        return cls(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), 0, 0, seconds)
+
+
+# --------------------------------------------------------------------------- the model's views
 
 @dataclass
 class _View:
@@ -126,6 +152,8 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
+# --------------------------------------------------------------------------- phase 1: pair
+
 def select_pairs(views: list[_View], centre: np.ndarray, opts: DensifyOptions) -> list[tuple[int, int]]:
     """Each view with its best partner: angle near the target, many shared sparse points."""
     pairs: set[tuple[int, int]] = set()
@@ -146,6 +174,40 @@ def select_pairs(views: list[_View], centre: np.ndarray, opts: DensifyOptions) -
         if best is not None:
             pairs.add((min(i, best), max(i, best)))
     return sorted(pairs)[: opts.max_pairs]
+
+
+@dataclass
+class _Sparse:
+    """The sparse points by id, and the scene's centre and extent from them."""
+
+    xyz: dict[int, np.ndarray]
+    centre: np.ndarray
+    extent: float
+
+    @classmethod
+    def of(cls, rec) -> _Sparse | None:
+        xyz = {int(pid): np.asarray(p.xyz, dtype=np.float64) for pid, p in rec.points3D.items()}
+        if len(xyz) < 10:
+            return None
+        centre, extent = _scene_centre_and_extent(np.array(list(xyz.values())))
+        return cls(xyz, centre, extent)
+
+
+# --------------------------------------------------------------------------- images
+
+class _Images:
+    """Each view's image at stereo resolution and its valid-pixel mask, read once."""
+
+    def __init__(self, images: Path, masks: Path | None, opts: DensifyOptions) -> None:
+        self.images, self.masks, self.opts = images, masks, opts
+        self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def get(self, view: _View) -> tuple[np.ndarray, np.ndarray]:
+        if view.name not in self._cache:
+            img = _load(self.images / view.name, view)
+            mask = self.masks / f"{view.name}.png" if self.masks is not None else None
+            self._cache[view.name] = (img, _valid_mask(img, mask, view, self.opts))
+        return self._cache[view.name]
 
 
 def _load(path: Path, view: _View) -> np.ndarray:
@@ -173,6 +235,8 @@ def _valid_mask(img: np.ndarray, mask_path: Path | None, view: _View,
     return valid
 
 
+# --------------------------------------------------------------------------- phase 2: match
+
 @dataclass
 class _Rectified:
     R1: np.ndarray
@@ -181,6 +245,50 @@ class _Rectified:
     P2: np.ndarray
     vertical: bool
     baseline: float  # in rectified pixels * SfM units: f * B
+
+
+@dataclass
+class _StereoPair:
+    """Two views ready to match: the second sits at +x (or +y, ``vertical``) of the first."""
+
+    left: _View
+    right: _View
+    rect: _Rectified
+    dmin: int
+    """smallest disparity searched"""
+    num: int
+    """disparities searched (a multiple of 16)"""
+
+
+@dataclass
+class _RectifiedImages:
+    """A pair's images in matching orientation (transposed when the pair is vertical)."""
+
+    gray_left: np.ndarray
+    gray_right: np.ndarray
+    valid_left: np.ndarray
+    valid_right: np.ndarray
+    colour_left: np.ndarray
+
+
+@dataclass
+class _Matches:
+    """Left-image pixels (rows, cols in matching orientation) that passed the LR check."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    disparity: np.ndarray
+    shape: tuple[int, int]
+
+
+@dataclass
+class _PairCloud:
+    """Triangulated world points and colours of one pair, and the depth map they make."""
+
+    world: np.ndarray
+    rgb: np.ndarray
+    depth: _DepthMap
+    vertical: bool
 
 
 def _rectify(a: _View, b: _View) -> _Rectified | None:
@@ -215,20 +323,31 @@ def _disparity_range(a: _View, b: _View, rect: _Rectified, xyz: dict[int, np.nda
     return int(np.floor(lo)), min(max(num, 16), 512)
 
 
-def _sgbm(left: np.ndarray, right: np.ndarray, dmin: int, num: int, block: int) -> np.ndarray:
-    cn = 1
-    sgbm = cv2.StereoSGBM_create(
-        minDisparity=dmin, numDisparities=num, blockSize=block,
-        P1=8 * cn * block * block, P2=32 * cn * block * block, disp12MaxDiff=-1,
-        uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
-        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-    return sgbm.compute(left, right).astype(np.float32) / 16.0
+def _plan_pair(a: _View, b: _View, sparse: _Sparse) -> _StereoPair | None:
+    """Order, rectification and disparity range of a selected pair; None if it cannot work."""
+    left, right = a, b
+    rect = _rectify(left, right)
+    if rect is None:
+        left, right = b, a
+        rect = _rectify(left, right)
+    if rect is None:
+        return None
+    drange = _disparity_range(left, right, rect, sparse.xyz)
+    if drange is None:
+        return None
+    width = left.size[1] if rect.vertical else left.size[0]
+    if drange[0] + drange[1] >= width:
+        # Disparities beyond the image: poses of this pair are degenerate (tiny baseline or
+        # points behind a camera); SGBM would try to allocate an absurd cost volume.
+        logger.debug("CPU stereo: skipping pair %s-%s (disparity range %s)",
+                     left.name, right.name, drange)
+        return None
+    return _StereoPair(left, right, rect, *drange)
 
 
-def _pair_points(a: _View, b: _View, img_a: np.ndarray, img_b: np.ndarray, val_a: np.ndarray,
-                 val_b: np.ndarray, rect: _Rectified, drange: tuple[int, int],
-                 opts: DensifyOptions) -> tuple[np.ndarray, np.ndarray, _DepthMap] | None:
-    """Triangulated world points + colours of one pair, and its depth map."""
+def _rectify_images(pair: _StereoPair, images: _Images) -> _RectifiedImages:
+    (img_a, val_a), (img_b, val_b) = images.get(pair.left), images.get(pair.right)
+    a, b, rect = pair.left, pair.right, pair.rect
     w, h = a.size
     m1 = cv2.initUndistortRectifyMap(a.K, a.dist, rect.R1, rect.P1[:, :3], (w, h), cv2.CV_32FC1)
     m2 = cv2.initUndistortRectifyMap(b.K, b.dist, rect.R2, rect.P2[:, :3], (w, h), cv2.CV_32FC1)
@@ -241,42 +360,83 @@ def _pair_points(a: _View, b: _View, img_a: np.ndarray, img_b: np.ndarray, val_a
     if rect.vertical:
         ga, gb, va, vb = ga.T.copy(), gb.T.copy(), va.T.copy(), vb.T.copy()
         ra = np.ascontiguousarray(ra.transpose(1, 0, 2))
-    dmin, num = drange
-    disp = _sgbm(ga, gb, dmin, num, opts.block_size)
-    disp_r = _sgbm(gb[:, ::-1].copy(), ga[:, ::-1].copy(), dmin, num, opts.block_size)[:, ::-1]
+    return _RectifiedImages(ga, gb, va, vb, ra)
+
+
+def _sgbm(left: np.ndarray, right: np.ndarray, dmin: int, num: int, block: int) -> np.ndarray:
+    cn = 1
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=dmin, numDisparities=num, blockSize=block,
+        P1=8 * cn * block * block, P2=32 * cn * block * block, disp12MaxDiff=-1,
+        uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    return sgbm.compute(left, right).astype(np.float32) / 16.0
+
+
+def _match_lr(img: _RectifiedImages, pair: _StereoPair, opts: DensifyOptions) -> _Matches | None:
+    """SGBM both ways; keep valid left pixels whose disparity the right image confirms."""
+    dmin, num = pair.dmin, pair.num
+    disp = _sgbm(img.gray_left, img.gray_right, dmin, num, opts.block_size)
+    # right-to-left disparities: match the mirrored images, mirror the result back
+    disp_r = _sgbm(img.gray_right[:, ::-1].copy(), img.gray_left[:, ::-1].copy(), dmin, num,
+                   opts.block_size)[:, ::-1]
     H, W = disp.shape
-    ys, xs = np.nonzero(va & (disp >= max(dmin, 0.5)))
+    ys, xs = np.nonzero(img.valid_left & (disp >= max(dmin, 0.5)))
     d = disp[ys, xs]
     xr = np.rint(xs - d).astype(int)
     inside = (xr >= 0) & (xr < W)
     ys, xs, d, xr = ys[inside], xs[inside], d[inside], xr[inside]
     dr = disp_r[ys, xr]
-    ok = vb[ys, xr] & (dr >= dmin) & (np.abs(dr - d) <= opts.max_lr_diff)
-    ys, xs, d = ys[ok], xs[ok], d[ok]
-    if len(d) == 0:
+    ok = img.valid_right[ys, xr] & (dr >= dmin) & (np.abs(dr - d) <= opts.max_lr_diff)
+    if not ok.any():
         return None
-    # rectified pixel (u along the baseline, v across it) -> rectified camera coordinates
+    return _Matches(ys[ok], xs[ok], d[ok], (H, W))
+
+
+def _triangulate(pair: _StereoPair, img: _RectifiedImages, m: _Matches) -> _PairCloud:
+    """Matched pixels -> world points (the model's frame), colours and the pair's depth map."""
+    rect, a = pair.rect, pair.left
     P = rect.P1
-    Z = rect.baseline / d
-    if rect.vertical:
-        u_px, v_px = ys, xs  # transposed back: image x = row of the transposed array
-        X = (u_px - P[0, 2]) / P[0, 0] * Z
-        Y = (v_px - P[1, 2]) / P[1, 1] * Z
-    else:
-        X = (xs - P[0, 2]) / P[0, 0] * Z
-        Y = (ys - P[1, 2]) / P[1, 1] * Z
+    Z = rect.baseline / m.disparity  # Z = f B / d
+    # rectified pixel (u along the baseline, v across it) -> rectified camera coordinates;
+    # a vertical pair was matched transposed: image x is the row of the transposed array
+    u_px, v_px = (m.rows, m.cols) if rect.vertical else (m.cols, m.rows)
+    X = (u_px - P[0, 2]) / P[0, 0] * Z
+    Y = (v_px - P[1, 2]) / P[1, 1] * Z
     Xr = np.stack([X, Y, Z], axis=1)
     R_rw = rect.R1 @ a.R  # rectified-cam1 from world
     t_rw = rect.R1 @ a.t
     world = (R_rw.T @ (Xr.T - t_rw[:, None])).T
-    rgb = ra[ys, xs][:, ::-1]
-    depth = np.zeros((H, W), np.float32)
-    depth[ys, xs] = Z
+    rgb = img.colour_left[m.rows, m.cols][:, ::-1]
+    depth = np.zeros(m.shape, np.float32)
+    depth[m.rows, m.cols] = Z
     if rect.vertical:
         depth = depth.T.copy()
-    dm = _DepthMap(R_rw, t_rw, P[:, :3].copy(), depth, a.centre)
-    return world, rgb, dm
+    return _PairCloud(world, rgb, _DepthMap(R_rw, t_rw, P[:, :3].copy(), depth, a.centre),
+                      rect.vertical)
 
+
+def _match_pairs(views: list[_View], pairs: list[tuple[int, int]], images: _Images,
+                 sparse: _Sparse, opts: DensifyOptions) -> list[_PairCloud]:
+    """Phase 2: one triangulated cloud per pair that rectifies and matches."""
+    clouds = []
+    for i, j in pairs:
+        pair = _plan_pair(views[i], views[j], sparse)
+        if pair is None:
+            continue
+        try:
+            img = _rectify_images(pair, images)
+            matches = _match_lr(img, pair, opts)
+        except cv2.error as exc:
+            logger.warning("CPU stereo: pair %s-%s failed (%s); skipped", pair.left.name,
+                           pair.right.name, str(exc).strip().splitlines()[-1])
+            continue
+        if matches is not None:
+            clouds.append(_triangulate(pair, img, matches))
+    return clouds
+
+
+# --------------------------------------------------------------------------- phase 3: fuse
 
 def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> np.ndarray:
     """1 where the depth map sees the point at the same depth, else 0."""
@@ -296,6 +456,23 @@ def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> np.ndarray:
     return out
 
 
+def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: DensifyOptions
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Points that at least ``min_consistent`` depth maps (their own included) agree on."""
+    kept_xyz, kept_rgb = [], []
+    for p, cloud in enumerate(clouds):
+        # compare against the pairs that look from the most similar directions
+        dirs = [_angle(c.depth.centre - centre, cloud.depth.centre - centre) for c in clouds]
+        order = [q for q in np.argsort(dirs) if q != p][: opts.check_pairs]
+        count = np.ones(len(cloud.world), np.int32)
+        for q in order:
+            count += _support(cloud.world, clouds[q].depth, opts.depth_tolerance)
+        keep = count >= opts.min_consistent
+        kept_xyz.append(cloud.world[keep])
+        kept_rgb.append(cloud.rgb[keep])
+    return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
+
+
 def _voxel_mean(xyz: np.ndarray, rgb: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     keys = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
@@ -308,13 +485,37 @@ def _voxel_mean(xyz: np.ndarray, rgb: np.ndarray, voxel: float) -> tuple[np.ndar
     return out_xyz / counts[:, None], np.clip(out_rgb / counts[:, None], 0, 255).astype(np.uint8)
 
 
-def statistical_outliers(xyz: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
+def statistical_outliers(xyz: np.ndarray, k: int, std_ratio: float, workers: int = 1
+                         ) -> np.ndarray:
     """Keep-mask: mean distance to the k nearest neighbours within mean + std_ratio * SD."""
     if len(xyz) <= k:
         return np.ones(len(xyz), bool)
-    dist, _ = cKDTree(xyz).query(xyz, k=k + 1)
+    dist, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=workers)
     mean_d = dist[:, 1:].mean(axis=1)
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def _fuse(xyz: np.ndarray, rgb: np.ndarray, extent: float, opts: DensifyOptions
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel-grid average (bounds the output), then the statistical outlier filter."""
+    if len(xyz) == 0:
+        return xyz, rgb.astype(np.uint8)
+    xyz, rgb = _voxel_mean(xyz, rgb, max(opts.voxel_fraction * extent, 1e-9))
+    keep = statistical_outliers(xyz, opts.outlier_k, opts.outlier_std, opts.threads)
+    return xyz[keep], rgb[keep]
+
+
+# --------------------------------------------------------------------------- all phases
+
+@contextlib.contextmanager
+def _opencv_threads(n: int) -> Iterator[None]:
+    old = cv2.getNumThreads()
+    if n > 0:
+        cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(old)
 
 
 def densify(rec, images: Path, masks: Path | None = None,
@@ -322,81 +523,19 @@ def densify(rec, images: Path, masks: Path | None = None,
     """Dense coloured points (world = the model's frame) from rectified stereo pairs."""
     opts = options or DensifyOptions()
     t0 = time.perf_counter()
-    empty = DenseCloud(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), 0, 0, 0.0)
-    xyz_sparse = {int(pid): np.asarray(p.xyz, dtype=np.float64) for pid, p in rec.points3D.items()}
-    if len(xyz_sparse) < 10:
-        return empty
-    centre, extent = _scene_centre_and_extent(np.array(list(xyz_sparse.values())))
+    sparse = _Sparse.of(rec)
+    if sparse is None:
+        return DenseCloud.empty()
     views = _views(rec, opts.max_image_size)
-    pairs = select_pairs(views, centre, opts)
+    pairs = select_pairs(views, sparse.centre, opts)                       # phase 1
     logger.info("CPU stereo: %d pairs from %d views", len(pairs), len(views))
-    cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    def image(i: int) -> tuple[np.ndarray, np.ndarray]:
-        if i not in cache:
-            v = views[i]
-            img = _load(images / v.name, v)
-            mask = masks / f"{v.name}.png" if masks is not None else None
-            cache[i] = (img, _valid_mask(img, mask, v, opts))
-        return cache[i]
-
-    clouds: list[tuple[np.ndarray, np.ndarray]] = []
-    depth_maps: list[_DepthMap] = []
-    n_vertical = 0
-    for i, j in pairs:
-        rect = _rectify(views[i], views[j])
-        a, b = i, j
-        if rect is None:
-            a, b = j, i
-            rect = _rectify(views[a], views[b])
-        if rect is None:
-            continue
-        drange = _disparity_range(views[a], views[b], rect, xyz_sparse)
-        if drange is None:
-            continue
-        width = views[a].size[1] if rect.vertical else views[a].size[0]
-        if drange[0] + drange[1] >= width:
-            # Disparities beyond the image: poses of this pair are degenerate (tiny baseline
-            # or points behind a camera); SGBM would try to allocate an absurd cost volume.
-            logger.debug("CPU stereo: skipping pair %s-%s (disparity range %s)",
-                         views[a].name, views[b].name, drange)
-            continue
-        (img_a, val_a), (img_b, val_b) = image(a), image(b)
-        try:
-            res = _pair_points(views[a], views[b], img_a, img_b, val_a, val_b, rect, drange, opts)
-        except cv2.error as exc:
-            logger.warning("CPU stereo: pair %s-%s failed (%s); skipped",
-                           views[a].name, views[b].name, str(exc).strip().splitlines()[-1])
-            continue
-        if res is None:
-            continue
-        world, rgb, dm = res
-        n_vertical += int(rect.vertical)
-        clouds.append((world, rgb))
-        depth_maps.append(dm)
-    cache.clear()
+    with _opencv_threads(opts.threads):
+        clouds = _match_pairs(views, pairs, _Images(images, masks, opts), sparse, opts)  # 2
     if not clouds:
-        return empty
-    n_raw = sum(len(c[0]) for c in clouds)
-    kept_xyz, kept_rgb = [], []
-    for p, (world, rgb) in enumerate(clouds):
-        # compare against the pairs that look from the most similar directions
-        dirs = [_angle(dm.centre - centre, depth_maps[p].centre - centre) for dm in depth_maps]
-        order = [q for q in np.argsort(dirs) if q != p][: opts.check_pairs]
-        count = np.ones(len(world), np.int32)
-        for q in order:
-            count += _support(world, depth_maps[q], opts.depth_tolerance)
-        keep = count >= opts.min_consistent
-        kept_xyz.append(world[keep])
-        kept_rgb.append(rgb[keep])
-    xyz = np.concatenate(kept_xyz)
-    rgb = np.concatenate(kept_rgb)
-    if len(xyz) == 0:
-        return DenseCloud(xyz, rgb.astype(np.uint8), len(clouds), n_raw,
-                          time.perf_counter() - t0, n_vertical)
-    xyz, rgb = _voxel_mean(xyz, rgb, max(opts.voxel_fraction * extent, 1e-9))
-    keep = statistical_outliers(xyz, opts.outlier_k, opts.outlier_std)
-    xyz, rgb = xyz[keep], rgb[keep]
+        return DenseCloud.empty(time.perf_counter() - t0)
+    n_raw = sum(len(c.world) for c in clouds)
+    n_vertical = sum(c.vertical for c in clouds)
+    xyz, rgb = _fuse(*_consistent_points(clouds, sparse.centre, opts), sparse.extent, opts)  # 3
     seconds = time.perf_counter() - t0
     logger.info("CPU stereo: %d raw -> %d fused points from %d pairs in %.1f s",
                 n_raw, len(xyz), len(clouds), seconds)
