@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -12,7 +18,13 @@ import pytest
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.plyio import read_ply
-from subscene.reconstruction.reconstruct import ReconstructOptions, load_intrinsics, reconstruct
+from subscene.reconstruction.reconstruct import (
+    ReconStatus,
+    ReconstructOptions,
+    _colmap_settings,
+    load_intrinsics,
+    reconstruct,
+)
 
 BOX = (70.0, 40.0, 30.0)  # mm, L x W x H, origin at the bottom centre, z up
 PLATE = 150.0  # mm, square turntable top under the box
@@ -194,6 +206,26 @@ def test_incremental_registers_all_views_and_writes_the_contract(incremental, sc
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
 
 
+def test_status_json_has_every_key_of_the_contract(incremental):
+    """status.json is ReconStatus, every key always present (None where it does not apply)."""
+    status = json.loads((incremental / "status.json").read_text())
+    assert list(status) == [f.name for f in dataclasses.fields(ReconStatus)]
+    assert status["units"] == "sfm" and status["threads"] == -1
+    assert status["dense_stereo"]["pairs"] > 0 and status["dense_error"] is None
+    documented = (Path(__file__).parents[1] / "docs" / "contracts.md").read_text()
+    section = documented.split("### status.json")[1].split("###")[0]
+    for key in status:
+        assert f"`{key}`" in section, f"status.json key {key} is not in docs/contracts.md"
+
+
+def test_rerun_gives_byte_identical_clouds(incremental, scene, tmp_path):
+    """Extraction threads finish in any order; image ids (and so the model) must not."""
+    out = tmp_path / "again"
+    reconstruct(scene / "images", out, ReconstructOptions(engine="incremental", dense="cpu"))
+    for name in ("sparse.ply", "cloud.ply", "cameras.csv"):
+        assert (out / name).read_bytes() == (incremental / name).read_bytes(), name
+
+
 def test_incremental_cloud_lies_on_the_ground_truth_surface(incremental, scene):
     _, _, _, cam_residual = gt_alignment(scene, incremental / "cameras.csv")
     assert cam_residual < 2.0  # mm, cameras ~220 mm from the object
@@ -295,10 +327,101 @@ def test_bad_options_raise_config_errors(scene, tmp_path):
     import pycolmap
 
     with pytest.raises(ConfigError, match="engine"):
-        reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(engine="magic"))
+        ReconstructOptions(engine="magic")
+    with pytest.raises(ConfigError, match="threads"):
+        ReconstructOptions(threads=0)
     if not pycolmap.has_cuda:
         with pytest.raises(ConfigError, match="CUDA"):
             reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(dense="cuda"))
+
+
+def test_colmap_options_reach_pycolmap():
+    opts = ReconstructOptions(engine="global", colmap=(
+        "sift.peak_threshold=0.01", "extraction.sift.max_num_features=500",
+        "matching.guided_matching=true", "verification.ransac.max_error=2.5",
+        "sift.normalization=l2", "mapping.mapper.global_positioning.loss_function_scale=0.25",
+        "incremental.min_num_matches=99"))  # incremental only: not applied to global
+    s = _colmap_settings(opts, None, None)
+    assert s.extraction.sift.peak_threshold == 0.01
+    assert s.extraction.sift.max_num_features == 500
+    assert s.matching.guided_matching is True
+    assert s.verification.ransac.max_error == 2.5
+    assert s.extraction.sift.normalization.name == "L2"
+    assert s.pipeline.mapper.global_positioning.loss_function_scale == 0.25
+    assert s.pipeline.min_num_matches != 99
+    inc = _colmap_settings(ReconstructOptions(colmap=("incremental.min_num_matches=99",)), None, None)
+    assert inc.pipeline.min_num_matches == 99
+
+
+@pytest.mark.parametrize("item, message", [
+    ("sift.peak_treshold=0.01", "has no option 'peak_treshold'.*peak_threshold"),
+    ("mapping.mapper=3", "group of options"),
+    ("sift.max_num_features=many", "not a valid int"),
+    ("sift.normalization=L3", "not one of L1_ROOT, L2"),
+    ("colour.x=1", "unknown section 'colour'"),
+    ("peak_threshold=0.01", "SECTION.KEY=VALUE"),
+    ("sift.peak_threshold", "SECTION.KEY=VALUE"),
+])
+def test_bad_colmap_options_name_the_key(scene, tmp_path, item, message):
+    with pytest.raises(ConfigError, match=message):
+        reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(colmap=(item,)))
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_passes_repeated_colmap_options_and_threads(scene, tmp_path):
+    import argparse
+
+    from subscene.reconstruction.reconstruct import configure_parser
+
+    parser = argparse.ArgumentParser()
+    configure_parser(parser)
+    text = parser.format_help()
+    assert "--colmap-option" in text and "(default: 640)" in text and "--dense-max-size" in text
+    from subscene.core.options import from_args
+    from subscene.reconstruction.densify import DensifyOptions
+
+    args = parser.parse_args([str(scene / "images"), "--out", "x", "--threads", "2",
+                              "--colmap-option", "sift.peak_threshold=0.01",
+                              "--colmap-option", "matching.guided_matching=1",
+                              "--dense-max-size", "320", "--overlap", "4"])
+    opts = from_args(ReconstructOptions, args, colmap=tuple(args.colmap),
+                     densify=from_args(DensifyOptions, args, prefix="dense_"))
+    assert opts.threads == 2 and opts.sequential_overlap == 4
+    assert opts.colmap == ("sift.peak_threshold=0.01", "matching.guided_matching=1")
+    assert opts.densify.max_image_size == 320
+
+
+def test_stale_temporary_folders_of_a_killed_run_are_removed(scene, tmp_path):
+    stale = tmp_path / ".recon.k1ll3d"
+    (stale / "work").mkdir(parents=True)
+    (stale / "work" / "database.db").write_text("half written")
+    other = tmp_path / ".global.running"  # another engine's job in the same folder: not ours
+    other.mkdir()
+    few = tmp_path / "few"
+    few.mkdir()
+    (few / "000001.jpg").write_bytes((scene / "images" / "000001.jpg").read_bytes())
+    reconstruct(few, tmp_path / "recon")
+    assert not stale.exists() and other.exists()
+
+
+def test_sigterm_removes_the_temporary_folders(scene, tmp_path):
+    """A job stopped by Snakemake or slurm (SIGTERM) leaves no hidden folder behind."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "subscene.cli", "reconstruct", str(scene / "images"), "--out",
+         str(tmp_path / "incremental"), "--dense", "cpu", "--threads", "1"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".incremental.*/work/database.db")):
+            assert proc.poll() is None and time.monotonic() < deadline, "never started SfM"
+            time.sleep(0.05)
+        time.sleep(0.5)  # inside pycolmap's extraction or matching
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    finally:
+        proc.kill()
+    assert not list(tmp_path.glob(".incremental*")) and not (tmp_path / "incremental").exists()
 
 
 def test_intrinsics_are_rescaled_for_resized_images(tmp_path):

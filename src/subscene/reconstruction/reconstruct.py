@@ -13,19 +13,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import logging
 import math
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from subscene.core.atomic import atomic_path
+from subscene.core.atomic import atomic_path, exit_on_sigterm, remove_stale_temps
 from subscene.core.colmap_io import (
     camera_rows,
     intrinsics_dict,
@@ -34,7 +33,8 @@ from subscene.core.colmap_io import (
     write_cameras_csv,
 )
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.jsonio import read_json
+from subscene.core.jsonio import json_safe, read_json, write_json
+from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import DensifyOptions, densify
 
@@ -45,22 +45,24 @@ ENGINES = ("incremental", "global")
 MATCHERS = ("auto", "exhaustive", "sequential")
 DENSE_MODES = ("auto", "cuda", "cpu", "none")
 CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+UNITS_SFM = "sfm"
+"""the units label of a cloud before scaling (SfM units, arbitrary scale); "mm" after"""
 
 
-@dataclass
+@dataclass(frozen=True)
 class ReconstructOptions:
     """How to reconstruct one subscene."""
 
-    engine: str = "incremental"
-    """mapping engine: 'incremental' (COLMAP) or 'global' (GLOMAP)"""
-    matcher: str = "auto"
-    """'exhaustive', 'sequential' (video order, by file name), or 'auto': exhaustive up to
-    exhaustive_max_images images, sequential beyond"""
-    exhaustive_max_images: int = 60
-    """with matcher 'auto', the largest set matched exhaustively (a 360° turntable video needs
+    engine: str = opt("incremental", choices=ENGINES)
+    """mapping engine: incremental (COLMAP) or global (GLOMAP)"""
+    matcher: str = opt("auto", choices=MATCHERS)
+    """exhaustive, sequential (video order, by file name), or auto: exhaustive up to
+    --exhaustive-max-images images, sequential beyond"""
+    exhaustive_max_images: int = opt(60, min=2)
+    """with matcher auto, the largest set matched exhaustively (a 360° turntable video needs
     its last frames matched to its first, which sequential matching without a vocabulary tree
     does not do)"""
-    sequential_overlap: int = 10
+    sequential_overlap: int = opt(10, min=1, flag="--overlap")
     """sequential matching: each image is matched to this many following images, plus images
     at quadratic offsets (1, 2, 4, 8, ...)"""
     filter_stationary: bool = False
@@ -68,67 +70,78 @@ class ReconstructOptions:
     off by default, like the SfM defaults the paper used): with a fixed camera (turntable),
     background left inside the object's box stays put while the object turns, and those
     matches tie the object's motion to the background"""
-    camera_model: str = "SIMPLE_RADIAL"
+    camera_model: str = opt("SIMPLE_RADIAL", choices=CAMERA_MODELS)
     """COLMAP camera model, one camera shared by all images; focal length and distortion are
     estimated (unknown intrinsics, as in the paper)"""
     intrinsics: Path | None = None
     """camera.json ({"model", "width", "height", "fx", "fy", "cx", "cy"}, optional
     "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
     intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
-    max_features: int | None = None
-    """SIFT features per image; default 8192, or 16384 with masks (COLMAP caps features
-    before it applies the mask)"""
-    max_image_size: int | None = None
+    max_features: int | None = opt(None, min=1)
+    """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
+    it applies the mask)"""
+    max_image_size: int | None = opt(None, min=16)
     """downscale images for feature extraction to this longest side (keypoints stay in
-    full-resolution pixels)"""
-    dense: str = "auto"
-    """'cuda' (COLMAP patch-match MVS), 'cpu' (rectified stereo pairs, subscene.reconstruction.densify),
-    'none', or 'auto' (cuda when pycolmap has it, else cpu)"""
-    min_registered: int | None = None
-    """fewest registered images for status ok; default max(5, half the images)"""
-    max_map_seconds: int | None = None
+    full-resolution pixels); none: full size"""
+    dense: str = opt("auto", choices=DENSE_MODES)
+    """cuda (COLMAP patch-match MVS), cpu (rectified stereo pairs,
+    subscene.reconstruction.densify), none, or auto (cuda when pycolmap has it, else cpu)"""
+    min_registered: int | None = opt(None, min=1)
+    """fewest registered images for status ok; none: max(5, half the images)"""
+    max_map_seconds: int | None = opt(None, min=1)
     """stop incremental mapping after this long and keep what it has (a struggling mapper on
-    a bad subscene can take many minutes); None = no limit"""
-    num_threads: int = -1
-    seed: int = 0
-    map_attempts: int = 3
-    """Mapping tries (other seeds) while the largest model registers < 90% of the images."""
-    densify: DensifyOptions = field(default_factory=DensifyOptions)
+    a bad subscene can take many minutes); none: no limit"""
+    threads: int = opt(-1, min=-1)
+    """CPU threads for feature extraction, matching, mapping and CPU stereo; -1: all cores
+    (give the workflow rule's threads so that parallel jobs do not oversubscribe the machine)"""
+    seed: int = opt(0, min=0)
+    """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
+    map_attempts: int = opt(3, min=1)
+    """mapping tries (other seeds) while the largest model registers < 90% of the images"""
+    colmap: tuple[str, ...] = opt((), cli=False)
+    """pycolmap settings as SECTION.KEY=VALUE (sections: see COLMAP_SECTIONS), applied over
+    the ones this stage chooses; the command line gives them as repeated --colmap-option"""
+    densify: DensifyOptions = opt(factory=DensifyOptions, cli=False)
+    """CPU stereo settings (--dense-* options)"""
+
+    def __post_init__(self) -> None:
+        validate(self, "reconstruct")
+        if self.threads == 0:
+            raise ConfigError("reconstruct threads (--threads): 0 threads; give a positive "
+                              "number or -1 for all cores")
+        object.__setattr__(self, "colmap", tuple(self.colmap))
+        for item in self.colmap:
+            parse_colmap_option(item)
 
 
-@dataclass
-class ReconResult:
-    recon_dir: Path
-    status: str
-    reason: str
-    n_images: int
-    n_registered: int
-    n_points: int
-    dense: str
+# what --colmap-option SECTION means: the pycolmap options object it is applied to
+COLMAP_SECTIONS: dict[str, str] = {
+    "reader": "ImageReaderOptions (camera model and parameters, mask path)",
+    "extraction": "FeatureExtractionOptions (max_image_size, num_threads, sift.*)",
+    "sift": "SiftExtractionOptions, the same as extraction.sift (peak_threshold, "
+            "max_num_features, ...)",
+    "matching": "FeatureMatchingOptions (guided_matching, max_num_matches, sift.max_ratio, ...)",
+    "verification": "TwoViewGeometryOptions (min_num_inliers, ransac.max_error, ...)",
+    "sequential": "SequentialPairingOptions (overlap, quadratic_overlap, ...)",
+    "exhaustive": "ExhaustivePairingOptions (block_size)",
+    "mapping": "the engine's pipeline options (IncrementalPipelineOptions or "
+               "GlobalPipelineOptions)",
+    "incremental": "IncrementalPipelineOptions (only with --engine incremental)",
+    "global": "GlobalPipelineOptions (only with --engine global)",
+}
 
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
 
-    @property
-    def cloud(self) -> Path:
-        return self.recon_dir / "cloud.ply"
-
-    @property
-    def sparse_ply(self) -> Path:
-        return self.recon_dir / "sparse.ply"
-
-    @property
-    def sparse(self) -> Path:
-        return self.recon_dir / "sparse"
-
-    @property
-    def cameras_csv(self) -> Path:
-        return self.recon_dir / "cameras.csv"
-
-    @property
-    def status_json(self) -> Path:
-        return self.recon_dir / "status.json"
+def parse_colmap_option(text: str) -> tuple[str, list[str], str]:
+    """``"sift.peak_threshold=0.004"`` -> ``("sift", ["peak_threshold"], "0.004")``."""
+    what = f"reconstruct colmap option {text!r} (--colmap-option)"
+    key, sep, value = str(text).partition("=")
+    parts = [p.strip() for p in key.strip().split(".")]
+    if not sep or len(parts) < 2 or any(not p for p in parts):
+        raise ConfigError(f"{what}: give SECTION.KEY=VALUE, e.g. sift.peak_threshold=0.004")
+    if parts[0] not in COLMAP_SECTIONS:
+        raise ConfigError(f"{what}: unknown section {parts[0]!r}; sections: "
+                          + "; ".join(f"{k} = {v}" for k, v in COLMAP_SECTIONS.items()))
+    return parts[0], parts[1:], value.strip()
 
 
 # --------------------------------------------------------------------------- inputs
@@ -207,6 +220,125 @@ def default_min_registered(n_images: int) -> int:
     return max(5, math.ceil(0.5 * n_images))
 
 
+# --------------------------------------------------------------------------- pycolmap settings
+
+@dataclass
+class _Colmap:
+    """Every pycolmap options object of one run, built (and overridden) before any work."""
+
+    reader: Any
+    extraction: Any
+    matching: Any
+    verification: Any
+    sequential: Any
+    exhaustive: Any
+    pipeline: Any  # IncrementalPipelineOptions or GlobalPipelineOptions
+
+
+def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] | None,
+                     masks: Path | None) -> _Colmap:
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = camera[0] if camera else opts.camera_model
+    if camera:
+        reader.camera_params = ",".join(f"{v:.10g}" for v in camera[1])
+    if masks is not None:
+        reader.mask_path = str(masks)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.use_gpu = pycolmap.has_cuda
+    extraction.num_threads = opts.threads
+    extraction.sift.max_num_features = opts.max_features or (16384 if masks else 8192)
+    if opts.max_image_size:
+        extraction.max_image_size = opts.max_image_size
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.use_gpu = pycolmap.has_cuda
+    matching.num_threads = opts.threads
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = opts.seed
+    verification.filter_stationary_matches = opts.filter_stationary
+    sequential = pycolmap.SequentialPairingOptions()
+    sequential.overlap = opts.sequential_overlap
+    sequential.quadratic_overlap = True
+    # loop detection needs a vocabulary tree file, which we do not ship
+    sequential.loop_detection = False
+    sequential.num_threads = opts.threads
+    if opts.engine == "incremental":
+        pipeline = pycolmap.IncrementalPipelineOptions()
+        if opts.max_map_seconds:
+            pipeline.max_runtime_seconds = int(math.ceil(opts.max_map_seconds))
+        if camera is not None:
+            pipeline.ba_refine_focal_length = False
+            pipeline.ba_refine_principal_point = False
+            pipeline.ba_refine_extra_params = False
+            pipeline.mapper.abs_pose_refine_focal_length = False
+            pipeline.mapper.abs_pose_refine_extra_params = False
+    else:
+        pipeline = pycolmap.GlobalPipelineOptions()
+        pipeline.mapper.global_positioning.use_gpu = pycolmap.has_cuda
+        pipeline.mapper.bundle_adjustment.ceres.use_gpu = pycolmap.has_cuda
+        if camera is not None:
+            ba = pipeline.mapper.bundle_adjustment
+            ba.refine_focal_length = False
+            ba.refine_principal_point = False
+            ba.refine_extra_params = False
+    pipeline.num_threads = opts.threads
+    settings = _Colmap(reader, extraction, matching, verification, sequential,
+                       pycolmap.ExhaustivePairingOptions(), pipeline)
+    for item in opts.colmap:
+        _apply_colmap_option(settings, item, opts.engine)
+    return settings
+
+
+def _option_keys(obj: Any) -> list[str]:
+    return sorted(obj.todict()) if hasattr(obj, "todict") else []
+
+
+def _apply_colmap_option(settings: _Colmap, text: str, engine: str) -> None:
+    """Set one SECTION.KEY=VALUE on its pycolmap object; ConfigError names what is wrong."""
+    section, keys, value = parse_colmap_option(text)
+    what = f"reconstruct colmap option {text!r} (--colmap-option)"
+    if section in ENGINES and section != engine:
+        logger.info("%s applies to the %s engine only; not used with %s", text, section, engine)
+        return
+    if section in ("mapping", *ENGINES):
+        target = settings.pipeline
+    elif section == "sift":
+        target = settings.extraction.sift
+    else:
+        target = getattr(settings, section)
+    path = section
+    for key in keys:
+        if key not in _option_keys(target):
+            raise ConfigError(f"{what}: {type(target).__name__} ({path}) has no option {key!r}; "
+                              f"its options: {', '.join(_option_keys(target))}")
+        parent, target, path = target, getattr(target, key), f"{path}.{key}"
+    if _option_keys(target):
+        raise ConfigError(f"{what}: {path} is a group of options; give {path}.KEY=VALUE with KEY "
+                          f"one of {', '.join(_option_keys(target))}")
+    try:
+        setattr(parent, keys[-1], _colmap_value(target, value, what))
+    except TypeError as exc:
+        raise ConfigError(f"{what}: {value!r} is not accepted for {path} "
+                          f"(now {target!r}): {exc}") from exc
+
+
+def _colmap_value(current: Any, text: str, what: str) -> Any:
+    """``text`` as the type of the option's current value (bool, int, float, str, enum)."""
+    members = getattr(type(current), "__members__", None)
+    if members:
+        by_name = {k.lower(): v for k, v in members.items()}
+        if text.lower() not in by_name:
+            raise ConfigError(f"{what}: {text!r} is not one of {', '.join(members)}")
+        return by_name[text.lower()]
+    if isinstance(current, bool):
+        return coerce(bool, text, what)
+    for tp in (int, float):
+        if isinstance(current, tp):
+            return coerce(tp, text, what)
+    return text
+
+
 # --------------------------------------------------------------------------- SfM
 
 @contextlib.contextmanager
@@ -230,90 +362,132 @@ def _device():
     return pycolmap.Device.cuda if pycolmap.has_cuda else pycolmap.Device.cpu
 
 
-def _extract(db: Path, images: Path, names: list[str], masks: Path | None,
-             opts: ReconstructOptions, camera: tuple[str, list[float]] | None,
+def _extract(db: Path, images: Path, names: list[str], settings: _Colmap,
              single_camera: bool) -> None:
     import pycolmap
 
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = camera[0] if camera else opts.camera_model
-    if camera:
-        reader.camera_params = ",".join(f"{v:.10g}" for v in camera[1])
-    if masks is not None:
-        reader.mask_path = str(masks)
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.use_gpu = pycolmap.has_cuda
-    extraction.num_threads = opts.num_threads
-    extraction.sift.max_num_features = opts.max_features or (16384 if masks else 8192)
-    if opts.max_image_size:
-        extraction.max_image_size = opts.max_image_size
     mode = pycolmap.CameraMode.SINGLE if single_camera else pycolmap.CameraMode.AUTO
+    # Image ids are given in the order images enter the database; extraction threads finish
+    # in any order, so import the images first (one thread, name order): same ids, same
+    # matching and mapping order, the same model on a rerun.
+    pycolmap.Database.open(db).close()
+    pycolmap.import_images(db, images, mode, names, settings.reader)
     pycolmap.extract_features(db, images, image_names=names, camera_mode=mode,
-                              reader_options=reader, extraction_options=extraction,
-                              device=_device())
+                              reader_options=settings.reader,
+                              extraction_options=settings.extraction, device=_device())
 
 
-def _match(db: Path, matcher: str, opts: ReconstructOptions) -> None:
+def _match(db: Path, matcher: str, settings: _Colmap) -> None:
     import pycolmap
 
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.use_gpu = pycolmap.has_cuda
-    matching.num_threads = opts.num_threads
-    verification = pycolmap.TwoViewGeometryOptions()
-    verification.ransac.random_seed = opts.seed
-    verification.filter_stationary_matches = opts.filter_stationary
     if matcher == "exhaustive":
-        pycolmap.match_exhaustive(db, matching_options=matching,
-                                  verification_options=verification, device=_device())
+        pycolmap.match_exhaustive(db, matching_options=settings.matching,
+                                  pairing_options=settings.exhaustive,
+                                  verification_options=settings.verification, device=_device())
     else:
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.overlap = opts.sequential_overlap
-        pairing.quadratic_overlap = True
-        # loop detection needs a vocabulary tree file, which we do not ship
-        pairing.loop_detection = False
-        pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                  verification_options=verification, device=_device())
+        pycolmap.match_sequential(db, matching_options=settings.matching,
+                                  pairing_options=settings.sequential,
+                                  verification_options=settings.verification, device=_device())
 
 
-def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
-         fixed_intrinsics: bool) -> dict:
+def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions, settings: _Colmap,
+         seed: int, fixed_intrinsics: bool) -> dict:
     import pycolmap
 
-    pycolmap.set_random_seed(opts.seed)
+    pycolmap.set_random_seed(seed)
+    pipeline = settings.pipeline
+    pipeline.random_seed = seed
+    pipeline.mapper.random_seed = seed
     if opts.engine == "incremental":
-        inc = pycolmap.IncrementalPipelineOptions()
-        inc.num_threads = opts.num_threads
-        inc.random_seed = opts.seed
-        inc.mapper.random_seed = opts.seed
-        inc.triangulation.random_seed = opts.seed
-        if opts.max_map_seconds:
-            inc.max_runtime_seconds = int(math.ceil(opts.max_map_seconds))
-        if fixed_intrinsics:
-            inc.ba_refine_focal_length = False
-            inc.ba_refine_principal_point = False
-            inc.ba_refine_extra_params = False
-            inc.mapper.abs_pose_refine_focal_length = False
-            inc.mapper.abs_pose_refine_extra_params = False
-        return pycolmap.incremental_mapping(db, images, model_dir, options=inc)
-    glo = pycolmap.GlobalPipelineOptions()
-    glo.num_threads = opts.num_threads
-    glo.random_seed = opts.seed
-    glo.mapper.random_seed = opts.seed
-    glo.mapper.global_positioning.use_gpu = pycolmap.has_cuda
-    glo.mapper.bundle_adjustment.ceres.use_gpu = pycolmap.has_cuda
-    if fixed_intrinsics:
-        ba = glo.mapper.bundle_adjustment
-        ba.refine_focal_length = False
-        ba.refine_principal_point = False
-        ba.refine_extra_params = False
-    else:
+        pipeline.triangulation.random_seed = seed
+        return pycolmap.incremental_mapping(db, images, model_dir, options=pipeline)
+    if not fixed_intrinsics:
         # GLOMAP relies on focal-length priors; without them, estimate focal lengths from the
         # fundamental matrices first (COLMAP's view_graph_calibrator).
         calib = pycolmap.ViewGraphCalibrationOptions()
-        calib.random_seed = opts.seed
+        calib.random_seed = seed
         if not pycolmap.calibrate_view_graph(db, calib):
             logger.warning("view-graph calibration failed; global mapping uses default focals")
-    return pycolmap.global_mapping(db, images, model_dir, options=glo)
+    return pycolmap.global_mapping(db, images, model_dir, options=pipeline)
+
+
+@dataclass
+class _Sfm:
+    """What extraction, matching and mapping gave: the largest model, or None and why."""
+
+    model: Any | None  # pycolmap.Reconstruction
+    reason: str = ""
+    n_models: int | None = None
+    map_attempts: int | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
+                      settings: _Colmap, fixed_intrinsics: bool, n_images: int
+                      ) -> tuple[dict, int]:
+    """Map again with other seeds while the largest model misses views -> (models, attempts).
+
+    Incremental mapping on a turntable sometimes splits into two models, and which views it
+    keeps depends on RANSAC draws and thread timing; mapping is seconds next to extraction and
+    matching, so a few more tries on the same matches are cheap.
+    """
+    best_models: dict = {}
+    best_n = -1
+    for attempt in range(opts.map_attempts):
+        out = model_dir / f"attempt{attempt}"
+        out.mkdir()
+        models = _map(db, images, out, opts, settings, opts.seed + attempt, fixed_intrinsics)
+        n = max((m.num_reg_images() for m in models.values()), default=0)
+        logger.info("mapping attempt %d: largest model registers %d of %d images",
+                    attempt + 1, n, n_images)
+        if n > best_n:
+            best_models, best_n = models, n
+        if n >= 0.9 * n_images:
+            break
+    return best_models, attempt + 1
+
+
+def _run_sfm(images: Path, names: list[str], work: Path, opts: ReconstructOptions,
+             settings: _Colmap, matcher: str, fixed_intrinsics: bool,
+             single_camera: bool) -> _Sfm:
+    """Extraction, matching and mapping; pycolmap's failures are an NA result, not a crash."""
+    db = work / "database.db"
+    model_dir = work / "models"
+    model_dir.mkdir()
+    result = _Sfm(model=None)
+    seconds = result.seconds
+    phase = "extract"
+    try:
+        with _quiet_colmap():
+            t = time.perf_counter()
+            logger.info("extracting SIFT features from %d images", len(names))
+            _extract(db, images, names, settings, single_camera)
+            seconds["extract"] = round(time.perf_counter() - t, 3)
+            phase, t = "match", time.perf_counter()
+            logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
+            _match(db, matcher, settings)
+            seconds["match"] = round(time.perf_counter() - t, 3)
+            phase, t = "map", time.perf_counter()
+            logger.info("%s mapping (%.1f s matching)", opts.engine, seconds["match"])
+            models, result.map_attempts = _map_with_retries(
+                db, images, model_dir, opts, settings, fixed_intrinsics, len(names))
+            seconds["map"] = round(time.perf_counter() - t, 3)
+    except (RuntimeError, ValueError) as exc:
+        result.reason = f"{phase} failed: {exc}"
+        return result
+    if not models:
+        if opts.engine == "incremental":
+            why = "no initial image pair with enough verified matches: too little texture or overlap?"
+        else:
+            why = ("too few verified pairs or tracks, or a poor focal-length guess: try "
+                   "--intrinsics or --engine incremental")
+        result.reason = f"{opts.engine} mapping found no model ({why})"
+        return result
+    result.model = max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
+    result.n_models = len(models)
+    logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
+                len(models), result.model.num_reg_images(), len(names), seconds["map"])
+    return result
 
 
 # --------------------------------------------------------------------------- dense
@@ -329,33 +503,19 @@ def _dense_mode(requested: str) -> str:
     return requested
 
 
-def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
-                      fixed_intrinsics: bool, n_images: int, status: dict) -> dict:
-    """Map again with other seeds while the largest model misses views.
+@dataclass
+class _Dense:
+    """The cloud to write and how it was made (``mode`` none: the sparse points)."""
 
-    Incremental mapping on a turntable sometimes splits into two models, and which views it
-    keeps depends on RANSAC draws and thread timing; mapping is seconds next to extraction and
-    matching, so a few more tries on the same matches are cheap.
-    """
-    best_models: dict = {}
-    best_n = -1
-    for attempt in range(max(1, opts.map_attempts)):
-        out = model_dir / f"attempt{attempt}"
-        out.mkdir()
-        models = _map(db, images, out, replace(opts, seed=opts.seed + attempt), fixed_intrinsics)
-        n = max((m.num_reg_images() for m in models.values()), default=0)
-        logger.info("mapping attempt %d: largest model registers %d of %d images",
-                    attempt + 1, n, n_images)
-        if n > best_n:
-            best_models, best_n = models, n
-        if n >= 0.9 * n_images:
-            break
-    status["map_attempts"] = attempt + 1
-    return best_models
+    xyz: np.ndarray
+    rgb: np.ndarray
+    mode: str = "none"
+    stereo: dict[str, int] | None = None
+    error: str | None = None
 
 
-def _dense_cuda(model_dir: Path, images: Path, masks: Path | None, work: Path,
-                opts: ReconstructOptions) -> tuple[np.ndarray, np.ndarray]:
+def _dense_cuda(model_dir: Path, images: Path, masks: Path | None, work: Path
+                ) -> tuple[np.ndarray, np.ndarray]:
     """COLMAP patch-match MVS + fusion (needs CUDA; not exercised on the CPU test machines)."""
     import pycolmap
 
@@ -377,6 +537,111 @@ def _dense_cuda(model_dir: Path, images: Path, masks: Path | None, work: Path,
     return xyz, rgb
 
 
+def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None, work: Path,
+               opts: ReconstructOptions, sparse: _Dense) -> _Dense:
+    """A denser cloud than ``sparse``, or ``sparse`` itself (with the error, if one)."""
+    if mode == "cuda":
+        try:
+            xyz, rgb = _dense_cuda(model_dir, images, masks, work)
+            return _Dense(xyz, rgb, "cuda-mvs")
+        except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
+            logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
+    try:
+        cloud = densify(rec, images, masks, replace(opts.densify, threads=opts.threads))
+    except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
+        logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
+        return replace(sparse, error=f"{type(exc).__name__}: {exc}")
+    stereo = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
+              "raw_points": cloud.n_raw}
+    if len(cloud.xyz) < len(sparse.xyz):
+        logger.warning("CPU densification kept %d consistent points, fewer than the sparse "
+                       "model; cloud.ply is sparse", len(cloud.xyz))
+        return replace(sparse, stereo=stereo)
+    return _Dense(cloud.xyz, cloud.rgb, "cpu-stereo", stereo)
+
+
+# --------------------------------------------------------------------------- status
+
+@dataclass
+class ReconStatus:
+    """status.json, written once when the stage ends (every key in docs/contracts.md)."""
+
+    status: str
+    """ok, or NA with the reason"""
+    reason: str
+    engine: str
+    matcher: str
+    """the matcher used (auto resolved to exhaustive or sequential)"""
+    n_images: int
+    min_registered: int
+    camera_model: str
+    intrinsics_fixed: bool
+    masks: bool
+    threads: int
+    options: dict[str, Any]
+    """every ReconstructOptions field, as given"""
+    n_registered: int = 0
+    n_models: int | None = None
+    map_attempts: int | None = None
+    n_cameras: int | None = None
+    n_points_sparse: int = 0
+    n_points: int = 0
+    """points in cloud.ply"""
+    dense: str = "none"
+    """cuda-mvs, cpu-stereo or none (cloud.ply is the sparse cloud)"""
+    dense_stereo: dict[str, int] | None = None
+    """CPU stereo: pairs, vertical_pairs, raw_points"""
+    dense_error: str | None = None
+    intrinsics: dict[str, Any] = field(default_factory=dict)
+    mean_reprojection_error: float | None = None
+    mean_track_length: float | None = None
+    units: str = UNITS_SFM
+    seconds: dict[str, float] = field(default_factory=dict)
+    """extract, match, map, export, densify, total (the steps that ran)"""
+
+    def write(self, path: Path) -> Path:
+        return write_json(path, asdict(self))
+
+
+@dataclass
+class ReconResult:
+    recon_dir: Path
+    status: str
+    reason: str
+    n_images: int
+    n_registered: int
+    n_points: int
+    dense: str
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def cloud(self) -> Path:
+        return self.recon_dir / "cloud.ply"
+
+    @property
+    def sparse_ply(self) -> Path:
+        return self.recon_dir / "sparse.ply"
+
+    @property
+    def sparse(self) -> Path:
+        return self.recon_dir / "sparse"
+
+    @property
+    def cameras_csv(self) -> Path:
+        return self.recon_dir / "cameras.csv"
+
+    @property
+    def status_json(self) -> Path:
+        return self.recon_dir / "status.json"
+
+
+def _options_json(opts: ReconstructOptions) -> dict:
+    return json_safe({k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()})
+
+
 # --------------------------------------------------------------------------- main
 
 def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = None,
@@ -385,15 +650,6 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
     opts = options or ReconstructOptions()
     images, out = Path(images), Path(out)
     masks = Path(masks) if masks is not None else None
-    if opts.engine not in ENGINES:
-        raise ConfigError(f"engine {opts.engine!r} unknown; use one of {', '.join(ENGINES)}")
-    if opts.matcher not in MATCHERS:
-        raise ConfigError(f"matcher {opts.matcher!r} unknown; use one of {', '.join(MATCHERS)}")
-    if opts.dense not in DENSE_MODES:
-        raise ConfigError(f"dense {opts.dense!r} unknown; use one of {', '.join(DENSE_MODES)}")
-    if opts.intrinsics is None and opts.camera_model not in CAMERA_MODELS:
-        raise ConfigError(f"camera model {opts.camera_model!r} not supported; use one of "
-                          f"{', '.join(CAMERA_MODELS)}")
     names = list_images(images)
     if masks is not None:
         check_masks(masks, names)
@@ -407,68 +663,66 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
     elif not single_camera:
         logger.warning("images in %s differ in size: one camera per size", images)
     dense_mode = _dense_mode(opts.dense)
+    settings = _colmap_settings(opts, camera, masks)  # bad --colmap-option: fail before work
     n = len(names)
     min_reg = opts.min_registered if opts.min_registered is not None else default_min_registered(n)
     matcher = opts.matcher
     if matcher == "auto":
         matcher = "exhaustive" if n <= opts.exhaustive_max_images else "sequential"
-
-    status: dict = {
-        "status": "NA", "reason": "", "engine": opts.engine, "matcher": matcher,
-        "n_images": n, "n_registered": 0, "min_registered": min_reg, "n_points": 0,
-        "n_points_sparse": 0, "dense": "none",
-        "camera_model": camera[0] if camera else opts.camera_model,
-        "intrinsics_fixed": camera is not None, "intrinsics": {},
-        "mean_reprojection_error": None, "mean_track_length": None,
-        "masks": masks is not None, "units": "SfM units (arbitrary scale)",
-        "seconds": {}, "options": _options_json(opts),
-    }
-    seconds: dict[str, float] = status["seconds"]
+    status = ReconStatus(
+        status="NA", reason="", engine=opts.engine, matcher=matcher, n_images=n,
+        min_registered=min_reg, camera_model=camera[0] if camera else opts.camera_model,
+        intrinsics_fixed=camera is not None, masks=masks is not None, threads=opts.threads,
+        options=_options_json(opts))
     t_start = time.perf_counter()
 
-    with atomic_path(out) as tmp, tempfile.TemporaryDirectory(
-            prefix=".recon-work.", dir=out.parent) as work_str:
+    remove_stale_temps(out)
+    with atomic_path(out) as tmp:
         tmp.mkdir(parents=True)
-        work = Path(work_str)
+        # scratch inside atomic_path's hidden folder: one folder to clean up, whatever happens
+        work = tmp.parent / "work"
+        work.mkdir()
         (tmp / "sparse").mkdir()
-        rec = None
+        sfm = _Sfm(model=None)
         if n < min_reg:
-            status["reason"] = (f"{n} images, fewer than min_registered={min_reg}: too few "
-                                "views to reconstruct")
+            sfm.reason = (f"{n} images, fewer than min_registered={min_reg}: too few views "
+                          "to reconstruct")
         else:
-            rec = _run_sfm(images, names, masks, work, opts, matcher, camera, single_camera,
-                           status, seconds)
+            sfm = _run_sfm(images, names, work, opts, settings, matcher, camera is not None,
+                           single_camera)
+        status.seconds.update(sfm.seconds)
+        status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
+                                                               sfm.map_attempts)
+        rec = sfm.model
         if rec is not None:
             t = time.perf_counter()
             rec.write_binary(str(tmp / "sparse"))
-            status["n_registered"] = int(rec.num_reg_images())
-            if status["n_registered"] < min_reg:
-                status["reason"] = (f"registered {status['n_registered']} of {n} images, fewer "
-                                    f"than min_registered={min_reg}")
+            status.n_registered = int(rec.num_reg_images())
+            if status.n_registered < min_reg:
+                status.reason = (f"registered {status.n_registered} of {n} images, fewer than "
+                                 f"min_registered={min_reg}")
             else:
-                status["status"] = "ok"
-            cam = next(iter(rec.cameras.values()))
-            status["intrinsics"] = intrinsics_dict(cam)
-            status["n_cameras"] = int(rec.num_cameras())
-            status["mean_reprojection_error"] = float(rec.compute_mean_reprojection_error())
-            status["mean_track_length"] = float(rec.compute_mean_track_length())
-            seconds["export"] = round(time.perf_counter() - t, 3)
-        if status["status"] == "ok":
+                status.status = "ok"
+            status.intrinsics = intrinsics_dict(next(iter(rec.cameras.values())))
+            status.n_cameras = int(rec.num_cameras())
+            status.mean_reprojection_error = float(rec.compute_mean_reprojection_error())
+            status.mean_track_length = float(rec.compute_mean_track_length())
+            status.seconds["export"] = round(time.perf_counter() - t, 3)
+        if status.status == "ok":
             xyz, rgb, _, _ = points_arrays(rec)
             write_ply(tmp / "sparse.ply", xyz, rgb)
             write_cameras_csv(camera_rows(rec), tmp / "cameras.csv")
-            status["n_points_sparse"] = len(xyz)
-            cloud_xyz, cloud_rgb, dense_used = xyz, rgb, "none"
+            status.n_points_sparse = len(xyz)
+            cloud = _Dense(xyz, rgb)
             if dense_mode != "none":
                 t = time.perf_counter()
-                dense = _run_dense(dense_mode, rec, tmp / "sparse", images, masks, work, opts,
-                                   status)
-                seconds["densify"] = round(time.perf_counter() - t, 3)
-                if dense is not None:
-                    cloud_xyz, cloud_rgb, dense_used = dense
-            write_ply(tmp / "cloud.ply", cloud_xyz, cloud_rgb)
-            status["dense"] = dense_used
-            status["n_points"] = len(cloud_xyz)
+                cloud = _run_dense(dense_mode, rec, tmp / "sparse", images, masks, work, opts,
+                                   cloud)
+                status.seconds["densify"] = round(time.perf_counter() - t, 3)
+            write_ply(tmp / "cloud.ply", cloud.xyz, cloud.rgb)
+            status.dense, status.dense_stereo, status.dense_error = (cloud.mode, cloud.stereo,
+                                                                     cloud.error)
+            status.n_points = len(cloud.xyz)
         else:
             # Downstream rules depend on these files; empty clouds keep the DAG whole while
             # status.json says why there is nothing in them.
@@ -476,139 +730,40 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
             write_ply(tmp / "cloud.ply", np.zeros((0, 3)), np.zeros((0, 3), np.uint8))
             # a partial model stays in sparse/ for inspection, but nothing downstream uses it
             write_cameras_csv([], tmp / "cameras.csv")
-            logger.warning("reconstruction of %s is NA: %s", images, status["reason"])
-        seconds["total"] = round(time.perf_counter() - t_start, 3)
-        (tmp / "status.json").write_text(json.dumps(status, indent=2) + "\n")
+            logger.warning("reconstruction of %s is NA: %s", images, status.reason)
+        status.seconds["total"] = round(time.perf_counter() - t_start, 3)
+        status.write(tmp / "status.json")
     logger.info("reconstruct %s: %s, %d/%d registered, %d points (%s) in %.1f s",
-                images, status["status"], status["n_registered"], n, status["n_points"],
-                status["dense"], seconds["total"])
-    return ReconResult(recon_dir=out, status=status["status"], reason=status["reason"],
-                       n_images=n, n_registered=status["n_registered"],
-                       n_points=status["n_points"], dense=status["dense"])
-
-
-def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
-             opts: ReconstructOptions, matcher: str, camera: tuple[str, list[float]] | None,
-             single_camera: bool, status: dict, seconds: dict[str, float]):
-    """Extraction, matching and mapping; the largest model, or None with status['reason']."""
-    db = work / "database.db"
-    model_dir = work / "models"
-    model_dir.mkdir()
-    phase = "extract"
-    try:
-        with _quiet_colmap():
-            t = time.perf_counter()
-            logger.info("extracting SIFT features from %d images", len(names))
-            _extract(db, images, names, masks, opts, camera, single_camera)
-            seconds["extract"] = round(time.perf_counter() - t, 3)
-            phase, t = "match", time.perf_counter()
-            logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
-            _match(db, matcher, opts)
-            seconds["match"] = round(time.perf_counter() - t, 3)
-            phase, t = "map", time.perf_counter()
-            logger.info("%s mapping (%.1f s matching)", opts.engine, seconds["match"])
-            models = _map_with_retries(db, images, model_dir, opts, camera is not None,
-                                       len(names), status)
-            seconds["map"] = round(time.perf_counter() - t, 3)
-    except (RuntimeError, ValueError) as exc:
-        # pycolmap raises RuntimeError on failed geometry; that is an NA result, not a crash
-        status["reason"] = f"{phase} failed: {exc}"
-        return None
-    if not models:
-        if opts.engine == "incremental":
-            why = "no initial image pair with enough verified matches: too little texture or overlap?"
-        else:
-            why = ("too few verified pairs or tracks, or a poor focal-length guess: try "
-                   "--intrinsics or --engine incremental")
-        status["reason"] = f"{opts.engine} mapping found no model ({why})"
-        return None
-    best = max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
-    logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
-                len(models), best.num_reg_images(), len(names), seconds["map"])
-    status["n_models"] = len(models)
-    return best
-
-
-def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None, work: Path,
-               opts: ReconstructOptions, status: dict
-               ) -> tuple[np.ndarray, np.ndarray, str] | None:
-    if mode == "cuda":
-        try:
-            xyz, rgb = _dense_cuda(model_dir, images, masks, work, opts)
-            return xyz, rgb, "cuda-mvs"
-        except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
-            logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
-    try:
-        cloud = densify(rec, images, masks, opts.densify)
-    except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
-        logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
-        status["dense_error"] = f"{type(exc).__name__}: {exc}"
-        return None
-    status["dense_stereo"] = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
-                              "raw_points": cloud.n_raw}
-    if len(cloud.xyz) < status.get("n_points_sparse", 0):
-        logger.warning("CPU densification kept %d consistent points, fewer than the sparse "
-                       "model; cloud.ply is sparse", len(cloud.xyz))
-        return None
-    return cloud.xyz, cloud.rgb, "cpu-stereo"
-
-
-def _options_json(opts: ReconstructOptions) -> dict:
-    d = asdict(opts)
-    d["intrinsics"] = str(opts.intrinsics) if opts.intrinsics else None
-    return d
+                images, status.status, status.n_registered, n, status.n_points,
+                status.dense, status.seconds["total"])
+    return ReconResult(recon_dir=out, status=status.status, reason=status.reason,
+                       n_images=n, n_registered=status.n_registered,
+                       n_points=status.n_points, dense=status.dense)
 
 
 # --------------------------------------------------------------------------- CLI
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    d = ReconstructOptions()
     p.add_argument("images", type=Path, help="folder of images (one subscene)")
     p.add_argument("--out", type=Path, required=True, help="reconstruction folder to write")
     p.add_argument("--masks", type=Path, help="COLMAP masks folder (<image>.png, 0 = ignore)")
-    p.add_argument("--engine", choices=ENGINES, default=d.engine,
-                   help="incremental (COLMAP) or global (GLOMAP) mapping (default %(default)s)")
-    p.add_argument("--matcher", choices=MATCHERS, default=d.matcher,
-                   help="auto: exhaustive up to --exhaustive-max-images, else sequential "
-                        "(default %(default)s)")
-    p.add_argument("--exhaustive-max-images", type=int, default=d.exhaustive_max_images,
-                   help="with --matcher auto, the largest set matched exhaustively "
-                        "(default %(default)s)")
-    p.add_argument("--overlap", type=int, default=d.sequential_overlap,
-                   help="sequential matching overlap (default %(default)s)")
-    p.add_argument("--filter-stationary", action="store_true",
-                   help="drop matches that do not move between images (static background "
-                        "seen by a fixed camera)")
-    p.add_argument("--camera-model", choices=CAMERA_MODELS, default=d.camera_model,
-                   help="camera model with estimated intrinsics (default %(default)s)")
-    p.add_argument("--intrinsics", type=Path,
-                   help="camera.json with known intrinsics, kept fixed in bundle adjustment")
-    p.add_argument("--max-features", type=int,
-                   help="SIFT features per image (default 8192; 16384 with --masks)")
-    p.add_argument("--max-image-size", type=int, help="downscale for feature extraction")
-    p.add_argument("--dense", choices=DENSE_MODES, default=d.dense,
-                   help="densification: cuda MVS, cpu stereo, none, or auto (default %(default)s)")
-    p.add_argument("--min-registered", type=int,
-                   help="fewest registered images for status ok (default max(5, half))")
-    p.add_argument("--max-map-seconds", type=int,
-                   help="time limit for incremental mapping (keeps the model so far)")
-    p.add_argument("--threads", type=int, default=d.num_threads, help="-1 = all cores")
-    p.add_argument("--dense-max-size", type=int, default=d.densify.max_image_size,
-                   help="CPU stereo: longest image side matched (default %(default)s)")
-    p.add_argument("--seed", type=int, default=d.seed, help="random seed (default %(default)s)")
+    add_options(p, ReconstructOptions)
+    p.add_argument("--colmap-option", dest="colmap", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help="set a pycolmap option over this stage's choice, e.g. "
+                        "sift.peak_threshold=0.004 or mapping.mapper.init_min_num_inliers=50 "
+                        "(repeat for several); SECTION is one of "
+                        + ", ".join(COLMAP_SECTIONS) + "; an unknown key lists the known ones")
+    add_options(p, DensifyOptions, group="CPU stereo (--dense cpu)", prefix="dense_")
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    opts = ReconstructOptions(
-        engine=args.engine, matcher=args.matcher,
-        exhaustive_max_images=args.exhaustive_max_images, sequential_overlap=args.overlap,
-        filter_stationary=args.filter_stationary,
-        camera_model=args.camera_model, intrinsics=args.intrinsics,
-        max_features=args.max_features, max_image_size=args.max_image_size, dense=args.dense,
-        min_registered=args.min_registered, max_map_seconds=args.max_map_seconds,
-        num_threads=args.threads, seed=args.seed,
-        densify=DensifyOptions(max_image_size=args.dense_max_size))
-    result = reconstruct(args.images, args.out, opts, masks=args.masks)
+    opts = from_args(ReconstructOptions, args, colmap=tuple(args.colmap),
+                     densify=from_args(DensifyOptions, args, prefix="dense_"))
+    import pycolmap  # noqa: F401 - its import installs glog's SIGTERM handler; ours goes over it
+
+    with exit_on_sigterm():
+        result = reconstruct(args.images, args.out, opts, masks=args.masks)
     print(f"{result.status}: {result.n_registered}/{result.n_images} images registered, "
           f"{result.n_points} points ({result.dense}) -> {result.recon_dir}"
           + (f" [{result.reason}]" if result.reason else ""))
