@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,9 +12,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from subscene.cli import main
-from subscene.core.errors import ConfigError
+from subscene.core.errors import ConfigError, InputError
 from subscene.core.plyio import read_ply, write_ply
-from subscene.reconstruction.scale import ScaleOptions, compute_scale, scale_cameras
+from subscene.reconstruction.scale import (
+    PairResult,
+    ScaleOptions,
+    ScaleReport,
+    compute_scale,
+    scale_cameras,
+    scale_cloud,
+)
 
 A = 0.037  # SfM units per mm
 R_S = Rotation.from_euler("xyz", [20, -35, 70], degrees=True).as_matrix()
@@ -81,14 +89,14 @@ def build_scene(tmp: Path, n_views: int = 12, noise_px: float = 0.0, bad_click: 
 def test_recovers_known_factor_and_skips_hidden_pair(tmp_path: Path) -> None:
     sparse, meas = build_scene(tmp_path)
     rep = compute_scale(sparse, meas, ScaleOptions(object_id=1))
-    assert rep["status"] == "ok"
-    assert rep["scale_factor"] == pytest.approx(1 / A, rel=1e-3)
-    by = {p["name"]: p for p in rep["pairs"]}
-    assert by["length"]["used_for"] == "scale" and by["width"]["used_for"] == "scale"
-    assert by["height"]["used_for"] == "holdout"
-    assert rep["holdout_error_mm"] < 0.01 and rep["holdout_error_pct"] < 0.05
-    assert by["height"]["reproj_px"] < 0.01 and by["height"]["n_views"] == 12
-    assert not by["hidden"]["ok"] and "1 registered image" in by["hidden"]["reason"]
+    assert rep.status == "ok"
+    assert rep.scale_factor == pytest.approx(1 / A, rel=1e-3)
+    by = {p.name: p for p in rep.pairs}
+    assert by["length"].used_for == "scale" and by["width"].used_for == "scale"
+    assert by["height"].used_for == "holdout"
+    assert rep.holdout_error_mm < 0.01 and rep.holdout_error_pct < 0.05
+    assert by["height"].reproj_px < 0.01 and by["height"].n_views == 12
+    assert not by["hidden"].ok and "1 registered image" in by["hidden"].reason
     assert "other" not in by  # another object's pair
 
 
@@ -96,10 +104,10 @@ def test_noise_outlier_click_and_explicit_pairs(tmp_path: Path) -> None:
     sparse, meas = build_scene(tmp_path, n_views=16, noise_px=0.3, bad_click=True)
     rep = compute_scale(sparse, meas, ScaleOptions(object_id=1, scale_pairs=("length",),
                                                    holdout=("width", "height")))
-    by = {p["name"]: p for p in rep["pairs"]}
-    assert by["length"]["n_views"] == 15  # the bad click was rejected
-    assert rep["scale_factor"] == pytest.approx(1 / A, rel=3e-3)
-    assert rep["n_holdout_pairs"] == 2 and rep["holdout_error_pct"] < 0.5
+    by = {p.name: p for p in rep.pairs}
+    assert by["length"].n_views == 15  # the bad click was rejected
+    assert rep.scale_factor == pytest.approx(1 / A, rel=3e-3)
+    assert rep.n_holdout_pairs == 2 and rep.holdout_error_pct < 0.5
     with pytest.raises(ConfigError, match="no pair named"):
         compute_scale(sparse, meas, ScaleOptions(scale_pairs=("girth",)))
 
@@ -140,7 +148,81 @@ def test_scale_that_fails_verification_is_na(tmp_path: Path) -> None:
             p["distance_mm"] *= 1.10  # the cloud disagrees with this pair by 10 %
     meas.write_text(json.dumps(data))
     rep = compute_scale(sparse, meas, ScaleOptions(object_id=1))
-    assert rep["status"] == "NA" and "height" in rep["reason"] and "verification" in rep["reason"]
-    assert rep["holdout_error_pct"] == pytest.approx(100 - 100 / 1.1, abs=0.1)  # absolute
+    assert rep.status == "NA" and "height" in rep.reason and "verification" in rep.reason
+    assert rep.scale_factor is None  # an NA report carries no factor anyone could use
+    assert rep.holdout_error_pct == pytest.approx(100 - 100 / 1.1, abs=0.1)  # absolute
     kept = compute_scale(sparse, meas, ScaleOptions(object_id=1, max_holdout_error_pct=None))
-    assert kept["status"] == "ok"
+    assert kept.status == "ok"
+
+
+def test_report_has_every_key_of_the_contract(tmp_path: Path) -> None:
+    sparse, meas = build_scene(tmp_path)
+    write_ply(tmp_path / "cloud.ply", np.zeros((3, 3)))
+    scale_cloud(tmp_path / "cloud.ply", sparse, meas, tmp_path / "s.ply", tmp_path / "s.json",
+                ScaleOptions(object_id=1))
+    rep = json.loads((tmp_path / "s.json").read_text())
+    assert list(rep) == [f.name for f in dataclasses.fields(ScaleReport)]
+    assert list(rep["pairs"][0]) == [f.name for f in dataclasses.fields(PairResult)]
+    section = (Path(__file__).parents[1] / "docs" / "contracts.md").read_text().split(
+        "### scale.json")[1].split("###")[0]
+    for key in [*rep, *rep["pairs"][0]]:
+        assert f"`{key}`" in section, f"scale.json key {key} is not in docs/contracts.md"
+
+
+def _edit(meas: Path, change) -> None:
+    data = json.loads(meas.read_text())
+    change(data)
+    meas.write_text(json.dumps(data))
+
+
+def _length(data: dict) -> dict:
+    return next(p for p in data["pairs"] if p["name"] == "length")
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: _length(d).update(distance_mm=0), "pair 'length' distance_mm: 0 is not a positive"),
+    (lambda d: _length(d).update(distance_mm=-71.0), "distance_mm: -71.0 is not a positive"),
+    (lambda d: _length(d).update(distance_mm="71 mm"), "distance_mm: '71 mm' is not a number"),
+    (lambda d: _length(d).update(distance_mm=float("nan")), "distance_mm: nan is not a finite"),
+    (lambda d: _length(d).update(distance_mm=True), "distance_mm: True is not a number"),
+    (lambda d: _length(d)["observations"][0].update(frame="x"), "observations.0. frame: 'x'"),
+    (lambda d: _length(d)["observations"][1].update(p1_px=[1.0]), "observations.1. p1_px"),
+    (lambda d: _length(d)["observations"][1].update(p2_px=[1.0, None]), "p2_px: None is not"),
+    (lambda d: _length(d).update(observations="frame 1"), "observations: 'frame 1' is not a list"),
+    (lambda d: _length(d).update(object_id="1"), "object_id: '1' is not an integer"),
+    (lambda d: _length(d).pop("distance_mm"), "lacks 'distance_mm'"),
+    (lambda d: d.update(pairs=["length", "width"]), r"pairs\[0\] is 'length', not an object"),
+    (lambda d: d.update(pairs="length"), "'pairs' is 'length', not a list"),
+    (lambda d: d.update(units="cm"), "units 'cm'"),
+    (lambda d: _length(d).update(name="width"), "appear more than once"),
+])
+def test_bad_measurements_name_the_file_and_field(tmp_path: Path, change, message) -> None:
+    """Never an ok scale from a bad sheet (a negative distance once gave factor -67, ok)."""
+    sparse, meas = build_scene(tmp_path)
+    _edit(meas, change)
+    with pytest.raises(InputError, match=message) as err:
+        compute_scale(sparse, meas, ScaleOptions(object_id=1))
+    assert str(meas) in str(err.value)
+    # the CLI says it without a traceback and writes nothing
+    write_ply(tmp_path / "cloud.ply", np.zeros((3, 3)))
+    rc = main(["scale", str(tmp_path / "cloud.ply"), "--model", str(sparse), "--measurements",
+               str(meas), "--out", str(tmp_path / "s.ply"), "--report", str(tmp_path / "s.json")])
+    assert rc == 2 and not (tmp_path / "s.json").exists()
+
+
+def test_scale_is_never_ok_with_a_bad_factor(tmp_path: Path, monkeypatch) -> None:
+    """A model whose triangulated distances are not finite gives NA, never an ok NaN scale."""
+    import subscene.reconstruction.scale as scale_mod
+
+    sparse, meas = build_scene(tmp_path)
+    real = scale_mod.measure_pair
+
+    def broken(pair, views, o):
+        res = real(pair, views, o)
+        if res.ok:
+            res.sfm_distance = -res.sfm_distance  # a mirrored model
+        return res
+
+    monkeypatch.setattr(scale_mod, "measure_pair", broken)
+    rep = compute_scale(sparse, meas, ScaleOptions(object_id=1))
+    assert rep.status == "NA" and rep.scale_factor is None and "not a positive" in rep.reason

@@ -16,53 +16,130 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import logging
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import read_json, write_json
+from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ScaleOptions:
     """Scaling settings."""
 
     object_id: int | None = None
-    """use only pairs of this object id (measurements.json ``object_id``); None: all pairs"""
+    """use only pairs of this object id (measurements.json ``object_id``); none: all pairs"""
     scale_pairs: tuple[str, ...] | None = None
-    """pair names that set the scale; default: every usable pair except the holdout"""
+    """pair names that set the scale; none: every usable pair except the held-out ones"""
     holdout: tuple[str, ...] | None = None
-    """pair names held out to verify the scale; default: the last usable pair (if >= 2)"""
-    combine: str = "mean"
-    """mean or median of the per-pair factors"""
+    """pair names held out to verify the scale; none: the last usable pair (if >= 2)"""
+    combine: str = opt("mean", choices=("mean", "median"))
+    """how the per-pair factors are combined"""
     pixel_offset: float = 0.5
-    """added to measured pixels to reach COLMAP's pixel convention"""
-    ransac_px: float = 4.0
+    """added to measured pixels to reach COLMAP's convention (0.5: OpenCV -> COLMAP; 0 if the
+    pixels already follow COLMAP's)"""
+    ransac_px: float = opt(4.0, gt=0.0)
     """reprojection error (px) under which a view is an inlier of a triangulation"""
-    min_views: int = 2
+    min_views: int = opt(2, min=2)
     """registered views needed to triangulate a point"""
-    max_hypotheses: int = 300
+    max_hypotheses: int = opt(300, min=1)
     """view pairs tried by RANSAC (all of them when there are fewer)"""
-    min_angle_deg: float = 1.0
+    min_angle_deg: float = opt(1.0, min=0.0)
     """minimum triangulation angle between the inlier rays' extremes"""
     image_name: str = "{frame:06d}.jpg"
     """image name of a video frame in the reconstruction"""
-    max_holdout_error_pct: float | None = 5.0
-    """reject the scale (status NA) when a held-out pair is off by more than this: the cloud is
-    deformed or a pair was mis-measured, and millimetres from it would be wrong; None: keep"""
+    max_holdout_error_pct: float | None = opt(5.0, min=0.0, flag="--max-holdout-error")
+    """reject the scale (status NA) when a held-out pair is off by more than this (%): the
+    cloud is deformed or a pair was mis-measured, and millimetres from it would be wrong;
+    none: never reject"""
 
-    def validate(self) -> None:
-        if self.combine not in ("mean", "median"):
-            raise ConfigError(f"combine must be mean or median, got {self.combine!r}")
-        if self.min_views < 2:
-            raise ConfigError("min_views must be >= 2 (a point needs two views to triangulate)")
+    def __post_init__(self) -> None:
+        validate(self, "scale")
+        try:
+            self.image_name.format(frame=1)
+        except (KeyError, IndexError, ValueError) as exc:
+            raise ConfigError(f"scale image_name (--image-name): {self.image_name!r} is not a "
+                              "format with {frame}, e.g. {frame:06d}.jpg") from exc
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Both points of a pair as seen in one video frame (OpenCV pixels)."""
+
+    frame: int
+    p1_px: tuple[float, float]
+    p2_px: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class MeasuredPair:
+    """One pair of measurements.json, checked."""
+
+    name: str
+    distance_mm: float
+    observations: tuple[Observation, ...]
+    object_id: int | None = None
+
+
+@dataclass
+class PairResult:
+    """One pair in scale.json: what triangulation gave and how the scale used it."""
+
+    name: str
+    true_mm: float
+    n_observations: int
+    ok: bool = False
+    reason: str = ""
+    used_for: str = "skipped"
+    """scale, holdout, unused (measurable, not chosen) or skipped (not measurable)"""
+    sfm_distance: float | None = None
+    n_views: int | None = None
+    reproj_px: float | None = None
+    p1_sfm: list[float] | None = None
+    p2_sfm: list[float] | None = None
+    measured_mm: float | None = None
+    error_mm: float | None = None
+    error_pct: float | None = None
+
+
+@dataclass
+class ScaleReport:
+    """scale.json, written once (every key in docs/contracts.md)."""
+
+    status: str = "NA"
+    reason: str = ""
+    units: str = "mm"
+    """units of the scaled cloud and of every *_mm figure"""
+    scale_factor: float | None = None
+    """mm per SfM unit; set only when status is ok"""
+    combine: str = "mean"
+    n_scale_pairs: int = 0
+    n_holdout_pairs: int = 0
+    holdout_error_mm: float | None = None
+    holdout_error_pct: float | None = None
+    factor_spread_pct: float | None = None
+    """(largest - smallest per-pair factor) / factor, in %"""
+    pairs: list[PairResult] = field(default_factory=list)
+    measurements: str | None = None
+    cloud: str | None = None
+    sparse: str | None = None
+    scaled_cloud: str | None = None
+    """the scaled cloud's path when status is ok"""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass
@@ -114,19 +191,19 @@ def _reproject(x: np.ndarray, views: list[_View]) -> tuple[np.ndarray, np.ndarra
     return px, pc[:, 2]
 
 
-def triangulate(pixels: np.ndarray, views: list[_View], opt: ScaleOptions) -> dict:
+def triangulate(pixels: np.ndarray, views: list[_View], o: ScaleOptions) -> dict:
     """Robustly triangulate one point seen at ``pixels`` (COLMAP convention) in ``views``."""
     from scipy.optimize import least_squares
 
     n = len(views)
-    if n < opt.min_views:
-        return {"ok": False, "reason": f"seen in {n} registered image(s), need {opt.min_views}"}
+    if n < o.min_views:
+        return {"ok": False, "reason": f"seen in {n} registered image(s), need {o.min_views}"}
     rays = np.stack([np.asarray(v.camera.cam_from_img(p[None, :]))[0] for v, p in zip(views, pixels, strict=True)])
     mats = np.stack([v.cam_from_world for v in views])
     best_in, best_err = None, np.inf
     combos = list(itertools.combinations(range(n), 2))
-    if len(combos) > opt.max_hypotheses:
-        pick = np.random.default_rng(0).choice(len(combos), opt.max_hypotheses, replace=False)
+    if len(combos) > o.max_hypotheses:
+        pick = np.random.default_rng(0).choice(len(combos), o.max_hypotheses, replace=False)
         combos = [combos[k] for k in np.sort(pick)]
     for i, j in combos:
         x = _dlt(rays[[i, j]], mats[[i, j]])
@@ -134,12 +211,12 @@ def triangulate(pixels: np.ndarray, views: list[_View], opt: ScaleOptions) -> di
             continue
         px, depth = _reproject(x, views)
         err = np.linalg.norm(px - pixels, axis=1)
-        inl = (err < opt.ransac_px) & (depth > 0)
+        inl = (err < o.ransac_px) & (depth > 0)
         score = err[inl].sum() if inl.any() else np.inf
         if best_in is None or inl.sum() > best_in.sum() or (inl.sum() == best_in.sum() and score < best_err):
             best_in, best_err = inl, score
-    if best_in is None or best_in.sum() < opt.min_views:
-        return {"ok": False, "reason": f"no {opt.min_views} of {n} views agree within {opt.ransac_px} px"}
+    if best_in is None or best_in.sum() < o.min_views:
+        return {"ok": False, "reason": f"no {o.min_views} of {n} views agree within {o.ransac_px} px"}
     idx = np.flatnonzero(best_in)
     sel = [views[k] for k in idx]
     x0 = _dlt(rays[idx], mats[idx])
@@ -153,123 +230,204 @@ def triangulate(pixels: np.ndarray, views: list[_View], opt: ScaleOptions) -> di
     dirs = np.stack([v.centre for v in sel]) - x
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     angle = float(np.degrees(np.arccos(np.clip((dirs @ dirs.T).min(), -1, 1))))
-    if angle < opt.min_angle_deg:
-        return {"ok": False, "reason": f"triangulation angle {angle:.2f} deg < {opt.min_angle_deg}"}
+    if angle < o.min_angle_deg:
+        return {"ok": False, "reason": f"triangulation angle {angle:.2f} deg < {o.min_angle_deg}"}
     if (depth <= 0).any():
         return {"ok": False, "reason": "triangulated point is behind a camera"}
     return {"ok": True, "xyz": x, "n_views": int(len(idx)), "n_obs": n,
             "reproj_px": float(np.sqrt((err**2).mean())), "angle_deg": angle}
 
 
-def load_pairs(measurements: Path, object_id: int | None) -> tuple[list[dict], str]:
+# --------------------------------------------------------------------------- measurements.json
+
+def _number(value: object, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{what}: {value!r} is not a number")
+    if not math.isfinite(value):
+        raise InputError(f"{what}: {value!r} is not a finite number")
+    return float(value)
+
+
+def _pixel(value: object, what: str) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise InputError(f"{what}: {value!r} is not a pixel [u, v]")
+    return _number(value[0], what), _number(value[1], what)
+
+
+def _observation(obs: object, what: str) -> Observation:
+    if not isinstance(obs, dict):
+        raise InputError(f"{what}: {obs!r} is not an object with frame, p1_px, p2_px")
+    for key in ("frame", "p1_px", "p2_px"):
+        if key not in obs:
+            raise InputError(f"{what}: no {key!r}")
+    frame = obs["frame"]
+    if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
+        raise InputError(f"{what} frame: {frame!r} is not a frame number (an integer >= 0)")
+    return Observation(frame, _pixel(obs["p1_px"], f"{what} p1_px"),
+                       _pixel(obs["p2_px"], f"{what} p2_px"))
+
+
+def _pair(raw: object, index: int, path: Path) -> MeasuredPair:
+    where = f"{path}: pairs[{index}]"
+    if not isinstance(raw, dict):
+        raise InputError(f"{where} is {raw!r}, not an object with name, distance_mm and "
+                         "observations (see docs/contracts.md)")
+    for key in ("name", "distance_mm", "observations"):
+        if key not in raw:
+            raise InputError(f"{where} ({raw.get('name', '?')!r}) lacks {key!r}")
+    name = raw["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise InputError(f"{where} name: {name!r} is not a non-empty string")
+    where = f"{path}: pair {name!r}"
+    distance = _number(raw["distance_mm"], f"{where} distance_mm")
+    if distance <= 0:
+        raise InputError(f"{where} distance_mm: {raw['distance_mm']!r} is not a positive "
+                         "distance; give the measured length between p1 and p2 in mm")
+    observations = raw["observations"]
+    if not isinstance(observations, list):
+        raise InputError(f"{where} observations: {observations!r} is not a list")
+    object_id = raw.get("object_id")
+    if object_id is not None and (isinstance(object_id, bool) or not isinstance(object_id, int)):
+        raise InputError(f"{where} object_id: {object_id!r} is not an integer id")
+    return MeasuredPair(
+        name, distance,
+        tuple(_observation(o, f"{where} observations[{k}]") for k, o in enumerate(observations)),
+        object_id)
+
+
+def load_pairs(measurements: Path, object_id: int | None = None
+               ) -> tuple[list[MeasuredPair], str]:
+    """The checked pairs (of ``object_id``, if given) and the file's units.
+
+    A malformed file is an InputError naming the file, the pair and the field: a wrong
+    distance would give a wrong scale that still looks like one.
+    """
     measurements = Path(measurements)
     data = read_json(measurements, "measurements file")
-    pairs = data.get("pairs")
-    if not isinstance(pairs, list):
-        raise InputError(f"{measurements}: no 'pairs' list (see docs/contracts.md)")
-    for p in pairs:
-        for key in ("name", "distance_mm", "observations"):
-            if key not in p:
-                raise InputError(f"{measurements}: pair {p.get('name', '?')!r} lacks {key!r}")
+    if not isinstance(data, dict):
+        raise InputError(f"{measurements}: not an object with a 'pairs' list (docs/contracts.md)")
+    units = data.get("units", "mm")
+    if units != "mm":
+        raise InputError(f"{measurements}: units {units!r}; give distance_mm in millimetres "
+                         "with \"units\": \"mm\"")
+    raw = data.get("pairs")
+    if not isinstance(raw, list):
+        raise InputError(f"{measurements}: 'pairs' is {raw!r}, not a list of pairs "
+                         "(see docs/contracts.md)")
+    pairs = [_pair(p, i, measurements) for i, p in enumerate(raw)]
+    names = [p.name for p in pairs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"{measurements}: pair name(s) {twice} appear more than once; names "
+                         "choose the scale and held-out pairs, so give each pair its own")
     if object_id is not None:
-        pairs = [p for p in pairs if int(p.get("object_id", -1)) == int(object_id)]
-    return pairs, str(data.get("units", "mm"))
+        pairs = [p for p in pairs if p.object_id == object_id]
+    return pairs, units
 
 
-def measure_pair(pair: dict, views: dict[str, _View], opt: ScaleOptions) -> dict:
+# --------------------------------------------------------------------------- scale
+
+def measure_pair(pair: MeasuredPair, views: dict[str, _View], o: ScaleOptions) -> PairResult:
     """Triangulate both points of a pair -> SfM-unit distance and diagnostics."""
-    out: dict = {"name": pair["name"], "true_mm": float(pair["distance_mm"])}
-    obs = [o for o in pair["observations"] if opt.image_name.format(frame=int(o["frame"])) in views]
-    out["n_observations"] = len(pair["observations"])
-    if len(obs) < opt.min_views:
-        out.update(ok=False, reason=f"both points visible in {len(obs)} registered image(s) "
-                   f"(of {len(pair['observations'])} observations), need {opt.min_views}")
+    out = PairResult(name=pair.name, true_mm=pair.distance_mm,
+                     n_observations=len(pair.observations))
+    obs = [ob for ob in pair.observations if o.image_name.format(frame=ob.frame) in views]
+    if len(obs) < o.min_views:
+        out.reason = (f"both points visible in {len(obs)} registered image(s) (of "
+                      f"{len(pair.observations)} observations), need {o.min_views}")
         return out
-    vs = [views[opt.image_name.format(frame=int(o["frame"]))] for o in obs]
+    vs = [views[o.image_name.format(frame=ob.frame)] for ob in obs]
     pts = {}
     for key in ("p1", "p2"):
-        pix = np.array([o[f"{key}_px"] for o in obs], dtype=np.float64) + opt.pixel_offset
-        res = triangulate(pix, vs, opt)
+        pix = np.array([getattr(ob, f"{key}_px") for ob in obs], dtype=np.float64) + o.pixel_offset
+        res = triangulate(pix, vs, o)
         if not res["ok"]:
-            out.update(ok=False, reason=f"{key}: {res['reason']}")
+            out.reason = f"{key}: {res['reason']}"
             return out
         pts[key] = res
     d = float(np.linalg.norm(pts["p1"]["xyz"] - pts["p2"]["xyz"]))
-    if d <= 0:
-        out.update(ok=False, reason="both points triangulate to the same position")
+    if not (math.isfinite(d) and d > 0):
+        out.reason = ("both points triangulate to the same position" if d == 0 else
+                      f"triangulated distance {d!r} is not a positive number")
         return out
-    out.update(ok=True, reason="", sfm_distance=d,
-               n_views=min(pts["p1"]["n_views"], pts["p2"]["n_views"]),
-               reproj_px=max(pts["p1"]["reproj_px"], pts["p2"]["reproj_px"]),
-               p1_sfm=pts["p1"]["xyz"].tolist(), p2_sfm=pts["p2"]["xyz"].tolist())
+    out.ok, out.sfm_distance = True, d
+    out.n_views = min(pts["p1"]["n_views"], pts["p2"]["n_views"])
+    out.reproj_px = max(pts["p1"]["reproj_px"], pts["p2"]["reproj_px"])
+    out.p1_sfm, out.p2_sfm = pts["p1"]["xyz"].tolist(), pts["p2"]["xyz"].tolist()
     return out
 
 
-def compute_scale(sparse_dir: Path, measurements: Path, options: ScaleOptions | None = None) -> dict:
-    """Scale report (see module doc); ``scale_factor`` is None when no pair could be used."""
-    opt = options or ScaleOptions()
-    opt.validate()
-    pairs, units = load_pairs(measurements, opt.object_id)
-    report: dict = {"status": "NA", "reason": "", "units": "mm", "measurement_units": units,
-                    "scale_factor": None, "combine": opt.combine, "pairs": [],
-                    "holdout_error_mm": None, "holdout_error_pct": None}
+def _roles(measured: list[PairResult], o: ScaleOptions) -> None:
+    """Which pairs set the scale and which check it (``used_for``)."""
+    usable = [m.name for m in measured if m.ok]
+    if o.holdout is not None:
+        holdout = list(o.holdout)
+    elif o.scale_pairs is not None:
+        holdout = [n for n in usable if n not in o.scale_pairs]
+    else:
+        holdout = [usable[-1]] if len(usable) >= 2 else []
+    scale_names = list(o.scale_pairs) if o.scale_pairs is not None else [
+        n for n in usable if n not in holdout]
+    for m in measured:
+        m.used_for = "scale" if m.name in scale_names else (
+            "holdout" if m.name in holdout else ("unused" if m.ok else "skipped"))
+
+
+def compute_scale(sparse_dir: Path, measurements: Path, options: ScaleOptions | None = None
+                  ) -> ScaleReport:
+    """Scale report (see module doc); ``scale_factor`` is set only when the status is ok."""
+    o = options or ScaleOptions()
+    pairs, _ = load_pairs(measurements, o.object_id)
+    report = ScaleReport(combine=o.combine, measurements=str(measurements))
     if not pairs:
-        report["reason"] = (f"{measurements}: no pairs"
-                            + (f" for object_id {opt.object_id}" if opt.object_id is not None else ""))
+        report.reason = (f"{measurements}: no pairs"
+                         + (f" for object_id {o.object_id}" if o.object_id is not None else ""))
         return report
-    names = [p["name"] for p in pairs]
-    for sel in (opt.scale_pairs or ()), (opt.holdout or ()):
+    names = [p.name for p in pairs]
+    for sel in (o.scale_pairs or ()), (o.holdout or ()):
         missing = [s for s in sel if s not in names]
         if missing:
             raise ConfigError(f"{measurements}: no pair named {missing} (pairs: {names})")
     views = load_views(sparse_dir)
-    measured = [measure_pair(p, views, opt) for p in pairs]
-    usable = [m["name"] for m in measured if m["ok"]]
-    if opt.holdout is not None:
-        holdout = list(opt.holdout)
-    elif opt.scale_pairs is not None:
-        holdout = [n for n in usable if n not in opt.scale_pairs]
-    else:
-        holdout = [usable[-1]] if len(usable) >= 2 else []
-    scale_names = list(opt.scale_pairs) if opt.scale_pairs is not None else [
-        n for n in usable if n not in holdout]
-    factors = []
+    report.pairs = measured = [measure_pair(p, views, o) for p in pairs]
+    _roles(measured, o)
     for m in measured:
-        m["used_for"] = "scale" if m["name"] in scale_names else (
-            "holdout" if m["name"] in holdout else ("unused" if m["ok"] else "skipped"))
-        if m["ok"] and m["used_for"] == "scale":
-            factors.append(m["true_mm"] / m["sfm_distance"])
-    for m in measured:
-        if not m["ok"]:
-            logger.warning("scale: pair %s skipped: %s", m["name"], m["reason"])
+        if not m.ok:
+            logger.warning("scale: pair %s skipped: %s", m.name, m.reason)
+    factors = [m.true_mm / m.sfm_distance for m in measured
+               if m.ok and m.used_for == "scale" and m.sfm_distance]
     if not factors:
-        report["pairs"] = measured
-        report["reason"] = "no usable scale pair: " + "; ".join(
-            f"{m['name']}: {m['reason']}" for m in measured if not m["ok"]) if measured else "no pairs"
+        report.reason = "no usable scale pair: " + "; ".join(
+            f"{m.name}: {m.reason or m.used_for}" for m in measured)
         return report
-    s = float(np.mean(factors) if opt.combine == "mean" else np.median(factors))
+    s = float(np.mean(factors) if o.combine == "mean" else np.median(factors))
+    if not (math.isfinite(s) and s > 0):
+        # distances are checked positive and finite, so this is a broken model, never a scale
+        report.reason = f"scale factor {s!r} is not a positive finite number"
+        return report
     for m in measured:
-        if m["ok"]:
-            m["measured_mm"] = s * m["sfm_distance"]
-            m["error_mm"] = m["measured_mm"] - m["true_mm"]
-            m["error_pct"] = 100 * m["error_mm"] / m["true_mm"]
-    held = [m for m in measured if m["used_for"] == "holdout" and m["ok"]]
+        if m.ok and m.sfm_distance is not None:
+            m.measured_mm = s * m.sfm_distance
+            m.error_mm = m.measured_mm - m.true_mm
+            m.error_pct = 100 * m.error_mm / m.true_mm
+    held = [m for m in measured if m.used_for == "holdout" and m.ok]
     if held:
-        report["holdout_error_mm"] = float(np.mean([abs(m["error_mm"]) for m in held]))
-        report["holdout_error_pct"] = float(np.mean([abs(m["error_pct"]) for m in held]))
-    report.update(status="ok", scale_factor=s, pairs=measured,
-                  n_scale_pairs=len(factors), n_holdout_pairs=len(held),
-                  factor_spread_pct=float(100 * (max(factors) - min(factors)) / s))
+        report.holdout_error_mm = float(np.mean([abs(m.error_mm or 0.0) for m in held]))
+        report.holdout_error_pct = float(np.mean([abs(m.error_pct or 0.0) for m in held]))
+    report.status, report.scale_factor = "ok", s
+    report.n_scale_pairs, report.n_holdout_pairs = len(factors), len(held)
+    report.factor_spread_pct = float(100 * (max(factors) - min(factors)) / s)
     if not held:
-        report["reason"] = "no held-out pair to verify the scale"
-    limit = opt.max_holdout_error_pct
-    if held and limit is not None and report["holdout_error_pct"] > limit:
-        worst = max(held, key=lambda m: abs(m["error_pct"]))
-        report.update(status="NA", reason=(
-            f"scale failed verification: held-out pair {worst['name']} measures "
-            f"{worst['measured_mm']:.2f} mm, true {worst['true_mm']:.2f} mm "
-            f"({worst['error_pct']:+.1f}%, limit {limit:g}%): the cloud is deformed or a pair "
-            "was mis-measured"))
+        report.reason = "no held-out pair to verify the scale"
+    limit = o.max_holdout_error_pct
+    if held and limit is not None and (report.holdout_error_pct or 0.0) > limit:
+        worst = max(held, key=lambda m: abs(m.error_pct or 0.0))
+        report.status, report.scale_factor = "NA", None
+        report.reason = (
+            f"scale failed verification: held-out pair {worst.name} measures "
+            f"{worst.measured_mm:.2f} mm, true {worst.true_mm:.2f} mm "
+            f"({worst.error_pct:+.1f}%, limit {limit:g}%): the cloud is deformed or a pair "
+            "was mis-measured")
     return report
 
 
@@ -284,6 +442,20 @@ def scale_cameras(cameras_csv: Path, factor: float):
     return df
 
 
+def read_scale_factor(report: Path) -> float | None:
+    """The factor of an ok scale.json, else None (NA, or no factor)."""
+    rep = read_json(report, "scale report")
+    if not isinstance(rep, dict):
+        raise InputError(f"{report}: not a scale report (subscene scale --report)")
+    factor = rep.get("scale_factor")
+    if rep.get("status") != "ok" or factor is None:
+        return None
+    if (isinstance(factor, bool) or not isinstance(factor, int | float)
+            or not math.isfinite(factor) or factor <= 0):
+        raise InputError(f"{report}: scale_factor {factor!r} is not a positive number")
+    return float(factor)
+
+
 def scale_cloud(
     cloud: Path, sparse_dir: Path, measurements: Path | None, out: Path, report: Path,
     options: ScaleOptions | None = None, recon_status: Path | None = None,
@@ -294,37 +466,32 @@ def scale_cloud(
     always exist, and every later stage reads the NA from the report or the empty cloud.
     """
     sparse_dir = Path(sparse_dir)
-    recon = json.loads(Path(recon_status).read_text()) if recon_status else {"status": "ok"}
+    recon = read_json(recon_status, "reconstruction status") if recon_status else {"status": "ok"}
     if recon.get("status") != "ok":
-        rep = {"status": "NA", "units": "SfM units",
-               "reason": f"reconstruction NA: {recon.get('reason', 'unknown')}"}
+        rep = ScaleReport(reason=f"reconstruction NA: {recon.get('reason') or 'unknown'}")
     elif measurements is None:
-        rep = {"status": "NA", "units": "SfM units",
-               "reason": "no measured pairs for this video (sample sheet column 'measurements')"}
+        rep = ScaleReport(reason="no measured pairs for this video (sample sheet column "
+                                 "'measurements')")
     elif sparse_dir.is_dir() and not any(sparse_dir.iterdir()):
         # reconstruct leaves an empty model folder when SfM failed (its status.json says why).
-        rep = {"status": "NA", "units": "mm",
-               "reason": f"no reconstruction to scale ({sparse_dir} is empty: SfM failed)"}
+        rep = ScaleReport(reason=f"no reconstruction to scale ({sparse_dir} is empty: SfM failed)")
     else:
         rep = compute_scale(sparse_dir, measurements, options)
-    rep = {"cloud": str(cloud), "sparse": str(sparse_dir), **rep}
+    rep.cloud, rep.sparse = str(cloud), str(sparse_dir)
+    rep.measurements = None if measurements is None else str(measurements)
     written = None
-    if rep["status"] == "ok":
+    if rep.ok and rep.scale_factor is not None:
         xyz, rgb = read_ply(cloud)
-        write_ply(out, xyz * rep["scale_factor"], rgb)
-        rep["scaled_cloud"] = str(out)
+        write_ply(out, xyz * rep.scale_factor, rgb)
+        rep.scaled_cloud = str(out)
         written = Path(out)
-        logger.info("scale: factor %.6g from %d pair(s), holdout error %s mm", rep["scale_factor"],
-                    rep["n_scale_pairs"], rep["holdout_error_mm"])
+        logger.info("scale: factor %.6g from %d pair(s), holdout error %s mm", rep.scale_factor,
+                    rep.n_scale_pairs, rep.holdout_error_mm)
     else:
         write_ply(out, np.zeros((0, 3)))
-        logger.warning("scale: NA (%s); the scaled cloud is empty", rep["reason"])
-    write_json(report, rep)
+        logger.warning("scale: NA (%s); the scaled cloud is empty", rep.reason)
+    write_json(report, rep.to_dict())
     return written, Path(report)
-
-
-def _names(s: str | None) -> tuple[str, ...] | None:
-    return None if s is None else tuple(x.strip() for x in s.split(",") if x.strip())
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -334,27 +501,12 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="measurements.json (without it the report is NA: no scale)")
     p.add_argument("--out", type=Path, required=True, help="scaled cloud to write (PLY, mm)")
     p.add_argument("--report", type=Path, required=True, help="scale report JSON to write")
-    p.add_argument("--object-id", type=int, help="use only pairs of this object id")
     p.add_argument("--recon-status", type=Path, default=None,
                    help="reconstruct's status.json: an NA reconstruction gives an NA scale")
-    p.add_argument("--scale-pairs", help="comma-separated pair names that set the scale")
-    p.add_argument("--holdout", help="comma-separated pair names held out for verification")
-    p.add_argument("--combine", choices=("mean", "median"), default="mean")
-    p.add_argument("--pixel-offset", type=float, default=0.5,
-                   help="added to measured pixels (0.5: OpenCV -> COLMAP convention; 0 if the "
-                        "pixels already follow COLMAP's)")
-    p.add_argument("--ransac-px", type=float, default=4.0, help="inlier reprojection error (px)")
-    p.add_argument("--max-holdout-error", type=float, default=ScaleOptions.max_holdout_error_pct,
-                   help="held-out error (%%) above which the scale is rejected as NA "
-                        "(default %(default)s; negative: never reject)")
+    add_options(p, ScaleOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    opt = ScaleOptions(object_id=args.object_id, scale_pairs=_names(args.scale_pairs),
-                       holdout=_names(args.holdout), combine=args.combine,
-                       pixel_offset=args.pixel_offset, ransac_px=args.ransac_px,
-                       max_holdout_error_pct=(None if args.max_holdout_error < 0
-                                              else args.max_holdout_error))
-    scale_cloud(args.cloud, args.model, args.measurements, args.out, args.report, opt,
-                recon_status=args.recon_status)
+    scale_cloud(args.cloud, args.model, args.measurements, args.out, args.report,
+                from_args(ScaleOptions, args), recon_status=args.recon_status)
     return 0
