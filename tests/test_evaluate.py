@@ -12,7 +12,7 @@ from test_register import _box_faces, toy_truck
 
 from subscene.cli import main
 from subscene.core.plyio import read_ply, write_ply
-from subscene.evaluation.evaluate import EvaluateOptions, evaluate_cloud
+from subscene.evaluation.evaluate import EVAL_KEYS, EvaluateOptions, evaluate_cloud
 from subscene.evaluation.register import apply_transform
 
 
@@ -68,7 +68,7 @@ def test_failed_registration_is_na_with_exit_zero(tmp_path: Path) -> None:
                "--aligned-out", str(tmp_path / "a.ply")])
     m = json.loads((tmp_path / "m.json").read_text())  # strict JSON: NaN would not parse
     assert rc == 0 and m["status"] == "NA" and "registration failed" in m["reason"]
-    assert m["n_points"] == 3000 and "mean" not in m and not (tmp_path / "a.ply").exists()
+    assert m["n_points"] == 3000 and m["mean"] is None and not (tmp_path / "a.ply").exists()
     write_ply(tmp_path / "empty.ply", np.zeros((0, 3)))
     evaluate_cloud(tmp_path / "empty.ply", tmp_path / "ref.ply", tmp_path / "e.json")
     e = json.loads((tmp_path / "e.json").read_text())
@@ -103,3 +103,25 @@ def test_ground_truth_mesh(tmp_path: Path) -> None:
                          EvaluateOptions(mesh_samples=15000), mesh=tmp_path / "gt.ply")
     m = json.loads(out.read_text())
     assert m["status_gt"] == "ok" and m["mean_gt"] < 0.05 and m["sd_gt"] < 0.05
+    # every key of the contract, always, in its order
+    assert tuple(m) == EVAL_KEYS
+    section = (Path(__file__).parents[1] / "docs" / "contracts.md").read_text().split(
+        "### eval.json")[1].split("###")[0]
+    for key in m:
+        assert f"`{key}`" in section, f"eval.json key {key} is not in docs/contracts.md"
+
+
+def test_options_come_from_one_place(tmp_path: Path, capsys) -> None:
+    """evaluate's help shows the C2C and registration defaults of their own dataclasses."""
+    from subscene.evaluation.c2c import C2COptions
+    from subscene.evaluation.register import RegisterOptions
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"(default: {C2COptions().k})" in text and "--threads" in text
+    assert f"(default: {RegisterOptions().min_fitness})" in text
+    write_ply(tmp_path / "c.ply", np.zeros((10, 3)))
+    rc = main(["evaluate", str(tmp_path / "c.ply"), "--reference", str(tmp_path / "c.ply"),
+               "--out", str(tmp_path / "m.json"), "--min-fitness", "2"])
+    assert rc == 2 and "min_fitness" in capsys.readouterr().err

@@ -11,54 +11,67 @@ from __future__ import annotations
 
 import argparse
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from subscene.core.atomic import atomic_path
-from subscene.core.errors import InputError
+from subscene.core.atomic import atomic_path, exit_on_sigterm
+from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import write_json
+from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
-from subscene.evaluation.c2c import MODELS, C2COptions, c2c_distances, summarize
-from subscene.evaluation.register import RegisterOptions, Registration, apply_transform, register
+from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
+from subscene.evaluation.register import (
+    RegisterOptions,
+    Registration,
+    apply_transform,
+    limit_open3d_threads,
+    register,
+)
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class EvaluateOptions:
-    """Evaluation settings."""
+    """Evaluation settings (C2C and registration settings are their own stages' options)."""
 
     register: bool = True
-    """register the cloud to the reference first (off: clouds are already aligned)"""
-    model: str = "ls"
-    """C2C local model: none, ls (plane), quadric"""
-    k: int = 12
-    """neighbours for the local model"""
-    radius: float | None = None
-    """spherical neighbourhood for the local model instead of k neighbours"""
-    max_dist: float | None = None
-    """cap distances at this value (CloudCompare's max distance)"""
-    quadric_solver: str = "cg"
-    """cg: as CloudCompare 2.11 (default); exact: exact least-squares quadric"""
-    units: str = "mm"
+    """register the cloud to the reference first (--no-register: clouds are already aligned)"""
+    units: str = opt("mm", choices=("mm", "sfm"))
     """units of both clouds (reported, not converted)"""
-    registration: RegisterOptions = field(default_factory=RegisterOptions)
     aligned_out: Path | None = None
     """write the registered cloud here (PLY)"""
     distances_out: Path | None = None
     """write per-point distances here (CSV x,y,z,distance in the reference frame)"""
-    mesh_samples: int = 200_000
+    mesh_samples: int = opt(200_000, min=100)
     """points sampled on the ground-truth mesh to register against it"""
+    threads: int = opt(-1, min=-1)
+    """CPU threads for KD-tree queries and Open3D; -1: all cores"""
+    c2c: C2COptions = opt(factory=C2COptions, cli=False)
+    registration: RegisterOptions = opt(factory=RegisterOptions, cli=False)
 
-    def c2c(self) -> C2COptions:
-        return C2COptions(model=self.model, k=self.k, radius=self.radius, max_dist=self.max_dist,
-                          quadric_solver=self.quadric_solver)
+    def __post_init__(self) -> None:
+        validate(self, "evaluate")
+        if self.threads == 0:
+            raise ConfigError("evaluate threads (--threads): give a positive number or -1")
+        self.c2c.validate()
+
+    def c2c_options(self) -> C2COptions:
+        """The C2C settings with this evaluation's threads."""
+        return replace(self.c2c, threads=max(self.threads, 0))  # c2c: 0 = all cores
+
+
+STATS = ("mean", "sd", "median", "p95", "max", "rms", "n_valid")
+# eval.json, every key always present (null where it does not apply): docs/contracts.md
+EVAL_KEYS = ("cloud", "reference", "status", "reason", "units", "n_points", "n_reference", "o2s",
+             "model", "k", "radius", "max_dist", "registration", *STATS,
+             "mesh", "status_gt", "reason_gt", "registration_gt", *(f"{k}_gt" for k in STATS))
 
 
 def _stats_keys(prefix: str, s: dict) -> dict:
-    return {f"{k}{prefix}": s[k] for k in ("mean", "sd", "median", "p95", "max", "rms", "n_valid")}
+    return {f"{k}{prefix}": s[k] for k in STATS}
 
 
 def mesh_distances(points: np.ndarray, mesh_path: Path) -> np.ndarray:
@@ -102,7 +115,8 @@ def evaluate_arrays(
         "status": "ok", "reason": "", "units": opt.units,
         "n_points": int(len(cloud)), "n_reference": int(len(reference)),
         "o2s": (len(reference) / len(cloud)) if len(cloud) else None,
-        "model": opt.model, "k": opt.k, "radius": opt.radius, "max_dist": opt.max_dist,
+        "model": opt.c2c.model, "k": opt.c2c.k, "radius": opt.c2c.radius,
+        "max_dist": opt.c2c.max_dist,
     }
     if len(cloud) == 0 or len(reference) == 0:
         out.update(status="NA", reason="cloud is empty" if len(cloud) == 0 else "reference is empty")
@@ -116,7 +130,7 @@ def evaluate_arrays(
         out.update(status="NA", reason=reg.reason)
         return out, None, None
     aligned = apply_transform(cloud, reg.transform)
-    d = c2c_distances(aligned, reference, opt.c2c())
+    d = c2c_distances(aligned, reference, opt.c2c_options())
     out.update(_stats_keys("", summarize(d)))
     return out, aligned, d
 
@@ -142,7 +156,9 @@ def evaluate_cloud(
     if mesh is not None:
         metrics["mesh"] = str(mesh)
         metrics.update(_mesh_metrics(xyz, Path(mesh), opt))
-    write_json(out, metrics)
+    unknown = set(metrics) - set(EVAL_KEYS)
+    assert not unknown, f"eval.json keys {unknown} are not in EVAL_KEYS (and docs/contracts.md)"
+    write_json(out, {k: metrics.get(k) for k in EVAL_KEYS})
     logger.info("evaluate: %s mean %s sd %s -> %s", metrics["status"], metrics.get("mean"),
                 metrics.get("sd"), out)
     return out
@@ -166,31 +182,16 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("cloud", type=Path, help="cloud to evaluate (PLY)")
     p.add_argument("--reference", type=Path, required=True, help="reference cloud (PLY)")
     p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
-    p.add_argument("--no-register", action="store_true", help="clouds are already aligned")
-    p.add_argument("--model", choices=MODELS, default="ls", help="C2C local model (default ls)")
-    p.add_argument("--k", type=int, default=12, help="neighbours for the local model (default 12)")
-    p.add_argument("--radius", type=float, help="spherical neighbourhood instead of k neighbours")
-    p.add_argument("--max-dist", type=float, help="cap distances at this value")
-    p.add_argument("--quadric-solver", choices=("cg", "exact"), default="cg",
-                   help="cg: CloudCompare 2.11's solver (default); exact least squares")
-    p.add_argument("--units", default="mm", help="units of the clouds, reported (default mm)")
-    p.add_argument("--voxel", type=float, help="registration voxel (default: reference diagonal/50)")
-    p.add_argument("--min-fitness", type=float, default=0.2,
-                   help="registration NA below this inlier fraction (default 0.2)")
-    p.add_argument("--with-scale", action="store_true", help="let ICP refine a uniform scale too")
     p.add_argument("--mesh", type=Path, help="ground-truth mesh: also report mean_gt/sd_gt")
-    p.add_argument("--aligned-out", type=Path, help="write the registered cloud (PLY)")
-    p.add_argument("--distances-out", type=Path, help="write per-point distances (CSV)")
+    add_options(p, EvaluateOptions)
+    add_options(p, C2COptions, skip=("threads",), group="C2C distance (CloudCompare's)")
+    add_options(p, RegisterOptions, group="registration")
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    opt = EvaluateOptions(
-        register=not args.no_register, model=args.model, k=args.k, radius=args.radius,
-        max_dist=args.max_dist, quadric_solver=args.quadric_solver, units=args.units,
-        registration=RegisterOptions(voxel=args.voxel, min_fitness=args.min_fitness,
-                                     with_scale=args.with_scale),
-        aligned_out=args.aligned_out, distances_out=args.distances_out,
-    )
-    opt.c2c().validate()
-    evaluate_cloud(args.cloud, args.reference, args.out, opt, mesh=args.mesh)
+    opt = from_args(EvaluateOptions, args, c2c=from_args(C2COptions, args),
+                    registration=from_args(RegisterOptions, args))
+    limit_open3d_threads(opt.threads)
+    with exit_on_sigterm():
+        evaluate_cloud(args.cloud, args.reference, args.out, opt, mesh=args.mesh)
     return 0

@@ -12,39 +12,51 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
+import sys
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from subscene.core.errors import ConfigError
+from subscene.core.options import opt, validate
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
+METHODS = ("auto", "pca", "fpfh", "icp")
+
+
+@dataclass(frozen=True)
 class RegisterOptions:
     """Registration settings."""
 
-    voxel: float | None = None
-    """downsampling voxel (cloud units); default: reference bounding-box diagonal / 50"""
-    method: str = "auto"
-    """auto (PCA + FPFH/RANSAC + identity), pca, fpfh, icp (identity start only)"""
-    min_fitness: float = 0.2
+    voxel: float | None = opt(None, gt=0.0)
+    """downsampling voxel (cloud units); none: reference bounding-box diagonal / 50"""
+    method: str = opt("auto", choices=METHODS)
+    """coarse hypotheses: auto (PCA + FPFH/RANSAC + identity), pca, fpfh, icp (identity only)"""
+    min_fitness: float = opt(0.2, min=0.0, max=1.0)
     """NA when neither fitness nor coverage reaches this (fraction of points within a voxel)"""
-    min_points: int = 20
+    min_points: int = opt(20, min=3)
     """NA when either cloud has fewer points than this"""
     with_scale: bool = False
     """also estimate a uniform scale in the last ICP stage"""
-    full_resolution_points: int = 200_000
+    full_resolution_points: int = opt(200_000, min=0)
     """last ICP pass on (a random subset of at most this many of) the original points; 0: skip"""
-    seed: int = 0
+    seed: int = opt(0, min=0)
     """RANSAC seed (results are deterministic for a given seed)"""
 
-    def validate(self) -> None:
-        if self.method not in ("auto", "pca", "fpfh", "icp"):
-            raise ConfigError(f"registration method must be auto, pca, fpfh or icp, got {self.method!r}")
-        if self.voxel is not None and self.voxel <= 0:
-            raise ConfigError(f"registration voxel must be > 0, got {self.voxel}")
+    def __post_init__(self) -> None:
+        validate(self, "registration")
+
+
+def limit_open3d_threads(threads: int) -> None:
+    """Open3D's OpenMP reads OMP_NUM_THREADS when it is loaded: set it before the first import.
+
+    -1 leaves the default (every core). Once Open3D is loaded its pool is fixed, so this only
+    works from a command's start, which is where the stages call it.
+    """
+    if threads > 0 and "open3d" not in sys.modules:
+        os.environ["OMP_NUM_THREADS"] = str(threads)
 
 
 @dataclass
@@ -167,7 +179,6 @@ def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, 
 def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None) -> Registration:
     """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``."""
     opt = options or RegisterOptions()
-    opt.validate()
     source = np.asarray(source, dtype=np.float64).reshape(-1, 3)
     target = np.asarray(target, dtype=np.float64).reshape(-1, 3)
     for name, arr in (("cloud", source), ("reference", target)):
