@@ -79,6 +79,35 @@ def test_cameras_decide_up_and_cli(tmp_path: Path) -> None:
     assert rep2["dimensions"]["height"] == pytest.approx(31, abs=1.5)
 
 
+def test_scale_report_scales_the_camera_centres(tmp_path: Path) -> None:
+    """--scale-report reads the factor itself (the workflow parses no JSON)."""
+    rng = np.random.default_rng(1)
+    pts, _ = _scene(rng)
+    write_ply(tmp_path / "ctrl.ply", pts)
+    a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    cams = np.column_stack([300 * np.cos(a), 300 * np.sin(a), np.full(12, 150.0)])
+    rows = "\n".join(f"{i:06d}.jpg,{x},{y},{z}" for i, (x, y, z) in enumerate(cams / 10))
+    (tmp_path / "cameras.csv").write_text("image,cx_world,cy_world,cz_world\n" + rows + "\n")
+    base = ["reference", str(tmp_path / "ctrl.ply"), "--out", str(tmp_path / "ref.ply"),
+            "--cameras", str(tmp_path / "cameras.csv")]
+    (tmp_path / "scale.json").write_text(json.dumps({"status": "ok", "scale_factor": 10.0}))
+    assert main([*base, "--report", str(tmp_path / "a.json"),
+                 "--scale-report", str(tmp_path / "scale.json")]) == 0
+    assert main([*base, "--report", str(tmp_path / "b.json"), "--camera-scale", "10"]) == 0
+    by_report = json.loads((tmp_path / "a.json").read_text())
+    by_factor = json.loads((tmp_path / "b.json").read_text())
+    assert by_report["camera_scale"] == 10.0 and by_report["up_from"] == "cameras"
+    assert by_report["n_output"] == by_factor["n_output"]
+    # an NA scale: the cameras are left out, the cleaning still runs
+    (tmp_path / "na.json").write_text(json.dumps({"status": "NA", "scale_factor": None}))
+    assert main([*base, "--report", str(tmp_path / "c.json"),
+                 "--scale-report", str(tmp_path / "na.json")]) == 0
+    assert json.loads((tmp_path / "c.json").read_text())["camera_scale"] is None
+    (tmp_path / "bad.json").write_text(json.dumps({"status": "ok", "scale_factor": -67.0}))
+    assert main([*base, "--report", str(tmp_path / "d.json"),
+                 "--scale-report", str(tmp_path / "bad.json")]) == 2
+
+
 def _box_points(size, n, rng):
     lo, hi = -np.asarray(size) / 2, np.asarray(size) / 2
     pts = rng.uniform(lo, hi, (n, 3))

@@ -14,7 +14,6 @@ same automatically, step by step, counting points after each step:
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,55 +21,71 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from subscene.core.atomic import atomic_path
-from subscene.core.errors import InputError
+from subscene.core.atomic import exit_on_sigterm
+from subscene.core.errors import ConfigError, InputError
+from subscene.core.jsonio import write_json
+from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
 from subscene.evaluation.dimensions import dimensions
+from subscene.evaluation.register import limit_open3d_threads
+from subscene.reconstruction.scale import read_scale_factor
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ReferenceOptions:
-    """Cleaning settings (distances in cloud units; None = derived from the point spacing)."""
+    """Cleaning settings (distances in cloud units; none = derived from the point spacing)."""
 
     plane: bool = True
     """remove the dominant plane (turntable) and everything below it"""
-    plane_dist: float | None = None
-    """RANSAC inlier distance for the plane fit; default 2 x spacing"""
-    max_planes: int = 4
+    plane_dist: float | None = opt(None, gt=0.0)
+    """RANSAC inlier distance for the plane fit; none: 2 x spacing"""
+    max_planes: int = opt(4, min=1)
     """dominant planes tried, largest first, before concluding there is no turntable"""
-    min_plane_fraction: float = 0.03
+    min_plane_fraction: float = opt(0.03, gt=0.0, max=1.0)
     """a turntable candidate holds at least this fraction of the points"""
-    min_ring_fraction: float = 0.1
+    min_ring_fraction: float = opt(0.1, min=0.0, max=1.0)
     """a turntable candidate has at least this fraction of its points outside the object's shadow"""
-    max_axis_angle_deg: float = 20.0
+    max_axis_angle_deg: float = opt(20.0, min=0.0, max=90.0)
     """with cameras: max angle between the plane normal and the camera orbit's axis"""
     footprint: bool = True
     """remove points outside the turntable disc (needs the plane)"""
-    footprint_margin: float = 1.05
+    footprint_margin: float = opt(1.05, gt=0.0)
     """disc radius multiplier (disc radius = 99th percentile of plane inliers' radius)"""
-    sor_neighbors: int = 20
-    sor_std: float = 2.0
-    """statistical outlier removal: neighbours and std-dev ratio (0 neighbours: skip)"""
+    sor_neighbors: int = opt(20, min=0)
+    """statistical outlier removal: neighbours (0: skip the step)"""
+    sor_std: float = opt(2.0, gt=0.0)
+    """statistical outlier removal: standard-deviation ratio"""
     cluster: bool = True
     """keep only the largest DBSCAN cluster"""
-    cluster_eps: float | None = None
-    """DBSCAN eps; default 1.5 x median distance to the min_points-th neighbour"""
-    cluster_min_points: int = 10
-    max_cluster_points: int = 300_000
+    cluster_eps: float | None = opt(None, gt=0.0)
+    """DBSCAN eps; none: 1.5 x median distance to the cluster_min_points-th neighbour"""
+    cluster_min_points: int = opt(10, min=1)
+    """DBSCAN min_points"""
+    max_cluster_points: int = opt(300_000, min=1000)
     """cluster a voxel-downsampled copy above this size (labels carried back by nearest point)"""
-    units: str = "mm"
-    seed: int = 0
+    units: str = opt("mm", choices=("mm", "sfm"))
+    """units of the cloud (reported)"""
+    seed: int = opt(0, min=0)
+    """seed of the plane RANSAC and of point subsampling"""
+    threads: int = opt(-1, min=-1)
+    """CPU threads for KD-tree queries and Open3D; -1: all cores"""
+
+    def __post_init__(self) -> None:
+        validate(self, "reference")
+        if self.threads == 0:
+            raise ConfigError("reference threads (--threads): give a positive number or -1")
 
 
-def point_spacing(xyz: np.ndarray, k: int = 1, sample: int = 20000, seed: int = 0) -> float:
+def point_spacing(xyz: np.ndarray, k: int = 1, sample: int = 20000, seed: int = 0,
+                  workers: int = -1) -> float:
     """Median distance to the k-th nearest neighbour (on a random subset for large clouds)."""
     if len(xyz) <= k:
         return 0.0
     rng = np.random.default_rng(seed)
     q = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
-    d, _ = cKDTree(xyz).query(q, k=k + 1, workers=-1)
+    d, _ = cKDTree(xyz).query(q, k=k + 1, workers=workers)
     return float(np.median(d[:, k]))
 
 
@@ -107,7 +122,7 @@ def _camera_axis(centres: np.ndarray | None) -> np.ndarray | None:
 
 
 def _ring_fraction(xyz: np.ndarray, plane: np.ndarray, inl: np.ndarray, above: np.ndarray,
-                   gap: float) -> float:
+                   gap: float, workers: int = -1) -> float:
     """Fraction of plane inliers with no off-plane point above them (within ``gap``, in 2D)."""
     if not above.any():
         return 1.0
@@ -117,7 +132,7 @@ def _ring_fraction(xyz: np.ndarray, plane: np.ndarray, inl: np.ndarray, above: n
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
     basis = np.stack([e1, e2], 1)
-    d, _ = cKDTree(xyz[above] @ basis).query(xyz[inl] @ basis, k=1, workers=-1)
+    d, _ = cKDTree(xyz[above] @ basis).query(xyz[inl] @ basis, k=1, workers=workers)
     return float((d > gap).mean())
 
 
@@ -159,7 +174,8 @@ def _find_turntable(
         rep["plane_candidates"].append(cand)
         side = 1.0 if above >= below else -1.0
         one_sided = max(above, below) >= 0.9 * max(above + below, 1)
-        ring = _ring_fraction(xyz, plane, inl, inside & (h * side > cut), 4 * spacing)
+        ring = _ring_fraction(xyz, plane, inl, inside & (h * side > cut), 4 * spacing,
+                              opt.threads)
         cand["ring_fraction"] = ring
         # a turntable reaches beyond the object's footprint; an object's flat bottom does not
         one_sided &= ring >= opt.min_ring_fraction
@@ -195,7 +211,7 @@ def clean_arrays(
     if n < 10:
         rep.update(status="NA", reason=f"cloud has {n} points", n_output=int(n))
         return keep, rep
-    spacing = point_spacing(xyz, seed=opt.seed)
+    spacing = point_spacing(xyz, seed=opt.seed, workers=opt.threads)
     rep["spacing"] = spacing
     up = None
     if opt.plane:
@@ -227,7 +243,8 @@ def clean_arrays(
         idx = np.flatnonzero(keep)
         # eps from the DBSCAN core distance (k = min_points), so most surface points are core
         # points whatever the sampling: nearest-neighbour spacing fragments random samples
-        eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points, seed=opt.seed)
+        eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points,
+                                                     seed=opt.seed, workers=opt.threads)
         labels = _largest_cluster_labels(xyz[idx], eps, opt)
         keep[idx[~labels]] = False
         rep.update(cluster_eps=eps, n_after_cluster=int(keep.sum()))
@@ -273,15 +290,28 @@ def _camera_centres(path: Path, factor: float) -> np.ndarray:
 
 def clean_reference(
     cloud: Path, out: Path, report: Path, options: ReferenceOptions | None = None,
-    cameras: Path | None = None, camera_scale: float = 1.0,
+    cameras: Path | None = None, camera_scale: float = 1.0, scale_report: Path | None = None,
 ) -> tuple[Path | None, Path]:
-    """Clean ``cloud`` into ``out`` (PLY) and write the step counts to ``report`` (JSON)."""
+    """Clean ``cloud`` into ``out`` (PLY) and write the step counts to ``report`` (JSON).
+
+    Camera centres are in SfM units; a cloud scaled to mm needs them scaled too: by
+    ``camera_scale``, or by the factor of ``scale_report`` (scale.json; an NA scale leaves the
+    cameras out, since the cloud is then empty anyway).
+    """
     opt = options or ReferenceOptions()
+    if scale_report is not None:
+        factor = read_scale_factor(Path(scale_report))
+        if factor is None:
+            logger.warning("reference: %s is NA; camera centres are not used", scale_report)
+            cameras = None
+        else:
+            camera_scale = factor
     xyz, rgb = read_ply(cloud)
     centres = _camera_centres(Path(cameras), camera_scale) if cameras else None
     logger.info("reference: cleaning %s (%d points)", cloud, len(xyz))
     keep, rep = clean_arrays(xyz, opt, centres)
-    rep = {"cloud": str(cloud), **rep, "options": asdict(opt)}
+    rep = {"cloud": str(cloud), **rep, "camera_scale": camera_scale if cameras else None,
+           "options": asdict(opt)}
     written = None
     if rep["status"] == "ok":
         write_ply(out, xyz[keep], None if rgb is None else rgb[keep])
@@ -289,8 +319,7 @@ def clean_reference(
     else:
         # An empty reference keeps the workflow's files in place; its report says NA and why.
         write_ply(out, np.zeros((0, 3)))
-    with atomic_path(Path(report)) as tmp:
-        tmp.write_text(json.dumps(rep, indent=2) + "\n")
+    write_json(report, rep)
     logger.info("reference: %d -> %d points", rep["n_input"], rep["n_output"])
     return written, Path(report)
 
@@ -299,23 +328,21 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("cloud", type=Path, help="controlled reconstruction (PLY)")
     p.add_argument("--out", type=Path, required=True, help="cleaned reference cloud (PLY)")
     p.add_argument("--report", type=Path, required=True, help="cleaning report (JSON)")
-    p.add_argument("--cameras", type=Path, help="cameras.csv: camera centres decide which side is up")
-    p.add_argument("--camera-scale", type=float, default=1.0,
-                   help="multiply camera centres by this (when the cloud was scaled to mm)")
-    p.add_argument("--no-plane", action="store_true", help="keep the dominant plane")
-    p.add_argument("--no-footprint", action="store_true", help="keep points outside the disc")
-    p.add_argument("--plane-dist", type=float, help="plane RANSAC inlier distance")
-    p.add_argument("--sor-neighbors", type=int, default=20, help="0 skips outlier removal")
-    p.add_argument("--sor-std", type=float, default=2.0)
-    p.add_argument("--no-cluster", action="store_true", help="keep every cluster")
-    p.add_argument("--cluster-eps", type=float, help="DBSCAN eps (default from the points' spacing)")
-    p.add_argument("--units", default="mm", help="units of the cloud (reported)")
+    p.add_argument("--cameras", type=Path,
+                   help="cameras.csv: camera centres decide which side is up")
+    scaling = p.add_mutually_exclusive_group()
+    scaling.add_argument("--scale-report", type=Path,
+                         help="scale.json of the cloud: its scale_factor brings the camera "
+                              "centres (SfM units) to the cloud's mm")
+    scaling.add_argument("--camera-scale", type=float, default=1.0,
+                         help="multiply camera centres by this (default: 1)")
+    add_options(p, ReferenceOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    opt = ReferenceOptions(plane=not args.no_plane, plane_dist=args.plane_dist,
-                           footprint=not args.no_footprint, sor_neighbors=args.sor_neighbors,
-                           sor_std=args.sor_std, cluster=not args.no_cluster,
-                           cluster_eps=args.cluster_eps, units=args.units)
-    clean_reference(args.cloud, args.out, args.report, opt, args.cameras, args.camera_scale)
+    opt = from_args(ReferenceOptions, args)
+    limit_open3d_threads(opt.threads)
+    with exit_on_sigterm():
+        clean_reference(args.cloud, args.out, args.report, opt, args.cameras, args.camera_scale,
+                        scale_report=args.scale_report)
     return 0
