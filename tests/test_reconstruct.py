@@ -226,6 +226,28 @@ def test_rerun_gives_byte_identical_clouds(incremental, scene, tmp_path):
         assert (out / name).read_bytes() == (incremental / name).read_bytes(), name
 
 
+def test_engines_share_one_extraction_and_matching(scene, tmp_path):
+    """--database: the second engine copies the first one's matches; same model as alone."""
+    db = tmp_path / "shared" / "database.db"
+    inc = ReconstructOptions(engine="incremental", dense="none", database=db)
+    reconstruct(scene / "images", tmp_path / "inc", inc)
+    first = json.loads((tmp_path / "inc" / "status.json").read_text())
+    assert first["features"] == "built" and first["database"] == str(db) and db.is_file()
+    glo = dataclasses.replace(inc, engine="global")
+    reconstruct(scene / "images", tmp_path / "glo", glo)
+    second = json.loads((tmp_path / "glo" / "status.json").read_text())
+    assert second["features"] == "reused" and second["status"] == "ok"
+    assert "extract" not in second["seconds"] and "match" not in second["seconds"]
+    reconstruct(scene / "images", tmp_path / "alone", dataclasses.replace(glo, database=None))
+    assert (tmp_path / "alone" / "sparse.ply").read_bytes() == (
+        tmp_path / "glo" / "sparse.ply").read_bytes()
+    # other extraction settings: other features, so the database is built again
+    reconstruct(scene / "images", tmp_path / "other",
+                dataclasses.replace(glo, colmap=("sift.peak_threshold=0.01",)))
+    third = json.loads((tmp_path / "other" / "status.json").read_text())
+    assert third["features"] == "built"
+
+
 def test_incremental_cloud_lies_on_the_ground_truth_surface(incremental, scene):
     _, _, _, cam_residual = gt_alignment(scene, incremental / "cameras.csv")
     assert cam_residual < 2.0  # mm, cameras ~220 mm from the object

@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fcntl
+import hashlib
+import json
 import logging
 import math
+import shutil
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -98,6 +102,10 @@ class ReconstructOptions:
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
     map_attempts: int = opt(3, min=1)
     """mapping tries (other seeds) while the largest model registers < 90% of the images"""
+    database: Path | None = None
+    """matched feature database shared by the runs on one frame set (e.g. both engines):
+    reused when it was made from the same images, masks and extraction/matching settings,
+    else built and written there; none: a private one"""
     colmap: tuple[str, ...] = opt((), cli=False)
     """pycolmap settings as SECTION.KEY=VALUE (sections: see COLMAP_SECTIONS), applied over
     the ones this stage chooses; the command line gives them as repeated --colmap-option"""
@@ -417,6 +425,7 @@ class _Sfm:
 
     model: Any | None  # pycolmap.Reconstruction
     reason: str = ""
+    features: str | None = None
     n_models: int | None = None
     map_attempts: int | None = None
     seconds: dict[str, float] = field(default_factory=dict)
@@ -447,33 +456,114 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
     return best_models, attempt + 1
 
 
-def _run_sfm(images: Path, names: list[str], work: Path, opts: ReconstructOptions,
-             settings: _Colmap, matcher: str, fixed_intrinsics: bool,
-             single_camera: bool) -> _Sfm:
+class _PhaseError(Exception):
+    """pycolmap failed in ``phase`` (the cause is the pycolmap exception)."""
+
+    def __init__(self, phase: str) -> None:
+        super().__init__(phase)
+        self.phase = phase
+
+
+def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colmap,
+                       matcher: str, single_camera: bool, seconds: dict[str, float]) -> None:
+    t = time.perf_counter()
+    logger.info("extracting SIFT features from %d images", len(names))
+    try:
+        _extract(db, images, names, settings, single_camera)
+    except (RuntimeError, ValueError) as exc:
+        raise _PhaseError("extract") from exc
+    seconds["extract"] = round(time.perf_counter() - t, 3)
+    t = time.perf_counter()
+    logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
+    try:
+        _match(db, matcher, settings)
+    except (RuntimeError, ValueError) as exc:
+        raise _PhaseError("match") from exc
+    seconds["match"] = round(time.perf_counter() - t, 3)
+
+
+def _database_key(images: Path, names: list[str], masks: Path | None, settings: _Colmap,
+                  matcher: str, single_camera: bool) -> str:
+    """What the matched database depends on: image and mask bytes, every extraction and
+    matching setting (threads aside: the result does not depend on them) and pycolmap."""
+    import pycolmap
+
+    h = hashlib.sha256()
+    for name in names:
+        h.update(name.encode() + b"\0" + (images / name).read_bytes())
+        if masks is not None:
+            h.update((masks / f"{name}.png").read_bytes())
+
+    def plain(obj: Any) -> Any:
+        if isinstance(obj, dict):
+            return {k: plain(v) for k, v in obj.items()
+                    if k not in ("num_threads", "mask_path", "gpu_index")}
+        return str(obj)
+
+    used = [settings.reader, settings.extraction, settings.matching, settings.verification,
+            settings.exhaustive if matcher == "exhaustive" else settings.sequential]
+    h.update(json.dumps([matcher, single_camera, masks is not None, pycolmap.__version__,
+                         *(plain(o.todict()) for o in used)], sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
+                     settings: _Colmap, matcher: str, single_camera: bool,
+                     masks: Path | None, seconds: dict[str, float]) -> str:
+    """Copy ``shared`` to ``db`` when it was made from the same inputs, else build it there.
+
+    The runs of one frame set (incremental and global engine) match the same features; a
+    lock makes a second run wait for the first instead of extracting and matching again.
+    Returns "reused" or "built".
+    """
+    key = _database_key(images, names, masks, settings, matcher, single_camera)
+    key_file = shared.with_name(shared.name + ".key")
+    shared.parent.mkdir(parents=True, exist_ok=True)
+    with open(shared.with_name(shared.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if shared.is_file() and key_file.is_file() and key_file.read_text().strip() == key:
+            t = time.perf_counter()
+            shutil.copyfile(shared, db)
+            seconds["copy_database"] = round(time.perf_counter() - t, 3)
+            logger.info("reusing the matched database %s", shared)
+            return "reused"
+        _extract_and_match(db, images, names, settings, matcher, single_camera, seconds)
+        with atomic_path(shared) as tmp:
+            shutil.copyfile(db, tmp)
+        with atomic_path(key_file) as tmp:
+            tmp.write_text(key + "\n")
+        return "built"
+
+
+def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
+             opts: ReconstructOptions, settings: _Colmap, matcher: str,
+             fixed_intrinsics: bool, single_camera: bool) -> _Sfm:
     """Extraction, matching and mapping; pycolmap's failures are an NA result, not a crash."""
     db = work / "database.db"
     model_dir = work / "models"
     model_dir.mkdir()
     result = _Sfm(model=None)
     seconds = result.seconds
-    phase = "extract"
     try:
         with _quiet_colmap():
+            if opts.database is None:
+                _extract_and_match(db, images, names, settings, matcher, single_camera, seconds)
+                result.features = "built"
+            else:
+                result.features = _shared_database(db, Path(opts.database), images, names,
+                                                   settings, matcher, single_camera, masks,
+                                                   seconds)
             t = time.perf_counter()
-            logger.info("extracting SIFT features from %d images", len(names))
-            _extract(db, images, names, settings, single_camera)
-            seconds["extract"] = round(time.perf_counter() - t, 3)
-            phase, t = "match", time.perf_counter()
-            logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
-            _match(db, matcher, settings)
-            seconds["match"] = round(time.perf_counter() - t, 3)
-            phase, t = "map", time.perf_counter()
-            logger.info("%s mapping (%.1f s matching)", opts.engine, seconds["match"])
+            logger.info("%s mapping", opts.engine)
             models, result.map_attempts = _map_with_retries(
                 db, images, model_dir, opts, settings, fixed_intrinsics, len(names))
             seconds["map"] = round(time.perf_counter() - t, 3)
+    except _PhaseError as exc:
+        result.reason = f"{exc.phase} failed: {exc.__cause__}"
+        return result
     except (RuntimeError, ValueError) as exc:
-        result.reason = f"{phase} failed: {exc}"
+        # pycolmap raises RuntimeError on failed geometry; that is an NA result, not a crash
+        result.reason = f"map failed: {exc}"
         return result
     if not models:
         if opts.engine == "incremental":
@@ -580,6 +670,10 @@ class ReconStatus:
     threads: int
     options: dict[str, Any]
     """every ReconstructOptions field, as given"""
+    database: str | None = None
+    """the shared matched database (--database), or null: a private one"""
+    features: str | None = None
+    """built (extracted and matched here) or reused (from --database); null: SfM did not run"""
     n_registered: int = 0
     n_models: int | None = None
     map_attempts: int | None = None
@@ -597,7 +691,7 @@ class ReconStatus:
     mean_track_length: float | None = None
     units: str = UNITS_SFM
     seconds: dict[str, float] = field(default_factory=dict)
-    """extract, match, map, export, densify, total (the steps that ran)"""
+    """extract, match, copy_database, map, export, densify, total (the steps that ran)"""
 
     def write(self, path: Path) -> Path:
         return write_json(path, asdict(self))
@@ -673,7 +767,8 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status="NA", reason="", engine=opts.engine, matcher=matcher, n_images=n,
         min_registered=min_reg, camera_model=camera[0] if camera else opts.camera_model,
         intrinsics_fixed=camera is not None, masks=masks is not None, threads=opts.threads,
-        options=_options_json(opts))
+        options=_options_json(opts),
+        database=None if opts.database is None else str(opts.database))
     t_start = time.perf_counter()
 
     remove_stale_temps(out)
@@ -688,11 +783,12 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
             sfm.reason = (f"{n} images, fewer than min_registered={min_reg}: too few views "
                           "to reconstruct")
         else:
-            sfm = _run_sfm(images, names, work, opts, settings, matcher, camera is not None,
-                           single_camera)
+            sfm = _run_sfm(images, names, masks, work, opts, settings, matcher,
+                           camera is not None, single_camera)
         status.seconds.update(sfm.seconds)
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
+        status.features = sfm.features
         rec = sfm.model
         if rec is not None:
             t = time.perf_counter()
