@@ -41,12 +41,32 @@ def test_registered_metrics(tmp_path: Path) -> None:
     assert m["n_points"] == 10000 and m["n_reference"] == 20000 and m["o2s"] == pytest.approx(2.0)
     assert m["model"] == "ls" and m["k"] == 12
     assert 0 < m["mean"] < 0.2 and m["sd"] < 0.2 and m["median"] <= m["p95"] <= m["max"]
+    assert m["near_dist"] == 1.0 and m["near_fraction"] > 0.99 and m["coverage_fraction"] > 0.95
     assert len(m["registration"]["transform"]) == 4 and m["registration"]["fitness"] > 0.9
     aligned, rgb = read_ply(tmp_path / "aligned.ply")
     assert len(aligned) == 10000 and rgb is not None and (rgb == 200).all()
     assert np.abs(aligned - cloud).max() < 1.5  # back in the reference frame
     d = np.loadtxt(tmp_path / "d.csv", delimiter=",", skiprows=1)
     assert d.shape == (10000, 4) and d[:, 3].mean() == pytest.approx(m["mean"], abs=1e-5)
+
+
+def test_a_cloud_half_off_the_object_says_so_beside_ok(tmp_path: Path) -> None:
+    """The consistency figures: a registered cloud with half its points smeared off the
+    surface is still ok, but near_fraction says only half of it lies on the reference."""
+    rng = np.random.default_rng(4)
+    ref = toy_truck(20000, rng)
+    on = toy_truck(5000, rng)
+    smear = on + rng.normal(0, 6.0, on.shape)
+    write_ply(tmp_path / "ref.ply", ref)
+    write_ply(tmp_path / "good.ply", on)
+    write_ply(tmp_path / "smeared.ply", np.concatenate([on, smear]))
+    for name in ("good", "smeared"):
+        main(["evaluate", str(tmp_path / f"{name}.ply"), "--reference", str(tmp_path / "ref.ply"),
+              "--out", str(tmp_path / f"{name}.json"), "--no-register"])
+    good = json.loads((tmp_path / "good.json").read_text())
+    smeared = json.loads((tmp_path / "smeared.json").read_text())
+    assert good["status"] == smeared["status"] == "ok"
+    assert good["near_fraction"] > 0.99 and 0.5 < smeared["near_fraction"] < 0.65
 
 
 def test_identical_cloud_without_registration_is_zero(tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from subscene.core.atomic import atomic_path, exit_on_sigterm
 from subscene.core.errors import ConfigError, InputError
@@ -47,6 +48,11 @@ class EvaluateOptions:
     """write per-point distances here (CSV x,y,z,distance in the reference frame)"""
     mesh_samples: int = opt(200_000, min=100)
     """points sampled on the ground-truth mesh to register against it"""
+    near_dist: float = opt(1.0, gt=0.0)
+    """a point lies on the reference when its C2C distance is at most this (cloud units):
+    near_fraction is the share of the cloud's points that do, coverage_fraction the share of
+    the reference within this of the cloud - a smeared cloud that still registers shows low
+    figures beside its ok"""
     threads: int = opt(-1, min=-1)
     """CPU threads for KD-tree queries and Open3D; -1: all cores"""
     c2c: C2COptions = opt(factory=C2COptions, cli=False)
@@ -67,6 +73,7 @@ STATS = ("mean", "sd", "median", "p95", "max", "rms", "n_valid")
 # eval.json, every key always present (null where it does not apply): docs/contracts.md
 EVAL_KEYS = ("cloud", "reference", "status", "reason", "units", "n_points", "n_reference", "o2s",
              "model", "k", "radius", "max_dist", "registration", *STATS,
+             "near_dist", "near_fraction", "coverage_fraction",
              "mesh", "status_gt", "reason_gt", "registration_gt", *(f"{k}_gt" for k in STATS))
 
 
@@ -132,6 +139,9 @@ def evaluate_arrays(
     aligned = apply_transform(cloud, reg.transform)
     d = c2c_distances(aligned, reference, opt.c2c_options())
     out.update(_stats_keys("", summarize(d)))
+    back, _ = cKDTree(aligned).query(reference, k=1, workers=opt.threads)
+    out.update(near_dist=opt.near_dist, near_fraction=float(np.mean(d <= opt.near_dist)),
+               coverage_fraction=float(np.mean(back <= opt.near_dist)))
     return out, aligned, d
 
 
