@@ -310,7 +310,9 @@ def test_pure_noise_images_are_na(tmp_path):
         cv2.imwrite(str(imgs / f"{k:06d}.png"), rng.integers(0, 256, (120, 160, 3), np.uint8))
     res = reconstruct(imgs, tmp_path / "recon", ReconstructOptions(min_registered=5))
     assert res.status == "NA" and res.reason
-    assert json.loads((tmp_path / "recon" / "status.json").read_text())["status"] == "NA"
+    status = json.loads((tmp_path / "recon" / "status.json").read_text())
+    # the second try found nothing more than the first: no third one (hopeless, stop early)
+    assert status["status"] == "NA" and status["map_attempts"] == 2
 
 
 def test_rerun_replaces_the_output_folder(scene, tmp_path):

@@ -101,7 +101,8 @@ class ReconstructOptions:
     seed: int = opt(0, min=0)
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
     map_attempts: int = opt(3, min=1)
-    """mapping tries (other seeds) while the largest model registers < 90% of the images"""
+    """mapping tries (other seeds) while the largest model registers < 90% of the images;
+    a try that registers no more images than the best one so far stops the tries"""
     database: Path | None = None
     """matched feature database shared by the runs on one frame set (e.g. both engines):
     reused when it was made from the same images, masks and extraction/matching settings,
@@ -437,8 +438,8 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
     """Map again with other seeds while the largest model misses views -> (models, attempts).
 
     Incremental mapping on a turntable sometimes splits into two models, and which views it
-    keeps depends on RANSAC draws and thread timing; mapping is seconds next to extraction and
-    matching, so a few more tries on the same matches are cheap.
+    keeps depends on RANSAC draws; a few more tries on the same matches are cheap when they
+    help. A try that finds no larger model than the best so far ends the retries.
     """
     best_models: dict = {}
     best_n = -1
@@ -449,11 +450,17 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
         n = max((m.num_reg_images() for m in models.values()), default=0)
         logger.info("mapping attempt %d: largest model registers %d of %d images",
                     attempt + 1, n, n_images)
+        if n >= 0.9 * n_images:
+            return models, attempt + 1
+        if attempt > 0 and n <= best_n:
+            # another seed found no larger model: the views do not connect (not an unlucky
+            # split), and a failing mapping is the slowest job of a run; stop here
+            logger.info("mapping attempt %d found no larger model; no further attempts",
+                        attempt + 1)
+            return best_models, attempt + 1
         if n > best_n:
             best_models, best_n = models, n
-        if n >= 0.9 * n_images:
-            break
-    return best_models, attempt + 1
+    return best_models, opts.map_attempts
 
 
 class _PhaseError(Exception):
