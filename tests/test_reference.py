@@ -134,3 +134,17 @@ def test_dimensions_of_rotated_box_with_strays() -> None:
     assert (d["length"], d["width"], d["height"]) == pytest.approx((93, 91, 27), abs=0.6)
     o = oriented_box_dimensions(box @ spin.T @ tilt.T)
     assert (o["length"], o["width"], o["height"]) == pytest.approx((71, 31, 26), abs=0.3)
+
+
+def test_dimensions_of_a_cross_with_a_thin_fin() -> None:
+    """An airplane's footprint is a cross: the minimum-area rectangle lies diagonally and
+    measured 79 x 77 mm of 91 x 93; fixed percentiles cut the tail fin (22 of 27 mm high)."""
+    rng = np.random.default_rng(5)
+    fuselage = _box_points((91, 12, 10), 30000, rng)
+    wings = _box_points((16, 93, 2), 30000, rng) + [5, 0, 4]
+    fin = _box_points((8, 1.5, 17), 1500, rng) + [-40, 0, 10]
+    plane = np.concatenate([fuselage, wings, fin])
+    for angle in (0, 30, 71):
+        spin = Rotation.from_euler("z", angle, degrees=True).as_matrix()
+        d = dimensions(plane @ spin.T, up=np.array([0, 0, 1.0]))
+        assert (d["length"], d["width"], d["height"]) == pytest.approx((93, 91, 27), abs=0.6)

@@ -1,9 +1,10 @@
 """Length, width and height of a cleaned object cloud (paper Tables 3 and 4).
 
 The object stands on a turntable, so the meaningful box is upright: height along the up axis
-(the turntable normal; the smallest-variance axis when unknown), length and width from the
-minimum-area rectangle of the footprint (rotating calipers, ``cv2.minAreaRect``). Extents are
-taken between robust percentiles so that a few stray points do not inflate them.
+(the turntable normal; the smallest-variance axis when unknown), length and width along the
+dominant direction of the footprint's outline (a box's sides; an airplane's fuselage and
+wings, where the minimum-area rectangle would lie diagonally). Extents skip isolated stray
+points at either end but keep thin parts (a tail fin, wing tips), which fixed percentiles cut.
 """
 
 from __future__ import annotations
@@ -21,12 +22,61 @@ def _basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return e1, np.cross(u, e1), u
 
 
-def dimensions(
-    xyz: np.ndarray, up: np.ndarray | None = None, lo: float = 0.5, hi: float = 99.5
-) -> dict:
-    """Upright box: {length, width, height, up, axes} with length >= width."""
+def _edge_angle(g: np.ndarray, cells: int = 200, bins: int = 90) -> float:
+    """Dominant direction (mod 90°) of the footprint's outline, from the rasterised footprint's
+    gradient orientations: a box's sides, an airplane's wings and fuselage share it."""
     import cv2
 
+    lo = g.min(0)
+    cell = max(float((g.max(0) - lo).max()) / cells, 1e-12)
+    ij = np.floor((g - lo) / cell).astype(np.int64) + 3
+    occ = np.zeros(tuple(ij.max(0) + 4), np.float32)
+    occ[ij[:, 0], ij[:, 1]] = 1.0
+    occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    occ = cv2.GaussianBlur(occ, (5, 5), 1.0)
+    d0 = cv2.Sobel(occ, cv2.CV_32F, 0, 1)  # along the first footprint axis (array rows)
+    d1 = cv2.Sobel(occ, cv2.CV_32F, 1, 0)
+    ang = np.mod(np.arctan2(d1, d0).ravel(), np.pi / 2)
+    hist, _ = np.histogram(ang, bins=bins, range=(0, np.pi / 2), weights=np.hypot(d0, d1).ravel())
+    smooth = np.convolve(np.r_[hist[-2:], hist, hist[:2]], np.ones(5) / 5, "valid")
+    return (int(np.argmax(smooth)) + 0.5) * (np.pi / 2) / bins
+
+
+def _rect_area(g: np.ndarray, theta: float) -> float:
+    a1 = np.array([np.cos(theta), np.sin(theta)])
+    a2 = np.array([-a1[1], a1[0]])
+    return float(np.ptp(g @ a1) * np.ptp(g @ a2))
+
+
+def _footprint_axes(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box axes of the footprint: the outline's dominant direction, refined to the smallest
+    rectangle within ±6° of it. The global minimum-area rectangle is not used: for a cross
+    (an airplane) it lies diagonally and measures 79 x 77 mm of a 91 x 93 mm object."""
+    theta0 = _edge_angle(g)
+    sample = g if len(g) <= 20000 else g[np.random.default_rng(0).choice(len(g), 20000, replace=False)]
+    cands = theta0 + np.radians(np.arange(-6.0, 6.01, 0.25))
+    theta = float(min(cands, key=lambda t: _rect_area(sample, t)))
+    a1 = np.array([np.cos(theta), np.sin(theta)])
+    return a1, np.array([-a1[1], a1[0]])
+
+
+def robust_extent(values: np.ndarray, neighbours: int = 5, gap_fraction: float = 0.01) -> float:
+    """max - min of the body of ``values``: from each end, skip points that have fewer than
+    ``neighbours`` others within ``gap_fraction`` of the central range (isolated strays);
+    thin parts (a fin, a wing tip) are contiguous and stay."""
+    v = np.sort(np.asarray(values, dtype=np.float64))
+    if len(v) <= 2 * neighbours:
+        return float(v[-1] - v[0]) if len(v) else 0.0
+    p5, p95 = np.percentile(v, [5, 95])
+    gap = gap_fraction * max(p95 - p5, 1e-12)
+    dense = (v[neighbours:] - v[:-neighbours]) <= gap  # v[i] .. v[i + m] within the gap
+    lo_i = int(np.argmax(dense))
+    hi_i = len(dense) - 1 - int(np.argmax(dense[::-1])) + neighbours
+    return float(v[hi_i] - v[lo_i])
+
+
+def dimensions(xyz: np.ndarray, up: np.ndarray | None = None) -> dict:
+    """Upright box: {length, width, height, up, axes} with length >= width."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if len(xyz) < 4:
         raise InputError(f"need at least 4 points to measure dimensions, got {len(xyz)}")
@@ -38,30 +88,22 @@ def dimensions(
     else:
         up_from = "given"
     e1, e2, u = _basis(np.asarray(up, dtype=np.float64))
-    h = (xyz - c) @ u
-    height = float(np.percentile(h, hi) - np.percentile(h, lo))
+    height = robust_extent((xyz - c) @ u)
     g = np.column_stack([(xyz - c) @ e1, (xyz - c) @ e2])
     # orientation from the footprint without its most remote stray points
     r = np.linalg.norm(g - np.median(g, 0), axis=1)
-    core = g[r <= np.percentile(r, hi)]
-    (_, _), (_, _), _ = rect = cv2.minAreaRect(core.astype(np.float32))
-    corners = cv2.boxPoints(rect).astype(np.float64)
-    a1 = corners[1] - corners[0]
-    a1 /= np.linalg.norm(a1)
-    a2 = np.array([-a1[1], a1[0]])
-    ext = []
-    for a in (a1, a2):
-        p = g @ a
-        ext.append(float(np.percentile(p, hi) - np.percentile(p, lo)))
+    core = g[r <= np.percentile(r, 99.5)]
+    a1, a2 = _footprint_axes(core)
+    ext = [robust_extent(g @ a) for a in (a1, a2)]
     order = np.argsort(ext)[::-1]
     axes2 = [a1, a2]
     length_axis = axes2[order[0]][0] * e1 + axes2[order[0]][1] * e2
     width_axis = axes2[order[1]][0] * e1 + axes2[order[1]][1] * e2
     return {
         "length": ext[order[0]], "width": ext[order[1]], "height": height,
-        "method": "upright min-area rectangle", "up": u.tolist(), "up_from": up_from,
-        "length_axis": length_axis.tolist(), "width_axis": width_axis.tolist(),
-        "percentiles": [lo, hi],
+        "method": "upright box along the footprint's outline", "up": u.tolist(),
+        "up_from": up_from, "length_axis": length_axis.tolist(),
+        "width_axis": width_axis.tolist(),
     }
 
 
