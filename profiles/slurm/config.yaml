@@ -1,11 +1,123 @@
-# Run on a SLURM cluster: snakemake --profile profiles/slurm
-# Each heavy rule declares threads, mem_mb and runtime (minutes); SLURM jobs get exactly those.
+# Run on a Slurm cluster, from a login node, in the repository (or any directory holding
+# config/ and the sample sheet):
+#   snakemake --profile profiles/slurm [--configfile my_config.yaml]
+# The cluster needs a file system that every node mounts for the working directory (jobs read
+# and write results/ in place) and the same software on the nodes: this repository's .venv on
+# that file system (jobs inherit the environment of the snakemake command), or
+# `--sdm conda` (each rule builds envs/subscene.yaml). Try it on one machine with
+# `scripts/local_slurm.sh start` (README, "Running on a cluster").
 executor: slurm
-jobs: 50
-latency-wait: 60
-retries: 1
+jobs: 100                # at most this many Slurm jobs queued or running at once
+latency-wait: 60         # seconds to wait for outputs to appear on the shared file system
+retries: 1               # one retry, with twice the memory and time (the `attempt` below)
 printshellcmds: true
+keep-going: true
+rerun-incomplete: true
+
+# Job states. squeue asks the controller and works with or without an accounting database
+# (slurmdbd). The plugin's default, sacct, waits forever without error where accounting is
+# off (AccountingStorageType=accounting_storage/none). squeue only sees jobs that ended less
+# than MinJobAge ago (Slurm's default: 300 s); when MinJobAge is below 3x the first check
+# interval the plugin switches to sacct by itself. On a cluster with accounting you may put
+# sacct here: slurmdbd answers for many thousands of jobs more cheaply than the controller.
+slurm-status-command: squeue
+# First state check 10 s after a submission (plugin default 40 s); the interval then grows
+# by 10 s per unchanged check up to 180 s, so a long batch does not poll the controller hard.
+slurm-init-seconds-before-status-checks: 10
+# The account: the plugin guesses it from your past jobs (sacct); where the cluster requires
+# one, give it with `slurm_account` below. Without accounting each job logs a harmless
+# "No account was given ... sacct" warning; `slurm-no-account: true` silences it.
+
 default-resources:
   mem_mb: 2000
-  runtime: 30
-  slurm_partition: ""   # set your partition here or with --default-resources
+  runtime: 30            # minutes
+  # slurm_partition: "your-partition"   # unset: the cluster's default partition
+  # slurm_account: "your-account"
+
+# Small jobs ride with the job they follow, so a batch is a few Slurm jobs per video and per
+# cloud instead of hundreds of one-second ones:
+#   video    synth (demo only) -> detect -> track -> merge -> objects (the checkpoint)
+#   plots    gantt + metrics                      (after the video's job)
+#   recon    reconstruct -> scale                 (one job per object, variant and engine)
+#   evaluate evaluate -> record                   (one job per cloud)
+#   refclean reference -> reference_record        (one job per subject and engine)
+# mask (one per object) and tables (one per run) stay jobs of their own. A group's job asks
+# for the sum of the threads and memory of the rules it runs side by side (gantt + metrics:
+# 2 threads; synth -> ... -> objects is a chain: the most of any one of them) and the sum of
+# their runtimes. Keep every group within 2 threads: a job asking more CPUs than any node has
+# waits in the queue forever (reason PartitionConfig), and the local test node has 2.
+groups:
+  synth: video
+  detect: video
+  track: video
+  merge: video
+  gantt: plots
+  metrics: plots
+  objects: video
+  reconstruct: recon
+  scale: recon
+  evaluate: evaluate
+  record: evaluate
+  reference: refclean
+  reference_record: refclean
+
+# Threads and memory come from the default demo run's benchmark files (bench/bench_stages.py:
+# peak RSS reconstruct 706 MB, track 407, evaluate 362, mask 534 MB at 960x540; wall per job
+# reconstruct 40 s mean / 442 s worst, evaluate 19 s, reference 25 s, detect 3 s, track 7 s,
+# mask 4 s). Requests leave room for real footage (1080p, minutes long, 200 views per object
+# as in the paper): memory about 4-8x the demo's peak, runtime far above its worst case.
+# threads stay at 2 so the profile runs on a 2-core node; give reconstruct more with
+# `--set-threads reconstruct=8` where nodes have them (pycolmap and the CPU stereo use them).
+set-threads:
+  detect: 2
+  track: 1
+  mask: 1
+  reconstruct: 2
+  reference: 2
+  evaluate: 2
+set-resources:
+  synth:
+    mem_mb: 1000 * attempt
+    runtime: 15 * attempt
+  detect:
+    mem_mb: 2000 * attempt
+    runtime: 120 * attempt
+  track:
+    mem_mb: 2000 * attempt
+    runtime: 120 * attempt
+  merge:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  gantt:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  metrics:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  objects:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  mask:
+    mem_mb: 3000 * attempt
+    runtime: 30 * attempt
+  reconstruct:
+    mem_mb: 6000 * attempt
+    runtime: 240 * attempt
+  scale:
+    mem_mb: 2000 * attempt
+    runtime: 5 * attempt
+  evaluate:
+    mem_mb: 3000 * attempt
+    runtime: 30 * attempt
+  record:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  reference:
+    mem_mb: 4000 * attempt
+    runtime: 30 * attempt
+  reference_record:
+    mem_mb: 1000 * attempt
+    runtime: 5 * attempt
+  tables:
+    mem_mb: 2000 * attempt
+    runtime: 15 * attempt
