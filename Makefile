@@ -6,17 +6,28 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 CORES ?= 2
 APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1
+# Only the tests need these: tests/test_slurm.py runs the workflow on a one-node Slurm
+# (scripts/local_slurm.sh starts it; the packages start no service themselves).
+SLURM_PACKAGES := munge slurmctld slurmd slurm-client
 STAMP := $(VENV)/.installed
 
-.PHONY: install system-packages run test lint dryrun report bench clean
+.PHONY: install system-packages slurm-packages run test lint dryrun report bench clean
 
-system-packages:
-	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+# apt_install(packages, extra apt-get flags): install those not installed yet.
+define apt_install
+	@missing=""; for p in $(1); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 	  echo "installing Debian packages:$$missing"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(2) $$missing; \
 	fi
+endef
+
+system-packages:
+	$(call apt_install,$(APT_PACKAGES),)
+
+slurm-packages:
+	$(call apt_install,$(SLURM_PACKAGES),--no-install-recommends)
 
 $(STAMP): requirements.txt requirements-nodeps.txt pyproject.toml
 	$(MAKE) system-packages
@@ -36,7 +47,7 @@ run: install
 dryrun: install
 	$(BIN)/snakemake -n --cores $(CORES) --configfile config/config.yaml
 
-test: install
+test: install slurm-packages
 	$(BIN)/ruff check src tests bench
 	$(BIN)/python -m pytest -x --durations=15
 

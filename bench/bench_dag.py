@@ -22,6 +22,7 @@ import io
 import os
 import pstats
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -77,12 +78,17 @@ def snakemake_args(config: Path, root: Path) -> list[str]:
             "--configfile", str(config), "--cores", "2", "-n", "--quiet", "rules"]
 
 
-def dry_run(config: Path, root: Path) -> tuple[float, dict[str, int]]:
-    """Wall seconds of one dry run in a fresh process, and its planned jobs per rule."""
+def dry_run(config: Path, root: Path) -> tuple[float, float, dict[str, int]]:
+    """Wall and CPU seconds of one dry run in a fresh process, and its planned jobs per rule.
+
+    CPU seconds say more than wall seconds on a machine others load too."""
     cmd = [sys.executable, "-m", "snakemake", *snakemake_args(config, root)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if res.returncode != 0:
         raise SystemExit(f"dry run failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
     jobs = {}
@@ -90,7 +96,7 @@ def dry_run(config: Path, root: Path) -> tuple[float, dict[str, int]]:
         m = re.match(r"^(\w+)\s+(\d+)$", line.strip())
         if m and m.group(1) != "total":
             jobs[m.group(1)] = int(m.group(2))
-    return wall, jobs
+    return wall, cpu, jobs
 
 
 def profile_in_process(config: Path, root: Path) -> str:
@@ -120,7 +126,7 @@ def main() -> int:
     ap.add_argument("--profile", action="store_true", help="cProfile the checkpoint run")
     ap.add_argument("--keep", type=Path, default=None, help="build the batches here and keep them")
     args = ap.parse_args()
-    print(f"{'videos':>7} {'stage':>10} {'seconds':>8} {'jobs':>7}  jobs per rule")
+    print(f"{'videos':>7} {'stage':>10} {'wall_s':>7} {'cpu_s':>7} {'jobs':>7}  jobs per rule")
     with tempfile.TemporaryDirectory(prefix="bench_dag_") as tmp:
         base = args.keep or Path(tmp)
         for n in args.videos:
@@ -129,10 +135,10 @@ def main() -> int:
             for stage in ("plan", "checkpoint"):
                 if stage == "checkpoint":
                     fake_tracking(root, n, args.objects)
-                wall, jobs = dry_run(config, root)
+                wall, cpu, jobs = dry_run(config, root)
                 detail = ", ".join(f"{k} {v}" for k, v in sorted(jobs.items()))
-                print(f"{n:>7} {stage:>10} {wall:>8.1f} {sum(jobs.values()):>7}  {detail}",
-                      flush=True)
+                print(f"{n:>7} {stage:>10} {wall:>7.1f} {cpu:>7.1f} {sum(jobs.values()):>7}"
+                      f"  {detail}", flush=True)
             if args.profile:
                 print(profile_in_process(config, root))
     return 0

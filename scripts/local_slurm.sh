@@ -10,7 +10,8 @@
 # $SUBSCENE_SLURM_DIR (default /tmp/subscene-slurm); the config goes where every Slurm command
 # looks for it, /etc/slurm/slurm.conf, and a config this script did not write is never touched.
 # Without accounting (no slurmdbd), so Snakemake must poll with squeue: profiles/slurm does.
-# SUBSCENE_SLURM_NO_INSTALL=1 skips the apt-get step (exit 3 when packages are missing).
+# SUBSCENE_SLURM_NO_INSTALL=1 skips the apt-get step. Exit status 3: Slurm cannot be had here
+# (packages missing and not installable, or no root).
 set -euo pipefail
 
 STATE=${SUBSCENE_SLURM_DIR:-/tmp/subscene-slurm}
@@ -22,7 +23,7 @@ MUNGE_RUN=/run/munge
 die() { echo "local_slurm: $*" >&2; exit "${2:-1}"; }
 
 if [ "$(id -u)" != 0 ]; then
-  command -v sudo >/dev/null 2>&1 || die "needs root (slurmd runs jobs as their users) and sudo is not installed"
+  command -v sudo >/dev/null 2>&1 || die "needs root (slurmd runs jobs as their users) and sudo is not installed" 3
   exec sudo --preserve-env=SUBSCENE_SLURM_DIR,SUBSCENE_SLURM_NO_INSTALL "$0" "$@"
 fi
 

@@ -36,24 +36,24 @@ default-resources:
 
 # Small jobs ride with the job they follow, so a batch is a few Slurm jobs per video and per
 # cloud instead of hundreds of one-second ones:
-#   video    synth (demo only) -> detect -> track -> merge -> objects (the checkpoint)
-#   plots    gantt + metrics                      (after the video's job)
+#   video    synth (demo only) -> detect -> track -> merge -> objects (the checkpoint) + gantt
 #   recon    reconstruct -> scale                 (one job per object, variant and engine)
 #   evaluate evaluate -> record                   (one job per cloud)
 #   refclean reference -> reference_record        (one job per subject and engine)
-# mask (one per object) and tables (one per run) stay jobs of their own. A group's job asks
-# for the sum of the threads and memory of the rules it runs side by side (gantt + metrics:
-# 2 threads; synth -> ... -> objects is a chain: the most of any one of them) and the sum of
-# their runtimes. Keep every group within 2 threads: a job asking more CPUs than any node has
-# waits in the queue forever (reason PartitionConfig), and the local test node has 2.
+# mask (one per object), tables (one per run) and metrics (only videos with ground truth)
+# stay jobs of their own. A group's job asks for the sum of the threads and memory of the
+# rules it runs side by side and the most of those it runs one after the other, and for the
+# sum of their runtimes. Groups stay within 2 threads: a job that asks more CPUs than any node
+# has waits in the queue forever (reason PartitionConfig), and the local test node has 2;
+# that is why metrics, a third job beside objects and gantt, is not in `video`. Only jobs
+# that depend on each other share a job (gantt and metrics alone would be two).
 groups:
   synth: video
   detect: video
   track: video
   merge: video
-  gantt: plots
-  metrics: plots
   objects: video
+  gantt: video
   reconstruct: recon
   scale: recon
   evaluate: evaluate

@@ -51,21 +51,31 @@ wildcard_constraints:
     variant="raw|masked|masked_colmap|controlled",
 
 
+# The sheet as plain dicts for the input functions: they run per job, often several times
+# (a 1000-video DAG asks them ~10^5 times), and a pandas lookup costs ~50x a dict's.
+SAMPLE = samples.to_dict("index")
+# First controlled video of each subject (the reference's source).
+CONTROLLED = {}
+for _row in SAMPLE.values():
+    if _row["role"] == "controlled":
+        CONTROLLED.setdefault(_row["subject"], _row["video"])
+
+
 def is_synth(video):
-    return samples.loc[video, "source"].startswith("synth:")
+    return SAMPLE[video]["source"].startswith("synth:")
 
 
 def video_file(wildcards):
     if is_synth(wildcards.video):
         return f"results/synth/{wildcards.video}/video.mp4"
-    return samples.loc[wildcards.video, "source"]
+    return SAMPLE[wildcards.video]["source"]
 
 
 def gt_dir(video):
     """Ground-truth folder of a video, or '' when it has none."""
     if is_synth(video):
         return f"results/synth/{video}/gt"
-    return samples.loc[video, "gt"]
+    return SAMPLE[video]["gt"]
 
 
 def gt_input(wildcards):
@@ -74,7 +84,7 @@ def gt_input(wildcards):
 
 
 def measurements_file(video):
-    m = samples.loc[video, "measurements"]
+    m = SAMPLE[video]["measurements"]
     if m:
         return m
     g = gt_dir(video)
@@ -82,19 +92,24 @@ def measurements_file(video):
 
 
 def variants(video):
-    if samples.loc[video, "role"] == "controlled":
+    if SAMPLE[video]["role"] == "controlled":
         return ["controlled"]
     return ["raw", "masked", "masked_colmap"]
 
 
 def controlled_video(subject):
-    rows = samples[(samples["role"] == "controlled") & (samples["subject"] == subject)]
-    return rows.index[0] if len(rows) else None
+    return CONTROLLED.get(subject)
 
 
 def objects_table(video):
     """objects.csv of a video, after its checkpoint ran."""
-    path = checkpoints.objects.get(video=video).output[0]
+    if workflow.remote_exec:
+        # In a cluster job: the main process submitted it after the checkpoint had run, but
+        # the job's own DAG never sees the checkpoint finish, so asking it would leave the
+        # job's input incomplete (params that read `input` then fail).
+        path = checkpoints.objects.rule.expand_output({"video": video})[0][0]
+    else:
+        path = checkpoints.objects.get(video=video).output[0]
     return pd.read_csv(path, keep_default_na=False, dtype=str)
 
 
@@ -118,7 +133,10 @@ def gt_id_of(video, obj):
 def tracking_outputs():
     out = []
     for v in VIDEOS:
-        out += [f"results/{v}/merged.txt", f"results/{v}/merges.csv", f"results/{v}/gantt.png"]
+        # objects.csv too: the DAG then holds every video's checkpoint from the start; else
+        # Snakemake meets them one per DAG update, through the tables' input functions.
+        out += [f"results/{v}/merged.txt", f"results/{v}/merges.csv", f"results/{v}/gantt.png",
+                f"results/{v}/objects.csv"]
         if gt_dir(v):
             out.append(f"results/{v}/tracking_metrics.csv")
     return out
