@@ -90,9 +90,12 @@ EOF
   mv "$CONF.tmp" "$CONF"
 }
 
+munge_works() { munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1; }
+
 start_munge() {
-  # munged's socket is where Slurm's auth/munge looks: /run/munge/munge.socket.2.
-  if [ -n "$(pid_of munged)" ]; then return 0; fi
+  # munged's socket is where Slurm's auth/munge looks: /run/munge/munge.socket.2. A munged
+  # that already answers there (this script's or the system's) is used as it is.
+  if munge_works; then return 0; fi
   if [ ! -s /etc/munge/munge.key ]; then
     mungekey --create --keyfile=/etc/munge/munge.key
   fi
@@ -107,8 +110,11 @@ start_munge() {
 }
 
 status() {
-  local name ok=0
-  for name in munged slurmctld slurmd; do
+  local name pid ok=0
+  if pid=$(pid_of munged); then echo "munged running (pid $pid)";
+  elif munge_works; then echo "munged running (not started here)";
+  else echo "munged not running"; ok=1; fi
+  for name in slurmctld slurmd; do
     if pid=$(pid_of "$name"); then echo "$name running (pid $pid)"; else echo "$name not running"; ok=1; fi
   done
   [ $ok = 0 ] || return 1

@@ -51,31 +51,21 @@ wildcard_constraints:
     variant="raw|masked|masked_colmap|controlled",
 
 
-# The sheet as plain dicts for the input functions: they run per job, often several times
-# (a 1000-video DAG asks them ~10^5 times), and a pandas lookup costs ~50x a dict's.
-SAMPLE = samples.to_dict("index")
-# First controlled video of each subject (the reference's source).
-CONTROLLED = {}
-for _row in SAMPLE.values():
-    if _row["role"] == "controlled":
-        CONTROLLED.setdefault(_row["subject"], _row["video"])
-
-
 def is_synth(video):
-    return SAMPLE[video]["source"].startswith("synth:")
+    return samples.loc[video, "source"].startswith("synth:")
 
 
 def video_file(wildcards):
     if is_synth(wildcards.video):
         return f"results/synth/{wildcards.video}/video.mp4"
-    return SAMPLE[wildcards.video]["source"]
+    return samples.loc[wildcards.video, "source"]
 
 
 def gt_dir(video):
     """Ground-truth folder of a video, or '' when it has none."""
     if is_synth(video):
         return f"results/synth/{video}/gt"
-    return SAMPLE[video]["gt"]
+    return samples.loc[video, "gt"]
 
 
 def gt_input(wildcards):
@@ -84,7 +74,7 @@ def gt_input(wildcards):
 
 
 def measurements_file(video):
-    m = SAMPLE[video]["measurements"]
+    m = samples.loc[video, "measurements"]
     if m:
         return m
     g = gt_dir(video)
@@ -92,13 +82,14 @@ def measurements_file(video):
 
 
 def variants(video):
-    if SAMPLE[video]["role"] == "controlled":
+    if samples.loc[video, "role"] == "controlled":
         return ["controlled"]
     return ["raw", "masked", "masked_colmap"]
 
 
 def controlled_video(subject):
-    return CONTROLLED.get(subject)
+    rows = samples[(samples["role"] == "controlled") & (samples["subject"] == subject)]
+    return rows.index[0] if len(rows) else None
 
 
 def objects_table(video):
