@@ -82,8 +82,9 @@ JobAcctGatherType=jobacct_gather/none
 JobCompType=jobcomp/none
 MpiDefault=none
 ReturnToService=2
-# Finished jobs stay visible to squeue for 10 min: Snakemake reads their end state there.
-MinJobAge=600
+# Finished jobs stay visible to squeue for an hour: Snakemake reads their end state there
+# (it needs >= 3x its first check interval), and the test checks every job of a run.
+MinJobAge=3600
 $node NodeAddr=127.0.0.1 State=UNKNOWN
 PartitionName=local Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF

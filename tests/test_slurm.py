@@ -116,7 +116,7 @@ def test_tiny_workflow_on_slurm_equals_a_local_run(cluster, tmp_path: Path):
     log = res.stdout + res.stderr
 
     # Every job went through the scheduler: the controller knows each Slurm job id Snakemake
-    # reported, under this run's name, as completed (MinJobAge keeps them listed for 10 min).
+    # reported, under this run's name, as completed (MinJobAge keeps them listed for an hour).
     run_id, jobs = _slurm_jobs(log)
     assert jobs, f"no job was submitted to Slurm:\n{log[-3000:]}"
     queue = subprocess.run(["squeue", "-h", "-t", "all", "-j", ",".join(jobs), "-o", "%i %j %T"],
