@@ -69,6 +69,7 @@ groups:
 # threads stay at 2 so the profile runs on a 2-core node; give reconstruct more with
 # `--set-threads reconstruct=8` where nodes have them (pycolmap and the CPU stereo use them).
 set-threads:
+  train_detector: 2
   detect: 2
   track: 1
   mask: 1
@@ -79,6 +80,9 @@ set-resources:
   synth:
     mem_mb: 1000 * attempt
     runtime: 15 * attempt
+  train_detector:          # one job per sample sheet; config train_detector.time_limit: 10 min
+    mem_mb: 4000 * attempt
+    runtime: 30 * attempt
   detect:
     mem_mb: 2000 * attempt
     runtime: 120 * attempt
