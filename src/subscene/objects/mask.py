@@ -156,15 +156,14 @@ def static_background(samples: dict[int, np.ndarray], tracks: pd.DataFrame, pad:
     width, height = size
     rx0, ry0, rx1, ry1 = region
     rh, rw = ry1 - ry0, rx1 - rx0
-    covered = np.zeros((len(frames), rh, rw), bool)
+    # Boxes per sample in region pixels; the covered masks are drawn per row chunk below (a
+    # whole stack of them would take a third of the samples' memory again).
     by_frame = {int(f): g for f, g in tracks.groupby("frame")}
-    for i, f in enumerate(frames):
+    boxes: list[list[Box]] = []
+    for f in frames:
         g = by_frame.get(int(f))
-        if g is None:
-            continue
-        for box in g[["left", "top", "width", "height"]].to_numpy(float):
-            x0, y0, x1, y1 = _shift(padded_box(box, pad, width, height), (rx0, ry0))
-            covered[i, max(y0, 0):max(y1, 0), max(x0, 0):max(x1, 0)] = True
+        rows_f = [] if g is None else g[["left", "top", "width", "height"]].to_numpy(float)
+        boxes.append([_shift(padded_box(b, pad, width, height), (rx0, ry0)) for b in rows_f])
     background = np.zeros((rh, rw, 3), np.float32)
     known = np.zeros((rh, rw), bool)
     steady_only = np.zeros((rh, rw), bool)
@@ -175,7 +174,11 @@ def static_background(samples: dict[int, np.ndarray], tracks: pd.DataFrame, pad:
         for y in range(0, rh, rows):
             # Row chunks: memory stays near one copy of the uint8 samples even for 4K frames.
             chunk = np.stack([samples[f][y:y + rows] for f in frames]).astype(np.float32)
-            cov = covered[:, y:y + rows]
+            cov = np.zeros(chunk.shape[:3], bool)
+            for i, sample_boxes in enumerate(boxes):
+                for x0, y0, x1, y1 in sample_boxes:
+                    top, bottom = max(y0 - y, 0), max(min(y1, y + rows) - y, 0)
+                    cov[i, top:bottom, max(x0, 0):max(x1, 0)] = True
             seen = (~cov).any(axis=0)
             everything = np.median(chunk, axis=0)
             steady = (np.abs(chunk - everything).max(axis=3) <= threshold).mean(axis=0)
