@@ -12,15 +12,10 @@ import pandas as pd
 import pytest
 
 from subscene.core.errors import ConfigError, InputError, SubsceneError
+from subscene.report import record as record_stage
 from subscene.report.figures import orbit_fit
-from subscene.report.tables import (
-    build_tables,
-    configure_parser,
-    fmt_np,
-    load_record,
-    make_record,
-    run_cli,
-)
+from subscene.report.record import RecordInputs, RecordOptions, write_record
+from subscene.report.tables import build_tables, configure_parser, fmt_np, load_record, run_cli
 
 TRUE_DIMS = {"truck": [71.0, 31.0, 26.0], "car": [73.0, 29.0, 31.0]}
 MEASURED = {  # (subject, engine) -> L, W, H measured on the reference cloud
@@ -75,10 +70,28 @@ def _scale(d: Path, engine: str) -> Path:
                                      "holdout_error_pct": 1.3})
 
 
-def _eval(d: Path, name: str, mean: float, sd: float, n_points: int, n_ref: int) -> Path:
-    return _write(d / name, {"status": "ok", "n_points": n_points, "n_reference": n_ref,
-                             "o2s": n_ref / n_points, "mean": mean, "sd": sd, "units": "mm",
-                             "registration": {"fitness": 0.9, "rmse": 0.5}})
+def _eval(d: Path, mean: float, sd: float, n_points: int, n_ref: int,
+          gt: tuple[float, float] | None = None) -> Path:
+    """eval.json as `subscene evaluate` writes it; ``gt``: (mean, sd) against the true mesh."""
+    data = {"status": "ok", "n_points": n_points, "n_reference": n_ref, "o2s": n_ref / n_points,
+            "mean": mean, "sd": sd, "units": "mm", "registration": {"fitness": 0.9, "rmse": 0.5}}
+    if gt is not None:
+        data.update(status_gt="ok", reason_gt="", mean_gt=gt[0], sd_gt=gt[1])
+    return _write(d / "eval.json", data)
+
+
+def _gt(d: Path, subject: str | None = None) -> Path:
+    """A ground-truth folder: the generator's camera and (optionally) the subject's size."""
+    _write(d / "camera.json", {"model": "PINHOLE", "width": 1280, "height": 720, "fx": 1480.0,
+                               "fy": 1480.0, "cx": 640.0, "cy": 360.0})
+    if subject:
+        _write(d / "objects.json", {"1": {"name": subject, "mesh": f"meshes/{subject}.ply",
+                                          "size_mm": TRUE_DIMS[subject]}})
+    return d
+
+
+def _record(out: Path, inputs: RecordInputs, **options: str) -> Path:
+    return write_record(out, inputs, RecordOptions(**options))
 
 
 # (subject, engine, variant) -> (Np, mean, sd); NA cases handled below
@@ -87,7 +100,7 @@ CLOUDS = {
     ("truck", "incremental", "masked_colmap"): (198_000, 2.10, 3.00),
     ("truck", "incremental", "raw"): (2_300_000, 24.94, 15.57),
     ("truck", "global", "masked"): (233_300, 0.62, 2.63),
-    ("truck", "global", "masked_colmap"): (240_000, 0.70, 2.70),  # eval_ref missing → NA
+    ("truck", "global", "masked_colmap"): (240_000, 0.70, 2.70),  # eval missing → NA
     ("truck", "global", "raw"): (279_200, 34.05, 23.35),
     ("car", "incremental", "masked"): (205_300, 2.21, 3.57),
     ("car", "incremental", "masked_colmap"): (190_000, 2.00, 3.10),
@@ -104,32 +117,31 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[Pa
     root = tmp_path_factory.mktemp("tables")
     records: list[Path] = []
     for subject in ("truck", "car"):
+        gt = _gt(root / subject / "gt", subject)
         for engine in ("incremental", "global"):
             base = root / subject / engine
             # controlled + reference (the reference record carries cleaning and dimensions)
             d = base / "controlled"
             status, cams, scl = _recon(d, engine, 455_800), _cameras(d), _scale(d, engine)
-            records.append(make_record(
-                d / "record.json", video=f"{subject}_controlled", object="id1", subject=subject,
-                scene_kind="controlled", variant="controlled", engine=engine,
-                recon_status=status, cameras=cams, scale=scl, eval_ref=None, eval_gt=None,
-                clean=None, dimensions=None, true_dimensions=None,
-                true_intrinsics={"model": "PINHOLE", "fx": 1480.0, "fy": 1480.0, "cx": 640.0,
-                                 "cy": 360.0}))
-            clean = _write(base / "reference" / "clean.json", {
-                "status": "ok", "n_input": 455_800, "n_after_plane": 300_000,
-                "n_after_outliers": 200_000, "n_after_cluster": N_REF, "n_output": N_REF})
+            records.append(_record(
+                d / "record.json", RecordInputs(recon_status=status, cameras=cams, scale=scl,
+                                                gt=_gt(base / "gt_camera_only")),
+                video=f"{subject}_controlled", object="id1", subject=subject,
+                scene_kind="controlled", variant="controlled", engine=engine))
             if (subject, engine) == ("car", "global"):
-                dims: object = _write(base / "reference" / "dims.json",
-                                      {"status": "NA", "reason": "cloud too sparse for a box"})
+                dims: dict = {"status": "NA", "reason": "cloud too sparse for a box"}
             else:
                 dims = dict(zip(("length", "width", "height"), MEASURED[(subject, engine)],
                                 strict=True))
-            records.append(make_record(
-                base / "reference" / "record.json", video=f"{subject}_controlled", object="id1",
-                subject=subject, scene_kind="controlled", variant="reference", engine=engine,
-                recon_status=status, cameras=cams, scale=scl, eval_ref=None, eval_gt=None,
-                clean=clean, dimensions=dims, true_dimensions=TRUE_DIMS[subject]))
+            clean = _write(base / "reference" / "clean.json", {
+                "status": "ok", "n_input": 455_800, "n_after_plane": 300_000,
+                "n_after_outliers": 200_000, "n_after_cluster": N_REF, "n_output": N_REF,
+                "dimensions": dims})
+            records.append(_record(
+                base / "reference" / "record.json",
+                RecordInputs(recon_status=status, cameras=cams, scale=scl, clean=clean, gt=gt),
+                video=f"{subject}_controlled", object="reference", subject=subject,
+                scene_kind="controlled", variant="reference", engine=engine))
             for variant in ("masked", "masked_colmap", "raw"):
                 d = base / variant
                 n, mean, sd = CLOUDS[(subject, engine, variant)]
@@ -137,26 +149,25 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[Pa
                 st = _recon(d, engine, n, status="NA" if failed else "ok",
                             reason="no image pair could be registered" if failed else None)
                 if failed:
-                    ev = _write(d / "eval_ref.json", {"status": "NA", "reason": "no cloud"})
-                    gt = _write(d / "eval_gt.json", {"status": "NA", "reason": "no cloud"})
+                    ev = _write(d / "eval.json", {"status": "NA", "reason": "no cloud",
+                                                  "status_gt": "NA", "reason_gt": "no cloud"})
                 else:
-                    gt = _eval(d, "eval_gt.json", mean / 2, sd / 2, n, 10_000)
-                    ev = _eval(d, "eval_ref.json", mean, sd, n, N_REF)
+                    ev = _eval(d, mean, sd, n, N_REF, gt=(mean / 2, sd / 2))
                 if (subject, engine, variant) == ("truck", "global", "masked_colmap"):
                     ev.unlink()  # the evaluate stage left nothing behind
-                records.append(make_record(
-                    d / "record.json", video=f"{subject}_uncontrolled", object="id1",
-                    subject=subject, scene_kind="uncontrolled", variant=variant, engine=engine,
-                    recon_status=st, cameras=None, scale=_scale(d, engine), eval_ref=ev,
-                    eval_gt=gt, clean=None, dimensions=None, true_dimensions=None))
+                records.append(_record(
+                    d / "record.json", RecordInputs(recon_status=st, scale=_scale(d, engine),
+                                                    eval=ev),
+                    video=f"{subject}_uncontrolled", object="id1", subject=subject,
+                    scene_kind="uncontrolled", variant=variant, engine=engine))
         for engine in ("incremental", "global"):
             d = root / "multi" / subject / engine
-            records.append(make_record(
-                d / "record.json", video="multi", object="id1" if subject == "truck" else "id2",
-                subject=subject, scene_kind="multi", variant="masked", engine=engine,
-                recon_status=_recon(d, engine, 12_500), cameras=None, scale=_scale(d, engine),
-                eval_ref=_eval(d, "e.json", 2.2, 3.78, 12_500, 1_125), eval_gt=None, clean=None,
-                dimensions=None, true_dimensions=None))
+            records.append(_record(
+                d / "record.json", RecordInputs(recon_status=_recon(d, engine, 12_500),
+                                                scale=_scale(d, engine),
+                                                eval=_eval(d, 2.2, 3.78, 12_500, 1_125)),
+                video="multi", object="id1" if subject == "truck" else "id2", subject=subject,
+                scene_kind="multi", variant="masked", engine=engine))
     id_table = root / "profiles" / "table9.csv"
     id_table.parent.mkdir()
     id_table.write_text("object,ids_before,ids_after\ntruck,\"1, 12, 22\",\"1, 12, 22\"\n"
@@ -314,27 +325,53 @@ def test_fmt_np_matches_paper_style() -> None:
         "812", "133.1 K", "2.30 M", "NA", "NA"]
 
 
-def test_make_record_rejects_bad_variant_and_load_rejects_foreign_json(tmp_path: Path) -> None:
+def test_record_rejects_bad_variant_and_load_rejects_foreign_json(tmp_path: Path) -> None:
     status = _recon(tmp_path, "incremental", 10)
     with pytest.raises(ConfigError, match="variant"):
-        make_record(tmp_path / "r.json", video="v", object="id1", subject="truck",
-                    scene_kind="controlled", variant="cleaned", engine="incremental",
-                    recon_status=status, cameras=None, scale=None, eval_ref=None, eval_gt=None,
-                    clean=None, dimensions=None, true_dimensions=None)
+        _record(tmp_path / "r.json", RecordInputs(recon_status=status), video="v", object="id1",
+                subject="truck", scene_kind="controlled", variant="cleaned", engine="incremental")
     with pytest.raises(InputError, match="not a subscene record"):
         load_record(status)
 
 
 def test_missing_status_file_gives_na_record(tmp_path: Path) -> None:
-    out = make_record(tmp_path / "r.json", video="v", object="id3", subject="car",
-                      scene_kind="uncontrolled", variant="raw", engine="global",
-                      recon_status=tmp_path / "nope" / "status.json", cameras=None,
-                      scale=tmp_path / "nope" / "scale.json", eval_ref=None, eval_gt=None,
-                      clean=None, dimensions=None, true_dimensions=None)
+    out = _record(tmp_path / "r.json", RecordInputs(recon_status=tmp_path / "nope" / "status.json",
+                                                    scale=tmp_path / "nope" / "scale.json"),
+                  video="v", object="id3", subject="car", scene_kind="uncontrolled",
+                  variant="raw", engine="global")
     rec = load_record(out)
     assert rec["status"] == "NA" and rec["failed_stage"] == "reconstruct"
     assert "status.json was not written" in rec["reason"]
     assert len(rec["failures"]) == 2
+
+
+def test_cloud_without_reference_keeps_its_own_figures(tmp_path: Path) -> None:
+    """An own video with no controlled video of its subject: NA with the reason for the
+    reference-based values, the point count, scale and cameras still filled."""
+    d = tmp_path / "c"
+    reason = "no reference: the sample sheet has no controlled video of subject 'box'"
+    rec = load_record(_record(
+        tmp_path / "r.json", RecordInputs(recon_status=_recon(d, "incremental", 5000),
+                                          cameras=_cameras(d), scale=_scale(d, "incremental")),
+        video="desk", object="id4", subject="box", scene_kind="other", variant="masked",
+        engine="incremental", no_reference=reason))
+    assert rec["status"] == "NA" and rec["failed_stage"] == "evaluate_ref"
+    assert rec["reason"] == f"evaluate_ref: {reason}"
+    m = rec["metrics"]
+    assert m["n_points"] == 5000 and m["n_registered"] == 38 and m["scale_factor"] == 25.0
+    assert m["mean"] is None and m["o2s"] is None
+    tables = tmp_path / "t"
+    build_tables([tmp_path / "r.json"], tables, tmp_path / "f")
+    row = pd.read_csv(tables / "reconstruction.csv", keep_default_na=False).iloc[0]
+    assert row["n_points"] == 5000 and row["mean"] == "NA" and row["reason"].endswith(reason)
+
+
+def test_tables_without_records_write_na_tables(tmp_path: Path) -> None:
+    """Only own videos without a subject or reference: the tables still exist."""
+    assert _cli(["--out-tables", str(tmp_path / "t"), "--out-figures", str(tmp_path / "f")]) == 0
+    assert (tmp_path / "t" / "summary.md").read_text().count("0 point clouds") == 1
+    assert pd.read_csv(tmp_path / "t" / "reconstruction.csv").empty
+    assert (tmp_path / "t" / "table5_incremental.md").exists()
 
 
 def _cli(argv: list[str]) -> int:
@@ -347,35 +384,51 @@ def _cli(argv: list[str]) -> int:
         return 2
 
 
-def test_cli_make_record_and_build(tmp_path: Path) -> None:
+def _record_cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="subscene record")
+    record_stage.configure_parser(parser)
+    try:
+        return record_stage.run_cli(parser.parse_args(argv))
+    except SubsceneError:
+        return 2
+
+
+def test_cli_record_reads_subject_from_objects_and_builds(tmp_path: Path) -> None:
     d = tmp_path / "c"
     status, cams, scl = _recon(d, "global", 5000), _cameras(d), _scale(d, "global")
-    objects = _write(tmp_path / "gt" / "objects.json",
-                     {"1": {"name": "truck", "mesh": "meshes/truck.ply", "size_mm": [71, 31, 26]}})
+    gt = _gt(tmp_path / "gt", "truck")
+    objects = tmp_path / "objects.csv"
+    objects.write_text("object,track_id,first,last,n_frames,status,reason,gt_id,subject\n"
+                       "id1,1,1,40,40,ok,,1,truck\nid2,2,3,9,7,skipped,short,-1,\n")
     rec = tmp_path / "rec.json"
-    assert _cli(["--make-record", str(rec), "--video", "v", "--object", "id1",
-                     "--subject", "truck", "--scene-kind", "controlled", "--variant", "controlled",
-                     "--engine", "global", "--recon-status", str(status), "--cameras", str(cams),
-                     "--scale", str(scl), "--true-dimensions", str(objects)]) == 0
-    assert load_record(rec)["true_dimensions"] == {"length": 71.0, "width": 31.0, "height": 26.0}
+    assert _record_cli(["--out", str(rec), "--video", "v", "--object", "id1",
+                        "--scene-kind", "controlled", "--variant", "controlled",
+                        "--engine", "global", "--recon-status", str(status), "--cameras", str(cams),
+                        "--scale", str(scl), "--objects", str(objects), "--gt", str(gt)]) == 0
+    loaded = load_record(rec)
+    assert loaded["subject"] == "truck"
+    assert loaded["true_dimensions"] == {"length": 71.0, "width": 31.0, "height": 26.0}
+    assert loaded["true_intrinsics"]["fx"] == 1480.0
+    # an object the table does not have is the user's error, named
+    assert _record_cli(["--out", str(rec), "--video", "v", "--object", "id9",
+                        "--scene-kind", "controlled", "--variant", "controlled",
+                        "--engine", "global", "--objects", str(objects)]) == 2
     out_t, out_f = tmp_path / "t", tmp_path / "f"
-    assert _cli([str(rec), "--out-tables", str(out_t), "--out-figures",
-                     str(out_f)]) == 0
+    assert _cli([str(rec), "--out-tables", str(out_t), "--out-figures", str(out_f)]) == 0
     assert (out_t / "summary.md").exists() and (out_f / "figure11_cameras.png").exists()
     # a table with no cloud of its kind still exists, with an NA-only body
     assert (out_t / "table5_global.md").exists()
-    assert _cli(["--out-tables", str(out_t)]) == 2  # no records: user error
 
 
-def test_dimensions_from_an_object_and_several_id_tables(tmp_path: Path) -> None:
-    class Dims:  # what a dimensions() helper may return instead of a dict
-        length, width, height = 70.0, 30.0, 25.0
-
+def test_dimensions_from_the_cleaning_report_and_several_id_tables(tmp_path: Path) -> None:
     status = _recon(tmp_path / "c", "incremental", 1000)
-    rec = make_record(tmp_path / "r.json", video="truck_controlled", object="reference",
-                      subject="truck", scene_kind="controlled", variant="reference",
-                      engine="incremental", recon_status=status, dimensions=Dims(),
-                      true_dimensions=np.array([71.0, 31.0, 26.0]))
+    clean = _write(tmp_path / "clean.json", {"status": "ok", "n_input": 2000, "n_output": 1000,
+                                             "dimensions": {"length": 70.0, "width": 30.0,
+                                                            "height": 25.0, "up": [0, 0, 1]}})
+    rec = _record(tmp_path / "r.json", RecordInputs(recon_status=status, clean=clean,
+                                                    gt=_gt(tmp_path / "gt", "truck")),
+                  video="truck_controlled", object="reference", subject="truck",
+                  scene_kind="controlled", variant="reference", engine="incremental")
     assert load_record(rec)["dimensions"] == {"length": 70.0, "width": 30.0, "height": 25.0}
     ids = []
     for video in ("multi", "truck_uncontrolled"):

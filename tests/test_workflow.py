@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -17,9 +18,13 @@ SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
 
 def _env() -> dict[str, str]:
+    """The environment of a user's plain shell: no virtual environment on PATH (the rules
+    must find the package through the interpreter that runs Snakemake, not through PATH)."""
     env = dict(os.environ)
-    # The rules call the `subscene` command of the interpreter running the tests.
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    venv_bins = {str(Path(sys.executable).parent), str(Path(sys.prefix) / "bin")}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", os.defpath).split(os.pathsep)
+                                  if p and p not in venv_bins)
+    env.pop("VIRTUAL_ENV", None)
     return env
 
 
@@ -130,3 +135,55 @@ def test_reconstruction_half_end_to_end_fills_every_table(workdir: Path):
                  "summary.md"):
         assert (workdir / "results/tables" / name).stat().st_size > 0, name
     assert (workdir / "results/figures/figure11_cameras.png").stat().st_size > 0
+
+
+def _files(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+HOSTILE_ROWS = [  # (row of the sample sheet, the column the message must name)
+    ("../escape\tsynth:controlled:truck\tcontrolled\ttruck\t\t", "video"),
+    ("x$(touch PWNED)\tsynth:controlled:truck\tcontrolled\ttruck\t\t", "video"),
+    ("ok1\tsynth:controlled:truck\tcontrolled\tx'; touch PWNED; '\t\t", "subject"),
+    ("ok2\tsynth:controlled:truck\tcontrolled\t../../escape\t\t", "subject"),
+    ("ok3\tsynth:controlled:truck;touch PWNED\tcontrolled\ttruck\t\t", "source"),
+]
+
+
+@pytest.mark.parametrize(("row", "column"), HOSTILE_ROWS)
+def test_hostile_sample_sheet_runs_nothing_and_names_the_column(workdir: Path, row: str,
+                                                                column: str):
+    sheet = workdir / ".test" / "samples.tsv"
+    sheet.write_text("video\tsource\trole\tsubject\tgt\tmeasurements\n" + row + "\n")
+    before = _files(workdir)
+    res = _smk(workdir, "--cores", "1", check=False)
+    out = res.stdout + res.stderr
+    assert res.returncode != 0
+    assert f"column '{column}'" in out, out[-3000:]
+    assert not list(workdir.parent.glob("**/PWNED")) and not (Path.cwd() / "PWNED").exists()
+    new = {p for p in _files(workdir) - before
+           if p.split(os.sep)[0] not in ("results", "logs", "benchmarks", ".snakemake")}
+    assert not new, new
+    assert not (workdir.parent / "escape").exists()
+
+
+def test_values_with_spaces_and_quotes_reach_the_stage_as_one_argument(workdir: Path):
+    """A video in a folder named like a command, with a space, and a class with a space."""
+    folder = workdir / "it's $(touch PWNED) here"
+    subprocess.run([sys.executable, "-m", "subscene", "synth", "--kind", "controlled",
+                    "--object", "truck", "--frames", "12", "--size", "160x120",
+                    "--out", str(folder / "scene")], check=True, capture_output=True, env=_env())
+    video = folder / "my video.mp4"
+    (folder / "scene" / "video.mp4").rename(video)
+    sheet = workdir / ".test" / "samples.tsv"
+    sheet.write_text("video\tsource\trole\tsubject\tgt\tmeasurements\n"
+                     f"own\t{video}\tother\tbox\t\t\n")
+    cfg = workdir / "config.yaml"
+    cfg.write_text(cfg.read_text().replace("classes: []", "classes: [cell phone, object]"))
+    res = _smk(workdir, "-n", "-p", "results/own/detections.txt")
+    line = next(ln for ln in res.stdout.splitlines() if " detect " in ln)
+    args = shlex.split(line.split(">")[0])
+    assert str(video) in args and "cell phone,object" in args
+    _smk(workdir, "results/own/detections.txt")
+    assert (workdir / "results/own/detections.txt").is_file()
+    assert not list(workdir.rglob("PWNED"))

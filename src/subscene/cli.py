@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reference": ("subscene.evaluation.reference", "clean a controlled cloud into a reference cloud"),
     "scale": ("subscene.reconstruction.scale", "scale a cloud to millimetres from measured pairs"),
     "evaluate": ("subscene.evaluation.evaluate", "register a cloud to a reference and measure C2C distances"),
+    "record": ("subscene.report.record", "gather one cloud's stage outputs into its record (JSON)"),
     "tables": ("subscene.report.tables", "collect metrics into the paper's tables and figures"),
 }
 

@@ -1,13 +1,49 @@
-# Validation of config and sample sheet, and the input functions every rule shares.
-import json
+# Validation of config and sample sheet, how rules start the package, and the input functions
+# every rule shares.
+import os
+import re
+import shlex
+import sys
 from pathlib import Path
 
 import pandas as pd
+import yaml
+from snakemake.settings.types import DeploymentMethod
 from snakemake.utils import validate
 
 validate(config, schema="../schemas/config.schema.yaml")
 
+# How every shell line starts a stage. The interpreter that runs this Snakefile has the package
+# (a venv's python when started as .venv/bin/snakemake or `make run`, the same one in a cluster
+# job, which re-reads this file), so no PATH is needed; with --sdm conda the rule's environment
+# provides `subscene`. Quoted here once: the shell lines use it as {SUBSCENE}.
+if DeploymentMethod.CONDA in workflow.deployment_settings.deployment_method:
+    SUBSCENE = "subscene"
+else:
+    SUBSCENE = f"{shlex.quote(sys.executable)} -m subscene"
+
+# For --sdm conda: every shell rule runs in the environment that mirrors requirements.txt.
+CONDA_ENV = "../../envs/subscene.yaml"
+
 _SAMPLE_COLUMNS = ["video", "source", "role", "subject", "gt", "measurements"]
+_SAMPLES_SCHEMA = Path(workflow.basedir) / "workflow" / "schemas" / "samples.schema.yaml"
+_SYNTH_SOURCE = re.compile(r"^synth:(controlled|uncontrolled|multi|orbit):[A-Za-z0-9_]+(,[A-Za-z0-9_]+)*$")
+
+
+def _check_names(df, path):
+    """Names that become paths must match the schema's pattern; the message names the column
+    (Snakemake's own validation message does not say which row)."""
+    schema = yaml.safe_load(_SAMPLES_SCHEMA.read_text())
+    for column, spec in schema["properties"].items():
+        pattern = spec.get("pattern")
+        if not pattern or column not in df.columns:
+            continue
+        for i, value in enumerate(df[column], start=1):
+            if not re.fullmatch(pattern, value):
+                raise ValueError(
+                    f"{path}: row {i}, column '{column}': {value!r} is not allowed: "
+                    f"{spec.get('description', '')} (it must match {pattern})"
+                )
 
 
 def _load_samples(path):
@@ -19,17 +55,16 @@ def _load_samples(path):
             if column in ("video", "source", "role"):
                 raise ValueError(f"{path}: sample sheet lacks the column '{column}'")
             df[column] = ""
+    _check_names(df, path)
     dup = df["video"][df["video"].duplicated()].tolist()
     if dup:
         raise ValueError(f"{path}: video names must be unique; repeated: {dup}")
     for row in df.itertuples():
-        if row.source.startswith("synth:"):
-            parts = row.source.split(":")
-            if len(parts) != 3 or parts[1] not in ("controlled", "uncontrolled", "multi", "orbit"):
-                raise ValueError(
-                    f"{path}: video '{row.video}': source '{row.source}' must be "
-                    "synth:<controlled|uncontrolled|multi|orbit>:<object[,object]>"
-                )
+        if row.source.startswith("synth:") and not _SYNTH_SOURCE.match(row.source):
+            raise ValueError(
+                f"{path}: video '{row.video}', column 'source': {row.source!r} must be "
+                "synth:<controlled|uncontrolled|multi|orbit>:<object[,object]>"
+            )
     validate(df, schema="../schemas/samples.schema.yaml")
     return df.set_index("video", drop=False)
 
@@ -37,18 +72,34 @@ def _load_samples(path):
 samples = _load_samples(config["samples"])
 VIDEOS = samples.index.tolist()
 ENGINES = config["reconstruct"]["engines"]
-# For --sdm conda: every shell rule runs in the environment that mirrors requirements.txt.
-CONDA_ENV = "../../envs/subscene.yaml"
-# Per-cloud folders: reconstruction, then everything measured on it.
-EVAL = "results/{video}/eval/{object}/{variant}/{engine}"
-RECON = "results/{video}/recon/{object}/{variant}/{engine}"
 
 
 wildcard_constraints:
-    video="|".join(map(str, VIDEOS)) or "NONE",
+    video="|".join(map(re.escape, VIDEOS)) or "NONE",
     object=r"id\d+",
     engine="incremental|global",
     variant="raw|masked|masked_colmap|controlled",
+    subject=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+
+
+def cloud_dirs(video, obj, variant, engine):
+    """(reconstruction folder, evaluation folder) of one cloud: the one place that spells
+    them, also for the rules that read another video's clouds (reference)."""
+    tail = f"{obj}/{variant}/{engine}"
+    return f"results/{video}/recon/{tail}", f"results/{video}/eval/{tail}"
+
+
+RECON, EVAL = cloud_dirs("{video}", "{object}", "{variant}", "{engine}")
+
+
+def optional(flag, value):
+    """[flag, value] for a shell line's {params.x:q} (each item quoted), or [] when the value
+    is unset (None, "", []); lists are given comma-separated."""
+    if value is None or value == "" or value == []:
+        return []
+    if isinstance(value, (list, tuple)):
+        value = ",".join(map(str, value))
+    return [flag, str(value)]
 
 
 def is_synth(video):
@@ -92,8 +143,14 @@ def controlled_video(subject):
     return rows.index[0] if len(rows) else None
 
 
+# objects.csv of each video, read once per version of the file: input functions ask for it per
+# job, and a 1000-video DAG would otherwise parse every table thousands of times.
+_OBJECTS_CACHE = {}
+
+
 def objects_table(video):
-    """objects.csv of a video, after its checkpoint ran."""
+    """objects.csv of a video, after its checkpoint ran (raises until then, which is how
+    Snakemake learns that the asking job waits for the checkpoint)."""
     if workflow.remote_exec:
         # In a cluster job: the main process submitted it after the checkpoint had run, but
         # the job's own DAG never sees the checkpoint finish, so asking it would leave the
@@ -101,24 +158,29 @@ def objects_table(video):
         path = checkpoints.objects.rule.expand_output({"video": video})[0][0]
     else:
         path = checkpoints.objects.get(video=video).output[0]
-    return pd.read_csv(path, keep_default_na=False, dtype=str)
+    key = (path, os.stat(path).st_mtime_ns)
+    if key not in _OBJECTS_CACHE:
+        table = pd.read_csv(path, keep_default_na=False, dtype=str)
+        _OBJECTS_CACHE[key] = (table, table[table["status"] == "ok"],
+                               {r["object"]: r for r in table.to_dict("records")})
+    return _OBJECTS_CACHE[key]
 
 
 def ok_objects(video):
-    t = objects_table(video)
-    return t[t["status"] == "ok"]
+    return objects_table(video)[1]
+
+
+def object_row(video, obj):
+    return objects_table(video)[2].get(obj, {})
 
 
 def subject_of(video, obj):
-    t = objects_table(video)
-    row = t[t["object"] == obj]
-    return row["subject"].iloc[0] if len(row) else ""
+    return object_row(video, obj).get("subject", "")
 
 
 def gt_id_of(video, obj):
-    t = objects_table(video)
-    row = t[t["object"] == obj]
-    return int(row["gt_id"].iloc[0]) if len(row) else -1
+    gt_id = object_row(video, obj).get("gt_id", "")
+    return int(gt_id) if gt_id not in ("", None) else -1
 
 
 def tracking_outputs():

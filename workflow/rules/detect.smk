@@ -1,20 +1,10 @@
 # detect: boxes frame by frame (MOT text + class labels).
 
 
-def detect_model_args(wildcards):
+def detect_model(wildcards):
     d = config["detect"]
-    args = []
-    if d["backend"] == "trained":
-        args += ["--model", detector_model()]
-    elif d.get("model"):
-        args += ["--model", d["model"]]
-    if d.get("config"):
-        args += ["--config", d["config"]]
-    if d.get("score") is not None:
-        args += ["--score-threshold", str(d["score"])]
-    if d.get("classes"):
-        args += ["--classes", ",".join(map(str, d["classes"]))]
-    return " ".join(args)
+    model = detector_model() if d["backend"] == "trained" else d.get("model")
+    return optional("--model", model)
 
 
 rule detect:
@@ -28,7 +18,10 @@ rule detect:
         backend=config["detect"]["backend"],
         nms=config["detect"]["nms"],
         stride=config["detect"]["stride"],
-        extra=detect_model_args,
+        model=detect_model,
+        model_config=optional("--config", config["detect"].get("config")),
+        score=optional("--score-threshold", config["detect"].get("score")),
+        classes=optional("--classes", config["detect"].get("classes")),
     conda:
         CONDA_ENV
     log:
@@ -40,6 +33,6 @@ rule detect:
         mem_mb=3000,
         runtime=60,
     shell:
-        "subscene detect {input.video} --out {output.mot} --backend {params.backend}"
-        " --nms-iou {params.nms} --stride {params.stride} {params.extra}"
-        " > {log} 2>&1"
+        "{SUBSCENE} detect {input.video:q} --out {output.mot:q} --backend {params.backend:q}"
+        " --nms-iou {params.nms:q} --stride {params.stride:q} {params.model:q}"
+        " {params.model_config:q} {params.score:q} {params.classes:q} > {log:q} 2>&1"

@@ -3,19 +3,18 @@
 
 def evaluate_inputs(wildcards):
     subject = subject_of(wildcards.video, wildcards.object)
-    inputs = {"cloud": EVAL.format(**wildcards) + "/scaled.ply",
-              "scale": EVAL.format(**wildcards) + "/scale.json",
-              "reference": f"results/reference/{subject}/{wildcards.engine}/reference.ply"}
-    inputs["gt"] = gt_input(wildcards)
-    return inputs
+    return {"cloud": f"{EVAL.format(**wildcards)}/scaled.ply",
+            "scale": f"{EVAL.format(**wildcards)}/scale.json",
+            "reference": f"results/reference/{subject}/{wildcards.engine}/reference.ply",
+            "gt": gt_input(wildcards)}
 
 
 def mesh_arg(wildcards, input):
     if not input.gt:
-        return ""
+        return []
     subject = subject_of(wildcards.video, wildcards.object)
     mesh = Path(input.gt[0]) / "meshes" / f"{subject}.ply"
-    return f"--mesh {mesh}" if mesh.is_file() else ""
+    return ["--mesh", str(mesh)] if mesh.is_file() else []
 
 
 rule evaluate:
@@ -38,5 +37,5 @@ rule evaluate:
         mem_mb=4000,
         runtime=30,
     shell:
-        "subscene evaluate {input.cloud} --reference {input.reference} --out {output}"
-        " --model {params.model} --k {params.k} {params.mesh} > {log} 2>&1"
+        "{SUBSCENE} evaluate {input.cloud:q} --reference {input.reference:q} --out {output:q}"
+        " --model {params.model:q} --k {params.k:q} {params.mesh:q} > {log:q} 2>&1"

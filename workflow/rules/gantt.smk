@@ -11,7 +11,7 @@ rule gantt:
                    caption="../report/gantt.rst"),
         table="results/{video}/ids.csv",
     params:
-        gt=lambda wc, input: f"--gt {input.gt[0]}/gt.txt" if input.gt else "",
+        gt=lambda wc, input: ["--gt", f"{input.gt[0]}/gt.txt"] if input.gt else [],
     conda:
         CONDA_ENV
     log:
@@ -19,5 +19,5 @@ rule gantt:
     benchmark:
         "benchmarks/gantt/{video}.tsv"
     shell:
-        "subscene gantt --before {input.before} --after {input.after} --out {output.png}"
-        " --table {output.table} {params.gt} > {log} 2>&1"
+        "{SUBSCENE} gantt --before {input.before:q} --after {input.after:q} --out {output.png:q}"
+        " --table {output.table:q} {params.gt:q} > {log:q} 2>&1"

@@ -24,6 +24,6 @@ rule mask:
         mem_mb=2000,
         runtime=20,
     shell:
-        "subscene mask {input.video} --tracks {input.merged} --id {params.track_id}"
-        " --out {output} --samples {params.samples} --pad {params.pad}"
-        " --refine {params.refine} > {log} 2>&1"
+        "{SUBSCENE} mask {input.video:q} --tracks {input.merged:q} --id {params.track_id:q}"
+        " --out {output:q} --samples {params.samples:q} --pad {params.pad:q}"
+        " --refine {params.refine:q} > {log:q} 2>&1"

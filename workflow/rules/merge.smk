@@ -17,5 +17,5 @@ rule merge:
     benchmark:
         "benchmarks/merge/{video}.tsv"
     shell:
-        "subscene merge {input} --out {output.mot} --gaps {params.gaps} --iou {params.iou}"
-        " --log {output.log} > {log} 2>&1"
+        "{SUBSCENE} merge {input:q} --out {output.mot:q} --gaps {params.gaps:q} --iou {params.iou:q}"
+        " --log {output.log:q} > {log:q} 2>&1"

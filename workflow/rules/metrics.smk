@@ -9,6 +9,10 @@ rule metrics:
     output:
         report("results/{video}/tracking_metrics.csv", category="Tracking",
                subcategory="{video}", caption="../report/metrics.rst"),
+    params:
+        gt=lambda wc, input: f"{input.gt[0]}/gt.txt",
+        before=lambda wc, input: f"before={input.before}",
+        after=lambda wc, input: f"after={input.after}",
     conda:
         CONDA_ENV
     log:
@@ -16,5 +20,5 @@ rule metrics:
     benchmark:
         "benchmarks/metrics/{video}.tsv"
     shell:
-        "subscene metrics --gt {input.gt[0]}/gt.txt --tracks before={input.before}"
-        " --tracks after={input.after} --out {output} > {log} 2>&1"
+        "{SUBSCENE} metrics --gt {params.gt:q} --tracks {params.before:q}"
+        " --tracks {params.after:q} --out {output:q} > {log:q} 2>&1"

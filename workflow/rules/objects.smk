@@ -9,10 +9,11 @@ checkpoint objects:
         "results/{video}/objects.csv",
     params:
         min_frames=config["objects"]["min_frames"],
-        classes=",".join(config["objects"]["classes"]),
-        exclude=",".join(config["objects"]["exclude"]),
-        subject=lambda wc: samples.loc[wc.video, "subject"],
-        gt=lambda wc, input: f"--gt {input.gt[0]}" if input.gt else "",
+        # attached with '=': an empty list must still reach the stage as an empty value
+        classes="--classes=" + ",".join(config["objects"]["classes"]),
+        exclude="--exclude=" + ",".join(config["objects"]["exclude"]),
+        subject=lambda wc: optional("--subject", samples.loc[wc.video, "subject"]),
+        gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
     conda:
         CONDA_ENV
     log:
@@ -20,6 +21,5 @@ checkpoint objects:
     benchmark:
         "benchmarks/objects/{video}.tsv"
     shell:
-        "subscene objects {input.merged} --out {output} --min-frames {params.min_frames}"
-        " --classes={params.classes:q} --exclude={params.exclude:q}"
-        " --subject '{params.subject}' {params.gt} > {log} 2>&1"
+        "{SUBSCENE} objects {input.merged:q} --out {output:q} --min-frames {params.min_frames:q}"
+        " {params.classes:q} {params.exclude:q} {params.subject:q} {params.gt:q} > {log:q} 2>&1"

@@ -1,4 +1,4 @@
-# One SfM run per object, variant and engine. The variants read the same sampled views:
+# reconstruct: one SfM run per object, variant and engine. The variants read the same views:
 #   raw            untouched frames            (objects/{object}/raw)
 #   masked         black outside the box       (objects/{object}/images)
 #   masked_colmap  untouched + COLMAP masks    (objects/{object}/raw + masks)
@@ -9,33 +9,33 @@ def recon_images(wildcards):
     return f"results/{wildcards.video}/objects/{wildcards.object}"
 
 
-def recon_args(wildcards):
-    r = config["reconstruct"]
-    base = f"results/{wildcards.video}/objects/{wildcards.object}"
-    images = f"{base}/images" if wildcards.variant == "masked" else f"{base}/raw"
-    args = [images, "--engine", wildcards.engine, "--matcher", r["matcher"],
-            "--camera-model", r["camera_model"], "--max-features", str(r["max_features"]),
-            "--dense", r["dense"]]
+def recon_args(wildcards, input):
+    """Image folder, masks and known intrinsics of one variant, as arguments."""
+    images = f"{input[0]}/images" if wildcards.variant == "masked" else f"{input[0]}/raw"
+    args = [images]
     if wildcards.variant == "masked_colmap":
-        args += ["--masks", f"{base}/masks"]
+        args += ["--masks", f"{input[0]}/masks"]
     g = gt_dir(wildcards.video)
-    if r["known_intrinsics"] and g:
+    if config["reconstruct"]["known_intrinsics"] and g:
         args += ["--intrinsics", f"{g}/camera.json"]
-    return " ".join(args)
+    return args
 
 
 rule reconstruct:
     input:
         recon_images,
     output:
-        status="results/{video}/recon/{object}/{variant}/{engine}/status.json",
-        cloud="results/{video}/recon/{object}/{variant}/{engine}/cloud.ply",
-        cameras="results/{video}/recon/{object}/{variant}/{engine}/cameras.csv",
-        sparse=directory("results/{video}/recon/{object}/{variant}/{engine}/sparse"),
+        status=RECON + "/status.json",
+        cloud=RECON + "/cloud.ply",
+        cameras=RECON + "/cameras.csv",
+        sparse=directory(RECON + "/sparse"),
     params:
         args=recon_args,
-        out="results/{video}/recon/{object}/{variant}/{engine}",
-        known_intrinsics=config["reconstruct"]["known_intrinsics"],
+        out=RECON,
+        matcher=config["reconstruct"]["matcher"],
+        camera_model=config["reconstruct"]["camera_model"],
+        max_features=config["reconstruct"]["max_features"],
+        dense=config["reconstruct"]["dense"],
     conda:
         CONDA_ENV
     log:
@@ -47,4 +47,7 @@ rule reconstruct:
         mem_mb=6000,
         runtime=120,
     shell:
-        "subscene reconstruct {params.args} --out {params.out} > {log} 2>&1"
+        "{SUBSCENE} reconstruct {params.args:q} --out {params.out:q} --engine {wildcards.engine:q}"
+        " --matcher {params.matcher:q} --camera-model {params.camera_model:q}"
+        " --max-features {params.max_features:q} --dense {params.dense:q}"
+        " --threads {threads:q} > {log:q} 2>&1"

@@ -1,27 +1,22 @@
-# record: one JSON per cloud gathering what every stage said about it.
+# record: one JSON per cloud gathering what every stage said about it (subscene record).
 
 
-def true_dimensions(video, subject):
-    g = gt_dir(video)
-    path = Path(g) / "objects.json" if g else None
-    if path is None or not path.is_file():
-        return None
-    for obj in json.loads(path.read_text()).values():
-        if obj.get("name") == subject and obj.get("size_mm"):
-            length, width, height = obj["size_mm"]
-            return {"length": length, "width": width, "height": height}
-    return None
+def no_reference_reason(video, obj):
+    """Why a cloud has no reference to be compared with, or '' when it has one."""
+    subject = subject_of(video, obj)
+    if controlled_video(subject) is None:
+        return f"no reference: the sample sheet has no controlled video of subject '{subject}'"
+    return ""
 
 
 def record_inputs(wildcards):
-    # Looks unused, but asking the objects checkpoint here makes Snakemake re-evaluate this
-    # input function after the checkpoint; without it `input.gt` goes missing in the rule.
-    subject = subject_of(wildcards.video, wildcards.object)  # noqa: F841
-    e = EVAL.format(**wildcards)
-    r = RECON.format(**wildcards)
-    return {"status": f"{r}/status.json", "cameras": f"{r}/cameras.csv",
-            "scale": f"{e}/scale.json", "eval": f"{e}/eval.json",
-            "gt": gt_input(wildcards)}
+    recon, ev = cloud_dirs(wildcards.video, wildcards.object, wildcards.variant, wildcards.engine)
+    inputs = {"recon_status": f"{recon}/status.json", "cameras": f"{recon}/cameras.csv",
+              "scale": f"{ev}/scale.json", "objects": f"results/{wildcards.video}/objects.csv",
+              "gt": gt_input(wildcards)}
+    if not no_reference_reason(wildcards.video, wildcards.object):
+        inputs["eval"] = f"{ev}/eval.json"
+    return inputs
 
 
 rule record:
@@ -29,30 +24,30 @@ rule record:
         unpack(record_inputs),
     output:
         EVAL + "/record.json",
-    run:
-        from subscene.report.tables import make_record
-
-        subject = subject_of(wildcards.video, wildcards.object)
-        # One evaluate run measures against the reference and, where a mesh exists, the truth.
-        has_gt = "mean_gt" in json.loads(Path(input.eval).read_text())
-        camera = Path(input.gt[0]) / "camera.json" if input.gt else None
-        make_record(
-            Path(output[0]), video=wildcards.video, object=wildcards.object, subject=subject,
-            scene_kind=samples.loc[wildcards.video, "role"], variant=wildcards.variant,
-            engine=wildcards.engine, recon_status=Path(input.status),
-            cameras=Path(input.cameras), scale=Path(input.scale), eval_ref=Path(input.eval),
-            eval_gt=Path(input.eval) if has_gt else None, clean=None, dimensions=None,
-            true_dimensions=true_dimensions(wildcards.video, subject),
-            true_intrinsics=camera if camera is not None and camera.is_file() else None,
-        )
+    params:
+        role=lambda wc: samples.loc[wc.video, "role"],
+        eval=lambda wc, input: optional("--eval", input.get("eval")),
+        gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
+        no_reference=lambda wc: optional("--no-reference", no_reference_reason(wc.video, wc.object)),
+    conda:
+        CONDA_ENV
+    log:
+        "logs/record/{video}/{object}/{variant}/{engine}.log",
+    benchmark:
+        "benchmarks/record/{video}/{object}/{variant}/{engine}.tsv"
+    shell:
+        "{SUBSCENE} record --out {output:q} --video {wildcards.video:q} --object {wildcards.object:q}"
+        " --variant {wildcards.variant:q} --engine {wildcards.engine:q} --scene-kind {params.role:q}"
+        " --objects {input.objects:q} --recon-status {input.recon_status:q}"
+        " --cameras {input.cameras:q} --scale {input.scale:q} {params.eval:q} {params.gt:q}"
+        " {params.no_reference:q} > {log:q} 2>&1"
 
 
 def reference_record_inputs(wildcards):
-    src = reference_source(wildcards)
-    return {"cloud": f"results/reference/{wildcards.subject}/{wildcards.engine}/reference.ply",
-            "clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
-            "scale": src["scale"], "cameras": src["cameras"],
-            "status": str(Path(src["cameras"]).with_name("status.json"))}
+    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
+    return {"clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
+            "scale": f"{ev}/scale.json", "cameras": f"{recon}/cameras.csv",
+            "recon_status": f"{recon}/status.json", "gt": [gt_dir(video)] if gt_dir(video) else []}
 
 
 rule reference_record:
@@ -60,17 +55,18 @@ rule reference_record:
         unpack(reference_record_inputs),
     output:
         "results/reference/{subject}/{engine}/record.json",
-    run:
-        from subscene.report.tables import make_record
-
-        video = controlled_video(wildcards.subject)
-        # The cleaning stage measured the object upright (turntable normal or camera-orbit
-        # axis as "up"); that is the box the paper's Table 3 compares with the manual sizes.
-        dims = json.loads(Path(input.clean).read_text()).get("dimensions")
-        make_record(
-            Path(output[0]), video=video, object="reference", subject=wildcards.subject,
-            scene_kind="controlled", variant="reference", engine=wildcards.engine,
-            recon_status=Path(input.status), cameras=Path(input.cameras),
-            scale=Path(input.scale), eval_ref=None, eval_gt=None, clean=Path(input.clean),
-            dimensions=dims, true_dimensions=true_dimensions(video, wildcards.subject),
-        )
+    params:
+        video=lambda wc: controlled_video(wc.subject),
+        gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
+    conda:
+        CONDA_ENV
+    log:
+        "logs/record/reference/{subject}/{engine}.log",
+    benchmark:
+        "benchmarks/record/reference/{subject}/{engine}.tsv"
+    shell:
+        "{SUBSCENE} record --out {output:q} --video {params.video:q} --object reference"
+        " --variant reference --engine {wildcards.engine:q} --scene-kind controlled"
+        " --subject {wildcards.subject:q} --recon-status {input.recon_status:q}"
+        " --cameras {input.cameras:q} --scale {input.scale:q} --clean {input.clean:q}"
+        " {params.gt:q} > {log:q} 2>&1"

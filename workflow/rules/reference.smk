@@ -1,21 +1,25 @@
 # reference: the cleaned controlled cloud of a subject, what the others are compared with.
 
 
-def reference_source(wildcards):
-    video = controlled_video(wildcards.subject)
+def reference_cloud(subject, engine):
+    """Folders of the controlled cloud that becomes the reference of ``subject``."""
+    video = controlled_video(subject)
     if video is None:
-        raise ValueError(f"no controlled video for subject '{wildcards.subject}' in the sample sheet")
+        raise ValueError(f"no controlled video for subject '{subject}' in the sample sheet")
     t = ok_objects(video)
-    rows = t[t["subject"] == wildcards.subject]
+    rows = t[t["subject"] == subject]
     if rows.empty:
         raise ValueError(
-            f"the controlled video '{video}' has no tracked object named '{wildcards.subject}'"
+            f"the controlled video '{video}' has no tracked object named '{subject}'"
             f" (see results/{video}/objects.csv)"
         )
-    obj = rows["object"].iloc[0]
-    base = f"results/{video}/eval/{obj}/controlled/{wildcards.engine}"
-    return {"cloud": f"{base}/scaled.ply", "scale": f"{base}/scale.json",
-            "cameras": f"results/{video}/recon/{obj}/controlled/{wildcards.engine}/cameras.csv"}
+    return video, cloud_dirs(video, rows["object"].iloc[0], "controlled", engine)
+
+
+def reference_source(wildcards):
+    _, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
+    return {"cloud": f"{ev}/scaled.ply", "scale": f"{ev}/scale.json",
+            "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json"}
 
 
 rule reference:
@@ -35,7 +39,7 @@ rule reference:
         mem_mb=4000,
         runtime=30,
     shell:
-        # Camera centres are in SfM units; the cloud is already in mm.
-        "subscene reference {input.cloud} --cameras {input.cameras}"
-        " --camera-scale $(python -c \"import json,sys; print(json.load(open(sys.argv[1])).get('scale_factor') or 1)\" {input.scale})"
-        " --out {output.cloud} --report {output.report} > {log} 2>&1"
+        # Camera centres are in SfM units; the scale report turns them into mm like the cloud.
+        "{SUBSCENE} reference {input.cloud:q} --cameras {input.cameras:q}"
+        " --scale-report {input.scale:q} --out {output.cloud:q} --report {output.report:q}"
+        " > {log:q} 2>&1"

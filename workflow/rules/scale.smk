@@ -19,7 +19,7 @@ rule scale:
     params:
         measurements=lambda wc: measurements_file(wc.video),
         object_id=lambda wc: gt_id_of(wc.video, wc.object),
-        holdout=f"--holdout {config['scale']['holdout']}" if config["scale"]["holdout"] else "",
+        holdout=optional("--holdout", config["scale"]["holdout"]),
     conda:
         CONDA_ENV
     log:
@@ -27,7 +27,6 @@ rule scale:
     benchmark:
         "benchmarks/scale/{video}/{object}/{variant}/{engine}.tsv"
     shell:
-        "subscene scale {input.cloud} --model {input.sparse} --recon-status {input.status}"
-        " --measurements '{params.measurements}'"
-        " --object-id {params.object_id} {params.holdout} --out {output.cloud}"
-        " --report {output.report} > {log} 2>&1"
+        "{SUBSCENE} scale {input.cloud:q} --model {input.sparse:q} --recon-status {input.status:q}"
+        " --measurements={params.measurements:q} --object-id={params.object_id:q}"
+        " {params.holdout:q} --out {output.cloud:q} --report {output.report:q} > {log:q} 2>&1"

@@ -1,7 +1,7 @@
-# Generated demo scenes: the embedded default input and the source of ground truth.
+# synth: generated demo scenes, the embedded default input and the source of ground truth.
 
 
-def synth_args(wildcards):
+def synth_scene(wildcards):
     _, kind, objs = samples.loc[wildcards.video, "source"].split(":")
     s = config["synth"]
     multi = kind == "multi"
@@ -18,9 +18,10 @@ rule synth:
         video="results/synth/{video}/video.mp4",
         gt=directory("results/synth/{video}/gt"),
     params:
-        scene=synth_args,
+        scene=synth_scene,
         seed=config["synth"]["seed"],
         fps=config["synth"]["fps"],
+        out="results/synth/{video}",
     conda:
         CONDA_ENV
     log:
@@ -32,6 +33,6 @@ rule synth:
         mem_mb=2000,
         runtime=20,
     shell:
-        "subscene synth --kind {params.scene[kind]} --object {params.scene[objects]}"
-        " --frames {params.scene[frames]} --size {params.scene[size]} --fps {params.fps}"
-        " --seed {params.seed} --out results/synth/{wildcards.video} > {log} 2>&1"
+        "{SUBSCENE} synth --kind {params.scene[kind]:q} --object {params.scene[objects]:q}"
+        " --frames {params.scene[frames]:q} --size {params.scene[size]:q} --fps {params.fps:q}"
+        " --seed {params.seed:q} --out {params.out:q} > {log:q} 2>&1"

@@ -2,16 +2,19 @@
 
 
 def all_records(wildcards):
+    """A record per cloud of every object with a subject (NA where it has no reference), and
+    one per reference cloud."""
     records = []
     subjects = set()
     for video in VIDEOS:
         for row in ok_objects(video).itertuples():
-            if not row.subject or controlled_video(row.subject) is None:
+            if not row.subject:
                 continue
-            subjects.add(row.subject)
+            if controlled_video(row.subject) is not None:
+                subjects.add(row.subject)
             for variant in variants(video):
                 for engine in ENGINES:
-                    records.append(f"results/{video}/eval/{row.object}/{variant}/{engine}/record.json")
+                    records.append(f"{cloud_dirs(video, row.object, variant, engine)[1]}/record.json")
     for subject in sorted(subjects):
         for engine in ENGINES:
             records.append(f"results/reference/{subject}/{engine}/record.json")
@@ -20,13 +23,9 @@ def all_records(wildcards):
 
 def all_reconstructions(wildcards):
     """Objects without a subject are still reconstructed, only not evaluated."""
-    out = []
-    for video in VIDEOS:
-        for row in ok_objects(video).itertuples():
-            for variant in variants(video):
-                for engine in ENGINES:
-                    out.append(f"results/{video}/recon/{row.object}/{variant}/{engine}/status.json")
-    return out
+    return [f"{cloud_dirs(video, row.object, variant, engine)[0]}/status.json"
+            for video in VIDEOS for row in ok_objects(video).itertuples()
+            for variant in variants(video) for engine in ENGINES]
 
 
 rule tables:
@@ -41,6 +40,9 @@ rule tables:
                        caption="../report/summary.rst"),
         figures=report(directory("results/figures"), patterns=["{name}.png"],
                        category="Figures", caption="../report/figures.rst"),
+    params:
+        ids=lambda wc, input: [arg for f in input.ids for arg in ("--id-table", f)],
+        tables=lambda wc, output: str(Path(output.csv).parent),
     conda:
         CONDA_ENV
     log:
@@ -48,5 +50,5 @@ rule tables:
     benchmark:
         "benchmarks/tables.tsv"
     shell:
-        "subscene tables {input.records} --out-tables results/tables --out-figures {output.figures}"
-        " $(for f in {input.ids}; do echo --id-table $f; done) > {log} 2>&1"
+        "{SUBSCENE} tables {input.records:q} --out-tables {params.tables:q}"
+        " --out-figures {output.figures:q} {params.ids:q} > {log:q} 2>&1"

@@ -14,7 +14,7 @@ rule track:
         max_iou_distance=config["track"]["max_iou_distance"],
         max_cosine_distance=config["track"]["max_cosine_distance"],
         nn_budget=config["track"]["nn_budget"],
-        appearance="" if config["track"]["appearance"] else "--no-appearance",
+        appearance=[] if config["track"]["appearance"] else ["--no-appearance"],
     conda:
         CONDA_ENV
     log:
@@ -26,8 +26,8 @@ rule track:
         mem_mb=3000,
         runtime=60,
     shell:
-        "subscene track {input.video} --detections {input.detections} --out {output.mot}"
-        " --max-age {params.max_age} --n-init {params.n_init}"
-        " --max-iou-distance {params.max_iou_distance}"
-        " --max-cosine-distance {params.max_cosine_distance} --nn-budget {params.nn_budget}"
-        " {params.appearance} --threads {threads} > {log} 2>&1"
+        "{SUBSCENE} track {input.video:q} --detections {input.detections:q} --out {output.mot:q}"
+        " --max-age {params.max_age:q} --n-init {params.n_init:q}"
+        " --max-iou-distance {params.max_iou_distance:q}"
+        " --max-cosine-distance {params.max_cosine_distance:q} --nn-budget {params.nn_budget:q}"
+        " {params.appearance:q} --threads {threads:q} > {log:q} 2>&1"

@@ -4,8 +4,8 @@ type: object
 properties:
   video:
     type: string
-    pattern: "^[A-Za-z0-9_.-]+$"
-    description: name of the video; results go to results/{video}/
+    pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    description: "name of the video, letters, digits and _.- (not first); results go to results/{video}/"
   source:
     type: string
     minLength: 1
@@ -15,7 +15,8 @@ properties:
     description: "controlled videos give the reference clouds; the others give raw and masked clouds"
   subject:
     type: string
-    description: "object filmed (pairs controlled and uncontrolled videos); empty for multi-object videos with ground truth"
+    pattern: "^([A-Za-z0-9][A-Za-z0-9_.-]*)?$"
+    description: "letters, digits and _.- (not first), or empty; the object filmed (pairs controlled and uncontrolled videos); empty for multi-object videos with ground truth"
   gt:
     type: string
     description: "folder with gt.txt (+ objects.json, meshes/) for real footage; empty = none (generated scenes bring their own)"

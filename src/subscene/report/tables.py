@@ -1,9 +1,8 @@
 """Records → the paper's tables (tidy CSV + Markdown) and figures (PNG).
 
 A *record* is one JSON per point cloud that gathers what every stage said about it
-(reconstruct status, cameras, scale report, evaluations, reference cleaning, dimensions).
-The workflow writes one with :func:`make_record`; :func:`build_tables` turns a list of
-records into ``reconstruction.csv`` (one tidy row per cloud), the paper's Tables 2–10,
+(written by :mod:`subscene.report.record`, the ``subscene record`` stage);
+:func:`build_tables` turns a list of records into ``reconstruction.csv`` (one tidy row per cloud), the paper's Tables 2–10,
 Figure 11 and a ``summary.md``. A stage that failed or was skipped shows up as ``NA``
 with the reason of the first failing stage, so the tables always fill.
 """
@@ -21,25 +20,26 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from subscene.core.atomic import atomic_path
-from subscene.core.colmap_io import COLMAP_PARAMS
-from subscene.core.errors import ConfigError, InputError
-from subscene.core.groundtruth import SUBJECT_ORDER, read_objects_json
+from subscene.core.errors import InputError
+from subscene.core.groundtruth import SUBJECT_ORDER
+from subscene.core.options import add_options, from_args, opt, validate
+from subscene.report.record import (
+    DIMENSIONS,
+    ENGINES,
+    INTRINSIC_KEYS,
+    RECORD_SCHEMA,
+    VARIANTS,
+)
+from subscene.report.record import integer as _int
+from subscene.report.record import num as _num
 
 logger = logging.getLogger(__name__)
-
-RECORD_SCHEMA = "subscene.record/1"
-VARIANTS = ("raw", "masked", "masked_colmap", "controlled", "reference")
-ENGINES = ("incremental", "global")
-# Stages in pipeline order: the record's reason is the first of these that failed.
-STAGES = ("reconstruct", "cameras", "scale", "evaluate_ref", "evaluate_gt", "clean", "dimensions")
 # Display order in tables: the pipeline's output first, then what it is compared with.
 VARIANT_ORDER = ("masked", "masked_colmap", "raw", "controlled", "reference")
 SCENE_ORDER = ("uncontrolled", "controlled", "multi", "orbit")
-DIMENSIONS = ("length", "width", "height")
 NA = "NA"
 
 # Tables 5-7 column groups: (variant, label).
@@ -48,8 +48,6 @@ VARIANT_GROUPS = (
     ("masked_colmap", "Masked (COLMAP mask)"),
     ("raw", "Raw"),
 )
-
-INTRINSIC_KEYS = ("f", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2")
 
 RECONSTRUCTION_COLUMNS = [
     "video", "object", "subject", "scene_kind", "variant", "engine",
@@ -68,325 +66,15 @@ COUNT_COLUMNS = ("n_points", "n_points_sparse", "n_reference", "n_registered", "
 # --------------------------------------------------------------------------- records
 
 
-def _is_ok(data: dict[str, Any]) -> bool:
-    status = data.get("status", "ok")
-    return str(status).lower() == "ok"
-
-
-def _load_json_stage(path: Path | None, stage: str) -> tuple[dict[str, Any] | None, str | None]:
-    """(data, failure). ``path=None`` means the stage does not apply to this cloud."""
-    if path is None:
-        return None, None
-    path = Path(path)
-    if not path.is_file():
-        return None, f"{stage}: {path} was not written"
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        return None, f"{stage}: {path} is not readable JSON ({exc})"
-    if not isinstance(data, dict):
-        return None, f"{stage}: {path} holds {type(data).__name__}, expected a JSON object"
-    if not _is_ok(data):
-        return data, f"{stage}: {data.get('reason') or 'status ' + str(data.get('status'))}"
-    return data, None
-
-
-def _num(value: Any) -> float | None:
-    """A finite float or None (None, 'NA', NaN, junk all become None)."""
-    if value is None or isinstance(value, bool):
-        return None
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        return None
-    return out if math.isfinite(out) else None
-
-
-def _int(value: Any) -> int | None:
-    out = _num(value)
-    return None if out is None else int(round(out))
-
-
-def parse_dimensions(value: Any) -> dict[str, float | None] | None:
-    """{length, width, height} from a dict, a nested dict or an [L, W, H] list; else None."""
-    if value is None:
-        return None
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if isinstance(value, dict):
-        for key in ("dimensions", "dims", "dimensions_mm", "size_mm", "size"):
-            if key in value and value[key] is not None:
-                return parse_dimensions(value[key])
-        if not any(k in value for k in DIMENSIONS):
-            return None
-        return {k: _num(value.get(k)) for k in DIMENSIONS}
-    if isinstance(value, list | tuple) and len(value) == 3:
-        return dict(zip(DIMENSIONS, (_num(v) for v in value), strict=True))
-    return None
-
-
-def _dims_as_dict(value: Any) -> dict[str, Any]:
-    """A dataclass/object with length/width/height, or an [L, W, H] sequence/array, as a dict."""
-    if all(hasattr(value, k) for k in DIMENSIONS):
-        out = {k: getattr(value, k) for k in DIMENSIONS}
-        for k in ("status", "reason"):
-            if hasattr(value, k):
-                out[k] = getattr(value, k)
-        return out
-    try:
-        seq = [float(v) for v in np.asarray(value, dtype=float).ravel()]
-    except (TypeError, ValueError):
-        return {"status": "NA", "reason": f"unreadable dimensions {value!r}"}
-    if len(seq) != 3:
-        return {"status": "NA", "reason": f"expected [L, W, H], got {len(seq)} values"}
-    return dict(zip(DIMENSIONS, seq, strict=True))
-
-
-def true_dimensions_from_objects(objects_json: Path, subject: str) -> dict[str, float | None]:
-    """The generator's ``size_mm`` of the object named ``subject`` in ``gt/objects.json``."""
-    for obj in read_objects_json(objects_json).values():
-        if (obj.name == subject or str(obj.gt_id) == subject) and obj.size_mm is not None:
-            return dict(zip(DIMENSIONS, obj.size_mm, strict=True))
-    raise InputError(f"{objects_json} has no object named {subject!r} with a size_mm [L, W, H]")
-
-
-def parse_intrinsics(data: dict[str, Any] | None, model: str | None = None) -> dict[str, Any]:
-    """Normalise an intrinsics dict to lower-case keys f/fx/fy/cx/cy/k1/k2/k3/p1/p2.
-
-    Accepts COLMAP-style ``{"model", "params": [...]}``, a single radial ``k`` and
-    upper-case names; values that a model lacks stay absent (rendered NA).
-    """
-    if not data:
-        return {}
-    out: dict[str, Any] = {}
-    model = str(data.get("model") or model or "").upper() or None
-    params = data.get("params")
-    if isinstance(params, list | tuple) and model in COLMAP_PARAMS:
-        out.update(zip(COLMAP_PARAMS[model], (_num(p) for p in params), strict=False))
-    elif isinstance(params, dict):
-        data = {**data, **params}
-    for key, value in data.items():
-        k = str(key).lower()
-        if k == "k":
-            k = "k1"
-        if k in INTRINSIC_KEYS or k in ("width", "height"):
-            out[k] = _num(value)
-    if model:
-        out["model"] = model
-    return out
-
-
-def _read_cameras(path: Path | None) -> tuple[dict[str, Any] | None, str | None]:
-    """Camera centres (SfM units) from cameras.csv, in image-name order."""
-    if path is None:
-        return None, None
-    path = Path(path)
-    if not path.is_file():
-        return None, f"cameras: {path} was not written"
-    try:
-        df = pd.read_csv(path)
-    except (OSError, ValueError) as exc:
-        return None, f"cameras: {path} is not a readable CSV ({exc})"
-    if df.empty:
-        return {"images": [], "centres": [], "units": "sfm"}, None
-    if {"cx_world", "cy_world", "cz_world"} <= set(df.columns):
-        centres = df[["cx_world", "cy_world", "cz_world"]].to_numpy(float)
-    elif {"qw", "qx", "qy", "qz", "tx", "ty", "tz"} <= set(df.columns):
-        centres = np.array([_centre_from_pose(r) for r in df.itertuples(index=False)])
-    else:
-        return None, f"cameras: {path} has neither cx_world,cy_world,cz_world nor qw..tz columns"
-    images = df["image"].astype(str).tolist() if "image" in df.columns else [
-        str(i) for i in range(len(df))]
-    order = np.argsort(np.array(images, dtype=object), kind="stable")
-    return {
-        "images": [images[i] for i in order],
-        "centres": [[float(v) for v in centres[i]] for i in order],
-        "units": "sfm",
-    }, None
-
-
-def _centre_from_pose(row: Any) -> list[float]:
-    """Camera centre C = -R^T t of a cam_from_world pose (COLMAP quaternion w, x, y, z)."""
-    w, x, y, z = row.qw, row.qx, row.qy, row.qz
-    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
-    w, x, y, z = w / n, x / n, y / n, z / n
-    rot = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-    return (-rot.T @ np.array([row.tx, row.ty, row.tz], float)).tolist()
-
-
-def make_record(
-    out: Path,
-    *,
-    video: str,
-    object: str,
-    subject: str,
-    scene_kind: str,
-    variant: str,
-    engine: str,
-    recon_status: Path | None,
-    cameras: Path | None = None,
-    scale: Path | None = None,
-    eval_ref: Path | None = None,
-    eval_gt: Path | None = None,
-    clean: Path | None = None,
-    dimensions: dict | Path | Any | None = None,
-    true_dimensions: dict | Sequence[float] | None = None,
-    true_intrinsics: dict | Path | None = None,
-) -> Path:
-    """Gather one cloud's stage outputs into ``out`` (JSON) and return ``out``.
-
-    An input passed as ``None`` does not apply to this cloud (e.g. no ``eval_ref`` for the
-    reference itself). An input that was given but is missing, unreadable or has
-    ``status != "ok"`` makes the record ``status: "NA"`` with the reason of the first
-    failing stage (pipeline order); values from the stages that did work are kept, so a
-    cloud that reconstructed but failed to register still reports its Np.
-    """
-    if variant not in VARIANTS:
-        raise ConfigError(f"variant {variant!r} is not one of {', '.join(VARIANTS)}")
-    if not engine:
-        raise ConfigError("engine is empty; pass the reconstruction engine (incremental/global)")
-
-    failures: dict[str, str] = {}
-    sources: dict[str, str | None] = {}
-
-    def stage(name: str, path: Path | None) -> dict[str, Any] | None:
-        sources[name] = None if path is None else str(path)
-        data, failure = _load_json_stage(path, name)
-        if failure:
-            failures[name] = failure
-            return None  # a failed stage's numbers (e.g. n_points 0) are not measurements
-        return data
-
-    recon_raw, _ = _load_json_stage(recon_status, "reconstruct")
-    recon = stage("reconstruct", recon_status) or {}
-    if recon_status is None:
-        failures["reconstruct"] = "reconstruct: no status.json was given"
-    sources["cameras"] = None if cameras is None else str(cameras)
-    cams, cam_failure = _read_cameras(cameras)
-    if cam_failure:
-        failures["cameras"] = cam_failure
-    scl = stage("scale", scale) or {}
-    ev = stage("evaluate_ref", eval_ref) or {}
-    gt = stage("evaluate_gt", eval_gt) or {}
-    cln = stage("clean", clean) or {}
-
-    dims: dict[str, float | None] | None = None
-    if dimensions is not None and not isinstance(dimensions, dict | str | Path):
-        dimensions = _dims_as_dict(dimensions)
-    if isinstance(dimensions, dict):
-        sources["dimensions"] = "inline"
-        dims = parse_dimensions(dimensions)
-        if not _is_ok(dimensions):
-            failures["dimensions"] = f"dimensions: {dimensions.get('reason') or 'status NA'}"
-        elif dims is None:
-            failures["dimensions"] = "dimensions: no length/width/height given"
-    elif dimensions is not None:
-        raw_dims = stage("dimensions", Path(dimensions))
-        dims = parse_dimensions(raw_dims)
-        if raw_dims is not None and dims is None and "dimensions" not in failures:
-            failures["dimensions"] = f"dimensions: {dimensions} has no length/width/height"
-    else:
-        sources["dimensions"] = None
-
-    if isinstance(true_intrinsics, str | Path):
-        ti_data, ti_failure = _load_json_stage(Path(true_intrinsics), "true_intrinsics")
-        if ti_failure:
-            logger.warning("%s; Table 10 will have no true row for %s", ti_failure, video)
-        true_intr = parse_intrinsics(ti_data)
-    else:
-        true_intr = parse_intrinsics(true_intrinsics)
-
-    camera_model = recon.get("camera_model") or (recon.get("intrinsics") or {}).get("model")
-    intrinsics = parse_intrinsics(recon.get("intrinsics"), camera_model)
-
-    n_points = _int(recon.get("n_points"))
-    if n_points is None:
-        n_points = _int(ev.get("n_points"))
-    n_noisy = _int(cln.get("n_input"))
-    n_clean = _int(cln.get("n_output"))
-    if variant == "reference" and n_clean is not None:
-        n_points = n_clean  # the reference cloud is what cleaning kept
-    n_reference = _int(ev.get("n_reference"))
-    o2s = _num(ev.get("o2s"))
-    if o2s is None and n_reference is not None and n_points:
-        o2s = n_reference / n_points
-    reg = ev.get("registration") or {}
-
-    metrics = {
-        "n_points": n_points,
-        "n_points_sparse": _int(recon.get("n_points_sparse")),
-        # how many images registered is worth reporting even when reconstruction failed
-        "n_images": _int((recon_raw or {}).get("n_images")),
-        "n_registered": _int((recon_raw or {}).get("n_registered")),
-        "dense": recon.get("dense"),
-        "matcher": recon.get("matcher"),
-        "camera_model": camera_model,
-        "mean_reprojection_error": _num(recon.get("mean_reprojection_error")),
-        "n_reference": n_reference,
-        "o2s": o2s,
-        "mean": _num(ev.get("mean")),
-        "sd": _num(ev.get("sd")),
-        "median": _num(ev.get("median")),
-        "p95": _num(ev.get("p95")),
-        "max": _num(ev.get("max")),
-        "units": ev.get("units") or gt.get("units") or scl.get("units"),
-        "registration_fitness": _num(reg.get("fitness")),
-        "registration_rmse": _num(reg.get("rmse")),
-        "mean_gt": _num(gt.get("mean_gt", gt.get("mean"))),
-        "sd_gt": _num(gt.get("sd_gt", gt.get("sd"))),
-        "scale_factor": _num(scl.get("scale_factor")),
-        "scale_error_mm": _num(scl.get("holdout_error_mm")),
-        "scale_error_pct": _num(scl.get("holdout_error_pct")),
-        "n_noisy": n_noisy,
-        "n_clean": n_clean,
-    }
-    first = next((s for s in STAGES if s in failures), None)
-    record = {
-        "schema": RECORD_SCHEMA,
-        "video": video,
-        "object": object,
-        "subject": subject,
-        "scene_kind": scene_kind,
-        "variant": variant,
-        "engine": engine,
-        "status": "NA" if first else "ok",
-        "reason": failures[first] if first else None,
-        "failed_stage": first,
-        "units": "mm",
-        "metrics": metrics,
-        "intrinsics": intrinsics or None,
-        "true_intrinsics": true_intr or None,
-        "dimensions": dims,
-        "true_dimensions": parse_dimensions(true_dimensions),
-        "scale_pairs": scl.get("pairs") or [],
-        "clean_steps": {k: _int(v) for k, v in cln.items() if k.startswith("n_")} or None,
-        "cameras": cams,
-        "stages": {s: ("NA" if s in failures else ("absent" if sources.get(s) is None else "ok"))
-                   for s in STAGES},
-        "failures": [failures[s] for s in STAGES if s in failures],
-        "sources": sources,
-    }
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(record, indent=1, allow_nan=False) + "\n")
-    logger.info("record %s: %s %s %s %s → %s", out, video, subject, variant, engine,
-                record["status"])
-    return out
-
-
 def load_record(path: Path) -> dict[str, Any]:
     path = Path(path)
     try:
         rec = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read record {path}: {exc}; rebuild it with make_record") from exc
+        raise InputError(f"cannot read record {path}: {exc}; rebuild it with `subscene record`") from exc
     if not isinstance(rec, dict) or rec.get("schema") != RECORD_SCHEMA:
         raise InputError(f"{path} is not a subscene record (schema {RECORD_SCHEMA}); "
-                         "write it with subscene.report.tables.make_record or `subscene tables --make-record`")
+                         "write it with `subscene record`")
     for key in ("video", "object", "subject", "scene_kind", "variant", "engine"):
         rec.setdefault(key, None)
     rec.setdefault("metrics", {})
@@ -452,16 +140,20 @@ def _order(values: Iterable[Any], preferred: Sequence[str]) -> list[str]:
 # --------------------------------------------------------------------------- writers
 
 
-@dataclass
+@dataclass(frozen=True)
 class TablesOptions:
     """Which clouds feed the single-cloud tables and figures."""
 
     intrinsics_subject: str = "truck"
-    """Table 10 subject (the paper: the truck in the controlled environment)."""
+    """Table 10 subject (the paper: the truck in the controlled environment); another
+    subject is used when it has no cloud"""
     cameras_subject: str = "truck"
-    """Figure 11 subject."""
-    camera_variants: tuple[str, ...] = ("controlled", "reference")
-    """Variants tried in order for Table 10 and Figure 11."""
+    """Figure 11 subject (camera positions); another subject is used when it has no cloud"""
+    camera_variants: tuple[str, ...] = opt(("controlled", "reference"), choices=VARIANTS)
+    """variants tried in order for Table 10 and Figure 11"""
+
+    def __post_init__(self) -> None:
+        validate(self, "tables")
 
 
 class _Writer:
@@ -872,69 +564,18 @@ def _summary(w: _Writer, fig_paths: list[Path], tables_dir: Path, n_records: int
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.description = ("Build the paper's tables and figures from records, or (with --make-record) "
-                     "write one record from a cloud's stage outputs.")
-    p.add_argument("records", nargs="*", type=Path, help="record JSON files (one per cloud)")
-    p.add_argument("--out-tables", type=Path, help="folder for CSV + Markdown tables")
-    p.add_argument("--out-figures", type=Path, help="folder for PNG figures")
+    p.description = "Build the paper's tables and figures from the records of the clouds."
+    p.add_argument("records", nargs="*", type=Path,
+                   help="record JSON files (one per cloud, from `subscene record`); none gives "
+                        "tables with NA cells only")
+    p.add_argument("--out-tables", type=Path, required=True, help="folder for CSV + Markdown tables")
+    p.add_argument("--out-figures", type=Path, required=True, help="folder for PNG figures")
     p.add_argument("--id-table", type=Path, action="append", default=[],
-                   help="profiles ID table (Table 9) to copy; repeatable")
-    p.add_argument("--intrinsics-subject", default="truck", help="Table 10 subject")
-    p.add_argument("--cameras-subject", default="truck", help="Figure 11 subject")
-    g = p.add_argument_group("one record (--make-record)")
-    g.add_argument("--make-record", type=Path, metavar="OUT.json", help="write a record and exit")
-    for name, text in (("video", "video name (sample sheet)"),
-                       ("object", "object folder, e.g. id1"),
-                       ("subject", "what the object is (truck, car, …)"),
-                       ("scene-kind", "controlled | uncontrolled | multi | orbit"),
-                       ("variant", " | ".join(VARIANTS)),
-                       ("engine", "incremental | global")):
-        g.add_argument(f"--{name}", help=text)
-    for name, text in (("recon-status", "reconstruct's status.json"),
-                       ("cameras", "reconstruct's cameras.csv"),
-                       ("scale", "scale report JSON"),
-                       ("eval-ref", "evaluation against the reference cloud (JSON)"),
-                       ("eval-gt", "evaluation against the ground-truth mesh (JSON)"),
-                       ("clean", "reference cleaning report (clean.json)"),
-                       ("dimensions", "JSON with length/width/height in mm"),
-                       ("true-intrinsics", "the generator's gt/camera.json")):
-        g.add_argument(f"--{name}", type=Path, help=f"{text}; omit where it does not apply")
-    g.add_argument("--true-dimensions",
-                   help="L,W,H in mm, or the scene's gt/objects.json (matched by --subject)")
-
-
-def _true_dims_arg(value: str | None, subject: str) -> dict[str, float | None] | None:
-    if not value:
-        return None
-    parts = value.split(",")
-    if len(parts) == 3:
-        try:
-            return dict(zip(DIMENSIONS, (float(x) for x in parts), strict=True))
-        except ValueError:
-            pass
-    return true_dimensions_from_objects(Path(value), subject)
+                   help="a video's ID table (ids.csv of `subscene gantt`) for Table 9; repeatable")
+    add_options(p, TablesOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    if args.make_record:
-        missing = [n for n in ("video", "object", "subject", "scene_kind", "variant", "engine")
-                   if not getattr(args, n)]
-        if missing:
-            raise ConfigError("--make-record needs " + ", ".join(f"--{m.replace('_', '-')}"
-                                                                 for m in missing))
-        make_record(args.make_record, video=args.video, object=args.object, subject=args.subject,
-                    scene_kind=args.scene_kind, variant=args.variant, engine=args.engine,
-                    recon_status=args.recon_status, cameras=args.cameras, scale=args.scale,
-                    eval_ref=args.eval_ref, eval_gt=args.eval_gt, clean=args.clean,
-                    dimensions=args.dimensions,
-                    true_dimensions=_true_dims_arg(args.true_dimensions, args.subject),
-                    true_intrinsics=args.true_intrinsics)
-        return 0
-    if not args.records:
-        raise ConfigError("give record JSON files (or --make-record OUT.json)")
-    if not args.out_tables or not args.out_figures:
-        raise ConfigError("--out-tables DIR and --out-figures DIR are required")
     build_tables(args.records, args.out_tables, args.out_figures, args.id_table,
-                 TablesOptions(intrinsics_subject=args.intrinsics_subject,
-                               cameras_subject=args.cameras_subject))
+                 from_args(TablesOptions, args))
     return 0
