@@ -38,6 +38,7 @@ reconstruct:
   known_intrinsics: false
   max_features: 8192
   dense: none
+  extra: {}
 scale:
   holdout: ""
 evaluate:

@@ -23,7 +23,7 @@ train_detector:
   frame_step: 2        # every N-th frame of each controlled video gives a view
 
 detect:
-  backend: trained     # the detector trained above (COCO SSD finds nothing on generated objects); coco-ssd for real footage, motion for background subtraction
+  backend: trained     # demo: the detector trained above (COCO SSD finds nothing on generated objects); coco-ssd for real footage, motion for background subtraction
   model: ""            # tf-zoo / onnx: model file; trained: a train-detector folder (default: the one this workflow trains)
   config: ""           # tf-zoo: pbtxt
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all
@@ -51,15 +51,19 @@ objects:
 mask:
   samples: 40          # the paper used 200
   pad: 0.1
-  refine: static       # static (fixed camera: drop pixels that match the background) | grabcut | none
+  refine: static       # demo: fixed camera, so drop pixels that match the background (stage default
+                       # none, the paper's plain box) | grabcut
 
 reconstruct:
   engines: [incremental, global]
   matcher: auto        # auto (exhaustive for small sets) | sequential | exhaustive
   camera_model: SIMPLE_RADIAL
   known_intrinsics: false
-  max_features: 16384
+  max_features: 16384  # demo: every variant alike (stage default 8192, 16384 with masks)
   dense: auto          # auto | cuda | cpu | none
+  extra: {}            # pycolmap settings as SECTION.KEY: VALUE, given to `subscene reconstruct
+                       # --colmap-option` (e.g. {sift.peak_threshold: 0.004, mapping.min_num_matches: 20});
+                       # or a string of further `subscene reconstruct` options ("--filter-stationary")
 
 scale:
   holdout: ""          # measured pair(s) held out to verify the scale; "" = the last usable one

@@ -108,16 +108,25 @@ def test_tracking_half_end_to_end_and_merge_iou_reruns_only_what_depends_on_it(w
     assert "detect" not in jobs and "track" not in jobs and "synth" not in jobs, jobs
 
 
-def test_reconstruction_half_end_to_end_fills_every_table(workdir: Path):
+@pytest.fixture(scope="module")
+def truck_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny truck config (controlled + uncontrolled) run once to its tables."""
+    workdir = tmp_path_factory.mktemp("truck")
+    (workdir / ".test").mkdir()
+    cfg = (REPO / ".test" / "config.yaml").read_text()
+    (workdir / "config.yaml").write_text(cfg.replace(".test/samples.tsv", ".test/samples_truck.tsv"))
+    shutil.copy(REPO / ".test" / "samples_truck.tsv", workdir / ".test" / "samples_truck.tsv")
+    _smk(workdir, "results/tables/reconstruction.csv")
+    return workdir
+
+
+def test_reconstruction_half_end_to_end_fills_every_table(truck_run: Path):
     """Controlled + uncontrolled truck through SfM, scale, reference, evaluate and tables.
 
     Every (object, variant, engine) gets a row, NA rows carry their reason, and the controlled
     cloud is scaled to millimetres from the generator's measured pairs.
     """
-    cfg = workdir / "config.yaml"
-    cfg.write_text(cfg.read_text().replace(".test/samples.tsv", ".test/samples_truck.tsv"))
-    shutil.copy(REPO / ".test" / "samples_truck.tsv", workdir / ".test" / "samples_truck.tsv")
-    _smk(workdir, "results/tables/reconstruction.csv")
+    workdir = truck_run
     table = pd.read_csv(workdir / "results/tables/reconstruction.csv", keep_default_na=False)
     rows = {(r.video, r.variant) for r in table.itertuples()}
     assert rows == {("truck_controlled", "controlled"), ("truck_controlled", "reference"),
@@ -135,6 +144,36 @@ def test_reconstruction_half_end_to_end_fills_every_table(workdir: Path):
                  "summary.md"):
         assert (workdir / "results/tables" / name).stat().st_size > 0, name
     assert (workdir / "results/figures/figure11_cameras.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_rerun_gives_byte_identical_reconstruction_csv(truck_run: Path):
+    """Same input and config, SfM run again: the same clouds and tables (pycolmap gets the
+    rule's threads and a fixed seed)."""
+    first = (truck_run / "results/tables/reconstruction.csv").read_bytes()
+    res = _smk(truck_run, "--forcerun", "reconstruct", "results/tables/reconstruction.csv")
+    assert "reconstruct" in res.stdout + res.stderr
+    assert (truck_run / "results/tables/reconstruction.csv").read_bytes() == first
+
+
+def test_own_video_without_controlled_video_gets_na_rows_with_reasons(truck_run: Path,
+                                                                      tmp_path: Path):
+    """Only an uncontrolled video of its subject: no reference, yet the tables are written,
+    the clouds are NA with the reason, and what needs no reference is filled."""
+    workdir = tmp_path / "w"
+    shutil.copytree(truck_run, workdir, symlinks=True)
+    sheet = workdir / ".test" / "samples_truck.tsv"
+    sheet.write_text("".join(ln for ln in sheet.read_text().splitlines(keepends=True)
+                             if not ln.startswith("truck_controlled")))
+    res = _smk(workdir, "results/tables/reconstruction.csv")
+    assert "rule evaluate" not in res.stdout + res.stderr
+    table = pd.read_csv(workdir / "results/tables/reconstruction.csv", keep_default_na=False)
+    assert set(table["variant"]) == {"raw", "masked", "masked_colmap"}
+    assert (table["status"] == "NA").all()
+    assert table["reason"].str.contains("no controlled video of subject 'truck'").any()
+    assert table["mean"].eq("NA").all()
+    masked = table[table["variant"] == "masked"].iloc[0]
+    assert masked["n_points"] not in ("", "NA") and int(masked["n_points"]) > 0
 
 
 def _files(root: Path) -> set[str]:

@@ -102,6 +102,18 @@ def optional(flag, value):
     return [flag, str(value)]
 
 
+def extra_args(extra, option):
+    """A config `extra:` as arguments: a mapping gives ``option KEY=VALUE`` per entry (e.g.
+    reconstruct's --colmap-option sift.peak_threshold=0.004), a string is split like a shell
+    line into further options of the stage. Every item is quoted again in the shell line."""
+    if not extra:
+        return []
+    if isinstance(extra, str):
+        return shlex.split(extra)
+    text = {True: "true", False: "false"}
+    return [a for k, v in extra.items() for a in (option, f"{k}={text.get(v, v)}")]
+
+
 def is_synth(video):
     return samples.loc[video, "source"].startswith("synth:")
 

@@ -36,6 +36,7 @@ rule reconstruct:
         camera_model=config["reconstruct"]["camera_model"],
         max_features=config["reconstruct"]["max_features"],
         dense=config["reconstruct"]["dense"],
+        extra=extra_args(config["reconstruct"].get("extra"), "--colmap-option"),
     conda:
         CONDA_ENV
     log:
@@ -50,4 +51,4 @@ rule reconstruct:
         "{SUBSCENE} reconstruct {params.args:q} --out {params.out:q} --engine {wildcards.engine:q}"
         " --matcher {params.matcher:q} --camera-model {params.camera_model:q}"
         " --max-features {params.max_features:q} --dense {params.dense:q}"
-        " --threads {threads:q} > {log:q} 2>&1"
+        " --threads {threads:q} {params.extra:q} > {log:q} 2>&1"

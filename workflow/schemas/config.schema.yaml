@@ -87,6 +87,11 @@ properties:
       known_intrinsics: {type: boolean}
       max_features: {type: integer, minimum: 512}
       dense: {enum: [auto, cuda, cpu, none]}
+      extra:
+        description: "pycolmap settings SECTION.KEY: VALUE (subscene reconstruct --colmap-option), or a string of further subscene reconstruct options"
+        type: [object, string]
+        additionalProperties: {type: [number, string, boolean]}
+        default: {}
     required: [engines, matcher, camera_model, known_intrinsics, max_features, dense]
   scale:
     type: object
