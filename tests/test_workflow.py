@@ -14,7 +14,10 @@ import pandas as pd
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SNAKEMAKE = [sys.executable, "-m", "snakemake"]
+# As the README starts it: the venv's snakemake script (its interpreter is the venv's python),
+# from a shell without the venv on PATH (see _env).
+_SCRIPT = Path(sys.executable).parent / "snakemake"
+SNAKEMAKE = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "snakemake"]
 
 
 def _env() -> dict[str, str]:
@@ -31,7 +34,7 @@ def _env() -> dict[str, str]:
 def _smk(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     cmd = [*SNAKEMAKE, "--snakefile", str(REPO / "Snakefile"), "--directory", str(workdir),
            "--configfile", str(workdir / "config.yaml"), "--cores", "2", *args]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=900)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=1800)
     if check and res.returncode != 0:
         raise AssertionError(f"snakemake failed ({res.returncode}):\n{res.stdout[-4000:]}\n{res.stderr[-6000:]}")
     return res

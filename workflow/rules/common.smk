@@ -71,6 +71,13 @@ def _load_samples(path):
 
 samples = _load_samples(config["samples"])
 VIDEOS = samples.index.tolist()
+# Plain dicts: input functions look rows up per job, and pandas indexing costs ~1 ms a call
+# (a 100-video DAG spent most of its dry run in .loc).
+SAMPLES = {row["video"]: row for row in samples.to_dict("records")}
+_CONTROLLED = {}
+for _row in SAMPLES.values():
+    if _row["role"] == "controlled" and _row["subject"]:
+        _CONTROLLED.setdefault(_row["subject"], _row["video"])
 ENGINES = config["reconstruct"]["engines"]
 
 
@@ -115,20 +122,20 @@ def extra_args(extra, option):
 
 
 def is_synth(video):
-    return samples.loc[video, "source"].startswith("synth:")
+    return SAMPLES[video]["source"].startswith("synth:")
 
 
 def video_file(wildcards):
     if is_synth(wildcards.video):
         return f"results/synth/{wildcards.video}/video.mp4"
-    return samples.loc[wildcards.video, "source"]
+    return SAMPLES[wildcards.video]["source"]
 
 
 def gt_dir(video):
     """Ground-truth folder of a video, or '' when it has none."""
     if is_synth(video):
         return f"results/synth/{video}/gt"
-    return samples.loc[video, "gt"]
+    return SAMPLES[video]["gt"]
 
 
 def gt_input(wildcards):
@@ -137,7 +144,7 @@ def gt_input(wildcards):
 
 
 def measurements_file(video):
-    m = samples.loc[video, "measurements"]
+    m = SAMPLES[video]["measurements"]
     if m:
         return m
     g = gt_dir(video)
@@ -145,14 +152,13 @@ def measurements_file(video):
 
 
 def variants(video):
-    if samples.loc[video, "role"] == "controlled":
+    if SAMPLES[video]["role"] == "controlled":
         return ["controlled"]
     return ["raw", "masked", "masked_colmap"]
 
 
 def controlled_video(subject):
-    rows = samples[(samples["role"] == "controlled") & (samples["subject"] == subject)]
-    return rows.index[0] if len(rows) else None
+    return _CONTROLLED.get(subject)
 
 
 # objects.csv of each video, read once per version of the file: input functions ask for it per
@@ -172,18 +178,18 @@ def objects_table(video):
         path = checkpoints.objects.get(video=video).output[0]
     key = (path, os.stat(path).st_mtime_ns)
     if key not in _OBJECTS_CACHE:
-        table = pd.read_csv(path, keep_default_na=False, dtype=str)
-        _OBJECTS_CACHE[key] = (table, table[table["status"] == "ok"],
-                               {r["object"]: r for r in table.to_dict("records")})
+        rows = pd.read_csv(path, keep_default_na=False, dtype=str).to_dict("records")
+        _OBJECTS_CACHE[key] = {r["object"]: r for r in rows}
     return _OBJECTS_CACHE[key]
 
 
 def ok_objects(video):
-    return objects_table(video)[1]
+    """Rows (dicts) of the objects that are reconstructed."""
+    return [r for r in objects_table(video).values() if r["status"] == "ok"]
 
 
 def object_row(video, obj):
-    return objects_table(video)[2].get(obj, {})
+    return objects_table(video).get(obj, {})
 
 
 def subject_of(video, obj):

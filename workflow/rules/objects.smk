@@ -12,7 +12,7 @@ checkpoint objects:
         # attached with '=': an empty list must still reach the stage as an empty value
         classes="--classes=" + ",".join(config["objects"]["classes"]),
         exclude="--exclude=" + ",".join(config["objects"]["exclude"]),
-        subject=lambda wc: optional("--subject", samples.loc[wc.video, "subject"]),
+        subject=lambda wc: optional("--subject", SAMPLES[wc.video]["subject"]),
         gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
     conda:
         CONDA_ENV

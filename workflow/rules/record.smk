@@ -25,7 +25,7 @@ rule record:
     output:
         EVAL + "/record.json",
     params:
-        role=lambda wc: samples.loc[wc.video, "role"],
+        role=lambda wc: SAMPLES[wc.video]["role"],
         eval=lambda wc, input: optional("--eval", input.get("eval")),
         gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
         no_reference=lambda wc: optional("--no-reference", no_reference_reason(wc.video, wc.object)),

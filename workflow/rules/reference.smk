@@ -6,14 +6,13 @@ def reference_cloud(subject, engine):
     video = controlled_video(subject)
     if video is None:
         raise ValueError(f"no controlled video for subject '{subject}' in the sample sheet")
-    t = ok_objects(video)
-    rows = t[t["subject"] == subject]
-    if rows.empty:
+    rows = [r for r in ok_objects(video) if r["subject"] == subject]
+    if not rows:
         raise ValueError(
             f"the controlled video '{video}' has no tracked object named '{subject}'"
             f" (see results/{video}/objects.csv)"
         )
-    return video, cloud_dirs(video, rows["object"].iloc[0], "controlled", engine)
+    return video, cloud_dirs(video, rows[0]["object"], "controlled", engine)
 
 
 def reference_source(wildcards):

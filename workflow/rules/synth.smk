@@ -2,7 +2,7 @@
 
 
 def synth_scene(wildcards):
-    _, kind, objs = samples.loc[wildcards.video, "source"].split(":")
+    _, kind, objs = SAMPLES[wildcards.video]["source"].split(":")
     s = config["synth"]
     multi = kind == "multi"
     return {

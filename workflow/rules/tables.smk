@@ -7,14 +7,14 @@ def all_records(wildcards):
     records = []
     subjects = set()
     for video in VIDEOS:
-        for row in ok_objects(video).itertuples():
-            if not row.subject:
+        for row in ok_objects(video):
+            if not row["subject"]:
                 continue
-            if controlled_video(row.subject) is not None:
-                subjects.add(row.subject)
+            if controlled_video(row["subject"]) is not None:
+                subjects.add(row["subject"])
             for variant in variants(video):
                 for engine in ENGINES:
-                    records.append(f"{cloud_dirs(video, row.object, variant, engine)[1]}/record.json")
+                    records.append(f"{cloud_dirs(video, row['object'], variant, engine)[1]}/record.json")
     for subject in sorted(subjects):
         for engine in ENGINES:
             records.append(f"results/reference/{subject}/{engine}/record.json")
@@ -23,8 +23,8 @@ def all_records(wildcards):
 
 def all_reconstructions(wildcards):
     """Objects without a subject are still reconstructed, only not evaluated."""
-    return [f"{cloud_dirs(video, row.object, variant, engine)[0]}/status.json"
-            for video in VIDEOS for row in ok_objects(video).itertuples()
+    return [f"{cloud_dirs(video, row['object'], variant, engine)[0]}/status.json"
+            for video in VIDEOS for row in ok_objects(video)
             for variant in variants(video) for engine in ENGINES]
 
 
