@@ -98,3 +98,10 @@ def test_schema_defaults_are_the_config_values():
         for key, prop in (spec.get("properties") or {}).items():
             if "default" in prop:
                 assert _same(config[section][key], prop["default"]), (section, key)
+
+
+def test_schema_detect_backends_are_the_registered_ones():
+    from subscene.detect import BACKENDS
+
+    schema = yaml.safe_load(SCHEMA.read_text())
+    assert set(schema["properties"]["detect"]["properties"]["backend"]["enum"]) == set(BACKENDS)
