@@ -38,4 +38,5 @@ rule evaluate:
         runtime=30,
     shell:
         "{SUBSCENE} evaluate {input.cloud:q} --reference {input.reference:q} --out {output:q}"
-        " --model {params.model:q} --k {params.k:q} {params.mesh:q} > {log:q} 2>&1"
+        " --model {params.model:q} --k {params.k:q} {params.mesh:q} --threads {threads:q}"
+        " > {log:q} 2>&1"

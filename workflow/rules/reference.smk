@@ -41,4 +41,4 @@ rule reference:
         # Camera centres are in SfM units; the scale report turns them into mm like the cloud.
         "{SUBSCENE} reference {input.cloud:q} --cameras {input.cameras:q}"
         " --scale-report {input.scale:q} --out {output.cloud:q} --report {output.report:q}"
-        " > {log:q} 2>&1"
+        " --threads {threads:q} > {log:q} 2>&1"
