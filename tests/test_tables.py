@@ -360,6 +360,14 @@ def test_cloud_without_reference_keeps_its_own_figures(tmp_path: Path) -> None:
     m = rec["metrics"]
     assert m["n_points"] == 5000 and m["n_registered"] == 38 and m["scale_factor"] == 25.0
     assert m["mean"] is None and m["o2s"] is None
+    # an eval.json without a mesh has the *_gt keys, all null: no ground-truth stage
+    ev = _write(d / "eval.json", {"status": "ok", "mean": 1.0, "sd": 0.5, "n_points": 5000,
+                                  "mesh": None, "status_gt": None, "reason_gt": None,
+                                  "mean_gt": None})
+    rec2 = load_record(_record(tmp_path / "r2.json", RecordInputs(
+        recon_status=d / "status.json", scale=d / "scale.json", eval=ev), video="desk",
+        object="id4", subject="box", scene_kind="other", variant="masked", engine="incremental"))
+    assert rec2["status"] == "ok" and rec2["stages"]["evaluate_gt"] == "absent"
     tables = tmp_path / "t"
     build_tables([tmp_path / "r.json"], tables, tmp_path / "f")
     row = pd.read_csv(tables / "reconstruction.csv", keep_default_na=False).iloc[0]

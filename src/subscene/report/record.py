@@ -307,7 +307,8 @@ def build_record(inputs: RecordInputs, options: RecordOptions) -> dict[str, Any]
     ev_raw = loaded["evaluate_ref"][0] or {}
     gt: dict[str, Any] = {}
     sources["evaluate_gt"] = None
-    if "status_gt" in ev_raw or "mean_gt" in ev_raw:
+    # (eval.json lists every key; they are null when no mesh was given)
+    if ev_raw.get("status_gt") is not None or ev_raw.get("mean_gt") is not None:
         sources["evaluate_gt"] = sources["evaluate_ref"]
         if is_ok(ev_raw, "status_gt"):
             gt = ev_raw
