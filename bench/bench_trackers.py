@@ -43,7 +43,7 @@ def peers(video: Path, detections: Path, work: Path) -> dict[str, Path]:
         rows = []
         for frame in range(1, int(det["frame"].max()) + 1):
             g = det[det["frame"] == frame]
-            xyxy = g[["left", "top", "width", "height"]].to_numpy(float)
+            xyxy = g[["left", "top", "width", "height"]].to_numpy(float).copy()
             xyxy[:, 2:] += xyxy[:, :2]
             dets = sv.Detections(xyxy=xyxy.reshape(-1, 4), confidence=g["conf"].to_numpy(float),
                                  class_id=np.zeros(len(g), int))

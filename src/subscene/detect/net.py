@@ -24,7 +24,7 @@ from subscene.tracking.embedder import MobileNetV2Bottleneck
 STRIDE = 8
 # features[i] ends at stride 8 (i = 6, 32 channels), 16 (i = 13, 96) and 32 (i = 16, 160).
 _TAPS = ((0, 7, 32), (7, 14, 96), (14, 17, 160))
-FROZEN = 7  # default: features[0:7] (the whole stride-8 stage) keep their ImageNet weights
+FROZEN = 4  # default: features[0:4] keep their ImageNet weights (half the backward pass)
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 BOX_SCALE = 16.0  # softplus output 1 = 16 px: starts the regression near typical half-sizes

@@ -73,9 +73,9 @@ class TrainOptions:
     """share of images that are MOT-labelled frames, when --mot sources are given"""
     head_width: int = opt(64, min=8)
     """channels of the fused stride-8 feature map and head"""
-    frozen_layers: int = opt(7, min=0, max=17)
-    """MobileNetV2 layers features[0:N] kept at their ImageNet weights (7: the whole stride-8
-    stage; fewer learn more but cost more backward passes)"""
+    frozen_layers: int = opt(4, min=0, max=17)
+    """MobileNetV2 layers features[0:N] kept at their ImageNet weights (4: the stride-2 and -4
+    layers; 7 freezes the stride-8 stage too, 14 up to stride 16: cheaper, learns less)"""
     threads: int = opt(2, min=1)
     """torch threads"""
     checkpoint_every: int = opt(50, min=1)
