@@ -50,6 +50,18 @@ def test_dense_cloud_is_much_denser_and_on_the_surface(model):
     assert on_top.sum() > 1000
 
 
+def test_outline_check_removes_points_beyond_the_object(model):
+    """Stereo fattens the object past its outline; those points land on black background in
+    other views and go, the surface stays."""
+    scene, out, rec = model
+    carved = densify(rec, scene / "images")
+    kept_all = densify(rec, scene / "images", options=DensifyOptions(carve_views=0))
+    d_carved = surface_distance(_to_object_frame(scene, out, carved.xyz))
+    d_all = surface_distance(_to_object_frame(scene, out, kept_all.xyz))
+    assert len(carved.xyz) > 0.8 * len(kept_all.xyz)
+    assert np.mean(d_carved > 1.0) < np.mean(d_all > 1.0)
+
+
 def test_vertical_pairs_are_matched_too(tmp_path):
     """Views stacked by elevation rectify one above the other: same accuracy as side by side."""
     poses = {k: turntable_pose(k % 4, 18, elev_deg=20 + 10 * (k // 4)) for k in range(16)}

@@ -9,9 +9,11 @@ COLMAP's patch-match MVS needs CUDA. On CPU, :func:`densify` runs three phases:
    check inside the object's pixels, and triangulate: a point cloud and a depth map per pair.
    The disparity search range of a pair comes from the sparse points both views see, which
    keeps SGBM fast and free of gross mismatches;
-3. **fuse** (:func:`_consistent_points`, :func:`_fuse`): keep only points that the depth maps
-   of other pairs confirm (multi-view depth agreement), average them on a voxel grid that
-   bounds the output, and drop stragglers with a statistical outlier filter.
+3. **fuse** (:func:`_consistent_points`, :func:`_carve`, :func:`_fuse`): keep only points
+   that the depth maps of other pairs confirm (multi-view depth agreement) and that land
+   inside the object's outline in every view (stereo fattens an object beyond its edges),
+   average them on a voxel grid that bounds the output, and drop stragglers with a
+   statistical outlier filter.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import contextlib
 import logging
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -68,6 +70,12 @@ class DensifyOptions:
     """statistical outlier filter: keep mean neighbour distances within mean + this x SD"""
     max_pairs: int = opt(200, min=1)
     """most stereo pairs matched"""
+    carve_views: int = opt(1, min=0)
+    """drop a point that lands on masked-out pixels (black, or outside the COLMAP mask) of at
+    least this many views: stereo fattens an object beyond its outline, and every other view
+    of that spot sees the background; 0: keep every point"""
+    carve_margin_px: int = opt(2, min=0)
+    """outline tolerance of the carving (pixels at stereo resolution)"""
     threads: int = opt(-1, min=-1, cli=False)
     """OpenCV and KD-tree threads (-1: all cores); reconstruct passes its own --threads"""
 
@@ -205,9 +213,22 @@ class _Images:
     def get(self, view: _View) -> tuple[np.ndarray, np.ndarray]:
         if view.name not in self._cache:
             img = _load(self.images / view.name, view)
-            mask = self.masks / f"{view.name}.png" if self.masks is not None else None
-            self._cache[view.name] = (img, _valid_mask(img, mask, view, self.opts))
+            self._cache[view.name] = (img, _valid_mask(img, self._mask(view), view, self.opts))
         return self._cache[view.name]
+
+    def outline(self, view: _View) -> np.ndarray:
+        """Pixels that may hold the object: not black, inside the COLMAP mask, widened by
+        ``carve_margin_px`` (no erosion: this bounds points, it does not feed SGBM)."""
+        img = self.get(view)[0]
+        loose = replace(self.opts, mask_erode_px=0)
+        valid = _valid_mask(img, self._mask(view), view, loose)
+        if self.opts.carve_margin_px > 0:
+            k = 2 * self.opts.carve_margin_px + 1
+            valid = cv2.dilate(valid, np.ones((k, k), np.uint8))
+        return valid > 0
+
+    def _mask(self, view: _View) -> Path | None:
+        return self.masks / f"{view.name}.png" if self.masks is not None else None
 
 
 def _load(path: Path, view: _View) -> np.ndarray:
@@ -473,6 +494,32 @@ def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: Densi
     return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
 
 
+def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images,
+           opts: DensifyOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Drop points that land outside the object's outline in ``carve_views`` or more views
+    (a silhouette check over every registered view, not only the pair's neighbours)."""
+    if opts.carve_views == 0 or len(xyz) == 0:
+        return xyz, rgb
+    misses = np.zeros(len(xyz), np.int32)
+    for v in views:
+        outline = images.outline(v)
+        z = xyz @ v.R[2] + v.t[2]
+        front = np.flatnonzero(z > 1e-9)
+        if len(front) == 0:
+            continue
+        rvec, _ = cv2.Rodrigues(v.R)
+        uv, _ = cv2.projectPoints(xyz[front], rvec, v.t, v.K, v.dist)
+        u = np.rint(uv[:, 0, 0]).astype(np.int64)
+        w = np.rint(uv[:, 0, 1]).astype(np.int64)
+        H, W = outline.shape
+        inside = (u >= 0) & (u < W) & (w >= 0) & (w < H)
+        idx = front[inside]
+        misses[idx[~outline[w[inside], u[inside]]]] += 1
+    keep = misses < opts.carve_views
+    logger.info("CPU stereo: outline check drops %d of %d points", int((~keep).sum()), len(xyz))
+    return xyz[keep], rgb[keep]
+
+
 def _voxel_mean(xyz: np.ndarray, rgb: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     keys = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
@@ -529,13 +576,16 @@ def densify(rec, images: Path, masks: Path | None = None,
     views = _views(rec, opts.max_image_size)
     pairs = select_pairs(views, sparse.centre, opts)                       # phase 1
     logger.info("CPU stereo: %d pairs from %d views", len(pairs), len(views))
+    source = _Images(images, masks, opts)
     with _opencv_threads(opts.threads):
-        clouds = _match_pairs(views, pairs, _Images(images, masks, opts), sparse, opts)  # 2
-    if not clouds:
-        return DenseCloud.empty(time.perf_counter() - t0)
-    n_raw = sum(len(c.world) for c in clouds)
-    n_vertical = sum(c.vertical for c in clouds)
-    xyz, rgb = _fuse(*_consistent_points(clouds, sparse.centre, opts), sparse.extent, opts)  # 3
+        clouds = _match_pairs(views, pairs, source, sparse, opts)                  # phase 2
+        if not clouds:
+            return DenseCloud.empty(time.perf_counter() - t0)
+        n_raw = sum(len(c.world) for c in clouds)
+        n_vertical = sum(c.vertical for c in clouds)
+        xyz, rgb = _consistent_points(clouds, sparse.centre, opts)                 # phase 3
+        xyz, rgb = _carve(xyz, rgb, views, source, opts)
+    xyz, rgb = _fuse(xyz, rgb, sparse.extent, opts)
     seconds = time.perf_counter() - t0
     logger.info("CPU stereo: %d raw -> %d fused points from %d pairs in %.1f s",
                 n_raw, len(xyz), len(clouds), seconds)
