@@ -1,80 +1,161 @@
 """The paper's tracking experiment on generated videos: Deep SORT, Deep SORT + merge, peers.
 
+One scene, with the IDs of each true object (paper Table 9), as JSON:
+
     .venv/bin/python bench/bench_trackers.py --scene results/synth/multi
         [--detections results/multi/detections.txt | --model results/detector]
         [--work /tmp/bench_trackers] [--out /tmp/bench_trackers.json]
 
-Detects the scene's video with the trained detector (``--model``) or reuses ``--detections``,
-then tracks those same detections with Deep SORT at the workflow's defaults, merges (the
-paper's correction, defaults) and, when the PyPI package ``trackers`` is importable, runs its
-motion-only peers (ByteTrack, OC-SORT, SORT) on the same detections. Per tracker: the IDs of
-each true object (paper Table 9), each object's best-ID coverage, IDF1, MOTA, ID switches and,
-when ``subscene.tracking.metrics`` provides it, HOTA.
+Every generated video, side by side (issue 10 item 7), as CSV + Markdown:
+
+    nice -n 10 .venv/bin/python bench/bench_trackers.py --sweep
+        [--kinds multi,uncontrolled,controlled,orbit] [--objects truck,car,...]
+        [--backends motion[,trained] --model results/detector] [--scene-seed N]
+        [--work /tmp/bench_trackers] [--out /tmp/bench_trackers.csv]
+
+One scene: detects the scene's video with the trained detector (``--model``) or reuses
+``--detections``, then tracks those same detections with Deep SORT at the workflow's
+defaults, merges (the paper's correction, defaults) and runs the motion-only peers of the
+PyPI package ``trackers`` (ByteTrack, OC-SORT, SORT) on the same detections. Per tracker: the
+IDs of each true object (paper Table 9), each object's best-ID coverage, IDF1, MOTA, ID
+switches and HOTA.
+
+Sweep: renders every kind (small sizes: multi 480x270/180 frames, the others 320x240/120
+frames) with ``subscene.synth``, detects each video once per backend and runs the same
+trackers on those detections; one CSV row per video, detector and tracker (HOTA, DetA, AssA,
+IDF1, MOTA, IDs, ID switches, seconds) and a Markdown table beside it (``.md``) that ends with
+the issue's check, Deep SORT + merge against the best peer's HOTA. Scenes, detections and
+Deep SORT tracks are kept under ``--work`` and re-used when present (delete it to recompute).
+
+The peers run at their defaults with the video's frame rate (their lost-track buffer, 30
+frames at 30 fps, equals Deep SORT's ``max_age``), on every frame of the video, twice: with
+the detector's scores, and with every score 1 ("scores=1"). The second run is there because
+ByteTrack and OC-SORT split detections at a confidence of 0.6 and start tracks only above
+it, while the ``motion`` backend's score is a blob's fill fraction, not a confidence; Deep
+SORT ignores scores. The best peer is the best of both runs. Metrics are
+:func:`subscene.tracking.metrics.compute_metrics` (HOTA as TrackEval defines it).
+
+``trackers`` is not a project dependency: ``pip install --no-deps -r bench/requirements.txt``
+(its own requirements would add opencv-python beside opencv-python-headless).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import functools
 import json
 import logging
+import math
+import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
+PEERS = {"ByteTrack": "ByteTrackTracker", "OCSORT": "OCSORTTracker", "SORT": "SORTTracker"}
+INSTALL = ("peer trackers skipped: they need the PyPI package 'trackers' (not a project "
+           "dependency). Install it without its own requirements, which would add opencv-python "
+           "beside opencv-python-headless and break the COCO detector:\n"
+           "    .venv/bin/pip install --no-deps -r bench/requirements.txt")
+KINDS = ["multi", "uncontrolled", "controlled", "orbit"]
+OBJECTS = ["truck", "car", "airplane", "banana", "broccoli"]
+SMALL = {"multi": ((480, 270), 180)}  # every other kind: 320x240, 120 frames
+FIELDS = ["video", "kind", "object", "detector", "tracker", "gt_objects", "num_ids", "hota",
+          "deta", "assa", "idf1", "mota", "num_switches", "seconds"]
 
-def peers(video: Path, detections: Path, work: Path) -> dict[str, Path]:
-    """Tracks of the ``trackers`` package's peers on the same detections (MOT files)."""
+
+@functools.cache
+def peer_classes() -> dict[str, type]:
+    """The ``trackers`` peers by name; {} (and the install line logged once) when it is absent."""
     try:
-        import numpy as np
-        import supervision as sv  # noqa: F401  (the peers' detection container)
+        import supervision  # noqa: F401  (the peers' detection container)
         import trackers
-    except ImportError:
-        logging.info("PyPI package 'trackers' not installed: peers skipped")
+    except ImportError as exc:
+        logging.warning("%s (%s)", INSTALL, exc)
         return {}
-    from subscene.core.mot import read_mot
+    found = {name: getattr(trackers, cls) for name, cls in PEERS.items() if hasattr(trackers, cls)}
+    if len(found) < len(PEERS):
+        logging.warning("trackers has no %s (this bench is written for trackers 2.6)",
+                        ", ".join(sorted(set(PEERS) - set(found))))
+    return found
 
+
+def run_peer(cls: type, video: Path, detections: Path, out: Path, unit_scores: bool) -> Path:
+    """Track MOT ``detections`` with one ``trackers`` tracker at its defaults; write MOT ``out``.
+
+    Stepped on every frame of the video, empty ones included, so a miss ages its tracks as in
+    Deep SORT. Boxes it leaves unassigned (``tracker_id`` -1: not yet confirmed, or unmatched)
+    are not written, as the tracker means them to be dropped. IDs are 1-based as in MOT files.
+    """
+    import supervision as sv
+
+    from subscene.core.atomic import atomic_path
+    from subscene.core.mot import read_mot
+    from subscene.core.video import probe
+
+    info = probe(video)
     det = read_mot(detections)
-    out = {}
-    for name in ("ByteTrackTracker", "OCSORTTracker", "SORTTracker"):
-        cls = getattr(trackers, name, None)
-        if cls is None:
-            continue
-        tracker = cls()
-        rows = []
-        for frame in range(1, int(det["frame"].max()) + 1):
-            g = det[det["frame"] == frame]
-            xyxy = g[["left", "top", "width", "height"]].to_numpy(float).copy()
-            xyxy[:, 2:] += xyxy[:, :2]
-            dets = sv.Detections(xyxy=xyxy.reshape(-1, 4), confidence=g["conf"].to_numpy(float),
-                                 class_id=np.zeros(len(g), int))
-            res = tracker.update(dets)
-            for box, tid in zip(res.xyxy, res.tracker_id, strict=True):
-                if tid is None or tid < 0:
-                    continue
-                rows.append(f"{frame},{int(tid) + 1},{box[0]:.2f},{box[1]:.2f},{box[2] - box[0]:.2f},"
-                            f"{box[3] - box[1]:.2f},1,-1,-1,-1")
-        path = work / f"{name}.txt"
-        path.write_text("".join(r + "\n" for r in rows))
-        out[name.replace("Tracker", "")] = path
+    by_frame = {int(f): g for f, g in det.groupby("frame")}
+    tracker = cls(frame_rate=float(info.fps))
+    rows = []
+    for frame in range(1, info.n_frames + 1):
+        g = by_frame.get(frame)
+        ltwh = np.empty((0, 4)) if g is None else g[["left", "top", "width", "height"]].to_numpy(float)
+        conf = np.ones(len(ltwh)) if unit_scores or g is None else g["conf"].to_numpy(float)
+        res = tracker.update(sv.Detections(
+            xyxy=np.column_stack([ltwh[:, :2], ltwh[:, :2] + ltwh[:, 2:]]).astype(np.float32),
+            confidence=conf.astype(np.float32), class_id=np.zeros(len(ltwh), dtype=int)))
+        for box, tid, score in zip(res.xyxy, res.tracker_id, res.confidence, strict=True):
+            if tid is None or tid < 0:
+                continue
+            rows.append(f"{frame},{int(tid) + 1},{box[0]:.2f},{box[1]:.2f},{box[2] - box[0]:.2f},"
+                        f"{box[3] - box[1]:.2f},{float(score):.4f},-1,-1,-1\n")
+    with atomic_path(out) as tmp:
+        tmp.write_text("".join(rows))
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", type=Path, required=True, help="generated scene folder (video.mp4, gt/)")
-    ap.add_argument("--detections", type=Path, help="MOT detections to track (default: detect with --model)")
-    ap.add_argument("--model", type=Path, help="train-detector folder (used without --detections)")
-    ap.add_argument("--work", type=Path, default=Path("/tmp/bench_trackers"))
-    ap.add_argument("--out", type=Path, default=Path("/tmp/bench_trackers.json"))
-    args = ap.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+def peers(video: Path, detections: Path, work: Path) -> dict[str, tuple[Path, float]]:
+    """Tracks (and seconds) of the ``trackers`` peers on the same detections, both score runs."""
+    out = {}
+    for name, cls in peer_classes().items():
+        for unit in (False, True):
+            label = name + (" (scores=1)" if unit else "")
+            t0 = time.perf_counter()
+            path = run_peer(cls, video, detections,
+                            work / f"{name}{'-scores1' if unit else ''}.txt", unit)
+            out[label] = (path, time.perf_counter() - t0)
+    return out
+
+
+def deep_sort(video: Path, det: Path, work: Path, reuse: bool = False
+              ) -> tuple[dict[str, tuple[Path, float]], object]:
+    """Deep SORT and Deep SORT + merge at the workflow's defaults: {name: (tracks, seconds)}.
+
+    ``reuse`` keeps tracks already in ``work`` (seconds NaN then); returns the merge result too.
+    """
+    from subscene.tracking.merge import MergeOptions, merge_tracks
+    from subscene.tracking.track import TrackOptions, run_track
+
+    tracks, seconds = work / "tracks.txt", math.nan
+    if not (reuse and tracks.is_file()):
+        t0 = time.perf_counter()
+        tracks = run_track(video, det, tracks, TrackOptions()).tracks
+        seconds = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    merged = merge_tracks(tracks, work / "merged.txt", MergeOptions(), work / "merges.csv")
+    return ({"DeepSORT": (tracks, seconds),
+             "DeepSORT+merge": (merged.tracks, time.perf_counter() - t0)}, merged)
+
+
+def one_scene(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
+    """The Table 9 run of one scene (JSON)."""
     from subscene.core.groundtruth import object_names, read_gt_boxes
     from subscene.core.mot import read_mot
     from subscene.detect import DetectOptions, run_detect
     from subscene.tracking import metrics as tm
     from subscene.tracking.gantt import OTHER, id_table
-    from subscene.tracking.merge import MergeOptions, merge_tracks
-    from subscene.tracking.track import TrackOptions, run_track
 
     args.work.mkdir(parents=True, exist_ok=True)
     video, gt_dir = args.scene / "video.mp4", args.scene / "gt"
@@ -84,9 +165,9 @@ def main() -> None:
             ap.error("give --detections or --model")
         det = run_detect(video, args.work / "detections.txt",
                          DetectOptions(backend="trained", model=args.model)).detections
-    tracks = run_track(video, det, args.work / "tracks.txt", TrackOptions()).tracks
-    merged = merge_tracks(tracks, args.work / "merged.txt", MergeOptions(), args.work / "merges.csv")
-    runs = {"DeepSORT": tracks, "DeepSORT+merge": merged.tracks, **peers(video, det, args.work)}
+    ours, merged = deep_sort(video, det, args.work)
+    tracks = ours["DeepSORT"][0]
+    runs = {name: path for name, (path, _) in {**ours, **peers(video, det, args.work)}.items()}
     gt = read_gt_boxes(gt_dir)
     names = object_names(gt_dir)
     before = read_mot(tracks)
@@ -109,6 +190,126 @@ def main() -> None:
         result["merges"] = pd.read_csv(merged.log).to_dict("records")
     args.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
     print(json.dumps(result, indent=1, default=str))
+
+
+def sweep_scenes(args: argparse.Namespace):
+    """(name, kind, object, scene folder) of every video, each rendered when first needed."""
+    from subscene.synth.generate import SynthOptions, generate
+
+    for kind in args.kinds:
+        objs = [tuple(args.objects[:2]) if len(args.objects) >= 2 else ("truck", "car")] \
+            if kind == "multi" else [(o,) for o in args.objects]
+        for obj in objs:
+            (w, h), n = SMALL.get(kind, ((320, 240), 120))
+            if args.size:
+                w, h = (int(v) for v in args.size.lower().split("x"))
+            n = args.frames or n
+            name = f"{kind}-{'+'.join(obj)}"
+            seed = "" if args.scene_seed is None else f"_s{args.scene_seed}"
+            folder = args.work / f"{name}_{w}x{h}_{n}f{seed}"
+            if not (folder / "video.mp4").is_file():
+                generate(kind, folder, SynthOptions(objects=obj, scene_seed=args.scene_seed,
+                                                    frames=n, width=w, height=h))
+            yield name, kind, ",".join(obj), folder
+
+
+def sweep(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
+    """Every generated video and backend: CSV + Markdown."""
+    from subscene.core.atomic import atomic_path
+    from subscene.core.mot import read_mot
+    from subscene.detect import DetectOptions, run_detect
+    from subscene.tracking.metrics import compute_metrics
+
+    if "trained" in args.backends and args.model is None:
+        ap.error("--backends trained needs --model (a subscene train-detector folder)")
+    rows: list[dict] = []
+    for name, kind, obj, folder in sweep_scenes(args):
+        video, gt = folder / "video.mp4", folder / "gt"
+        n_gt = int(read_mot(gt / "gt.txt")["id"].nunique())
+        for backend in args.backends:
+            work = folder / backend
+            det = work / "detections.txt"
+            if not det.is_file():
+                model = {"model": args.model} if backend == "trained" else {}
+                run_detect(video, det, DetectOptions(backend=backend, **model))
+            ours, _ = deep_sort(video, det, work, reuse=True)
+            for tracker, (path, seconds) in {**ours, **peers(video, det, work)}.items():
+                m = compute_metrics(gt, path)
+                row = {"video": name, "kind": kind, "object": obj, "detector": backend,
+                       "tracker": tracker, "gt_objects": n_gt, "seconds": round(seconds, 2),
+                       **{k: m[k] for k in FIELDS if k in m}}
+                rows.append(row)
+                logging.info("%-24s %-8s %-22s HOTA %.3f IDF1 %.3f IDs %d/%d", name, backend,
+                             tracker, m["hota"], m["idf1"], m["num_ids"], n_gt)
+    with atomic_path(args.out) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}
+                    for r in rows)
+    md = args.out.with_suffix(".md")
+    with atomic_path(md) as tmp:
+        tmp.write_text(sweep_markdown(rows))
+    print(md.read_text())
+    print(f"wrote {args.out} and {md}")
+
+
+def sweep_markdown(rows: list[dict]) -> str:
+    def pct(v: float) -> str:
+        return "–" if not math.isfinite(v) else f"{100 * v:.1f}"
+
+    lines = ["| Video | Detector | Tracker | HOTA | DetA | AssA | IDF1 | MOTA | IDs (objects) | ID sw. |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['video']} | {r['detector']} | {r['tracker']} | {pct(r['hota'])} | "
+                     f"{pct(r['deta'])} | {pct(r['assa'])} | {pct(r['idf1'])} | "
+                     f"{pct(r['mota'])} | {int(r['num_ids'])} ({r['gt_objects']}) | "
+                     f"{int(r['num_switches'])} |")
+    lines += ["", "Ratios in %. One set of detections per video and detector, shared by every "
+              "tracker; peers (PyPI trackers) at their defaults, 'scores=1' with every detection "
+              "score set to 1.", "",
+              "| Video | Detector | DeepSORT+merge HOTA | best peer | its HOTA | difference "
+              "(points) | ≥ |", "|---|---|---|---|---|---|---|"]
+    for key in dict.fromkeys((r["video"], r["detector"]) for r in rows):
+        group = [r for r in rows if (r["video"], r["detector"]) == key]
+        ours = next(r for r in group if r["tracker"] == "DeepSORT+merge")
+        others = [r for r in group if not r["tracker"].startswith("DeepSORT")]
+        if not others:
+            continue
+        best = max(others, key=lambda r: r["hota"])
+        diff = ours["hota"] - best["hota"]
+        lines.append(f"| {key[0]} | {key[1]} | {pct(ours['hota'])} | {best['tracker']} | "
+                     f"{pct(best['hota'])} | {100 * diff:+.2f} | {'yes' if diff >= 0 else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    names = lambda s: [x.strip() for x in s.split(",") if x.strip()]  # noqa: E731
+    ap.add_argument("--scene", type=Path, help="one generated scene folder (video.mp4, gt/)")
+    ap.add_argument("--detections", type=Path, help="MOT detections to track (default: detect with --model)")
+    ap.add_argument("--model", type=Path, help="train-detector folder (used without --detections)")
+    ap.add_argument("--sweep", action="store_true", help="every generated video instead of --scene")
+    ap.add_argument("--kinds", type=names, default=KINDS, help=f"sweep: kinds (default {','.join(KINDS)})")
+    ap.add_argument("--objects", type=names, default=OBJECTS,
+                    help="sweep: objects of the single-object kinds; multi takes the first two "
+                         "(default all five, multi truck,car)")
+    ap.add_argument("--backends", type=names, default=["motion"],
+                    help="sweep: detection backends, e.g. motion,trained (default motion)")
+    ap.add_argument("--size", help="sweep: WIDTHxHEIGHT of every kind (default multi 480x270, others 320x240)")
+    ap.add_argument("--frames", type=int, help="sweep: frames of every kind (default multi 180, others 120)")
+    ap.add_argument("--scene-seed", type=int, help="sweep: synth scene seed (default: the demo layout)")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/bench_trackers"))
+    ap.add_argument("--out", type=Path, help="JSON (--scene) or CSV (--sweep, Markdown beside it); "
+                                             "default /tmp/bench_trackers.json or .csv")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    if args.sweep == (args.scene is not None):
+        ap.error("give --scene (one scene, Table 9) or --sweep (every generated video)")
+    bad = [k for k in args.kinds if k not in KINDS]
+    if bad:
+        ap.error(f"--kinds: unknown {', '.join(bad)} (choose from {', '.join(KINDS)})")
+    args.out = args.out or Path(f"/tmp/bench_trackers.{'csv' if args.sweep else 'json'}")
+    (sweep if args.sweep else one_scene)(args, ap)
 
 
 if __name__ == "__main__":
