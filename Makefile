@@ -5,7 +5,8 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 CORES ?= 2
-APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1
+# opencv-doc ships real footage (box.mp4) that tests/test_real_footage.py runs end to end.
+APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1 opencv-doc
 # Only the tests need these: tests/test_slurm.py runs the workflow on a one-node Slurm
 # (scripts/local_slurm.sh starts it; the packages start no service themselves).
 SLURM_PACKAGES := munge slurmctld slurmd slurm-client
