@@ -23,7 +23,7 @@ train_detector:
   frame_step: 2        # every N-th frame of each controlled video gives a view
 
 detect:
-  backend: trained     # demo: the detector trained above (COCO SSD finds nothing on generated objects); coco-ssd for real footage, motion for background subtraction
+  backend: motion      # demo: background subtraction (fixed camera). `trained` runs the detector above; its accuracy is not yet verified on the demo (issue 10); coco-ssd for real footage
   model: ""            # tf-zoo / onnx: model file; trained: a train-detector folder (default: the one this workflow trains)
   config: ""           # tf-zoo: pbtxt
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all

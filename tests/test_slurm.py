@@ -154,12 +154,11 @@ def test_tiny_workflow_on_slurm_equals_a_local_run(cluster, tmp_path: Path):
     for row in table[table["variant"] != "reference"].itertuples():
         images = local_results / row.video / "objects" / row.object / "images"
         assert int(row.n_images) == len(list(images.iterdir())), row
-    # Objects are evaluated (get a row) where a controlled video films their subject.
-    sheet = pd.read_csv(local_dir / ".test" / "samples.tsv", sep="\t", keep_default_na=False)
-    referenced = set(sheet[sheet["role"] == "controlled"]["subject"])
+    # Every reconstructed object with a subject gets a row (NA with the reason where no
+    # controlled video films that subject), and each referenced subject its reference row.
     expected = {("truck_controlled", "reference")}
     for video in videos:
         objects = pd.read_csv(local_results / video / "objects.csv", keep_default_na=False)
-        ok = objects[(objects["status"] == "ok") & objects["subject"].isin(referenced)]
+        ok = objects[(objects["status"] == "ok") & (objects["subject"] != "")]
         expected |= {(video, obj) for obj in ok["object"]}
     assert {(r.video, r.object) for r in table.itertuples()} == expected

@@ -7,15 +7,14 @@ DETECTOR = "results/detector"
 
 
 def training_videos():
-    rows = samples[samples["role"] == "controlled"]
-    return {v: f"results/synth/{v}/video.mp4" if is_synth(v) else samples.loc[v, "source"]
-            for v in rows.index}
+    return {v: f"results/synth/{v}/video.mp4" if is_synth(v) else row["source"]
+            for v, row in SAMPLES.items() if row["role"] == "controlled"}
 
 
 def training_sources(wildcards, input):
     args = []
     for video, path in zip(training_videos(), input.videos):
-        args += ["--controlled", f"{samples.loc[video, 'subject'] or video}={path}"]
+        args += ["--controlled", f"{SAMPLES[video]['subject'] or video}={path}"]
     return args
 
 
@@ -61,7 +60,7 @@ rule train_detector:
         mem_mb=4000,
         runtime=30,
     shell:
-        "subscene train-detector {params.sources:q} --out {DETECTOR:q}"
+        "{SUBSCENE} train-detector {params.sources:q} --out {DETECTOR:q}"
         " --steps {params.steps:q} --time-limit {params.time_limit:q} --batch {params.batch:q}"
         " --input-size {params.input_size:q} --seed {params.seed:q}"
-        " --frame-step {params.frame_step:q} --threads {threads} > {log:q} 2>&1"
+        " --frame-step {params.frame_step:q} --threads {threads:q} > {log:q} 2>&1"
