@@ -150,9 +150,10 @@ def test_reconstruction_half_end_to_end_fills_every_table(truck_run: Path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="pycolmap mapping still differs run to run with 2 "
-                   "threads (observed 2026-12-15 on main); make strict once reconstruct is "
-                   "deterministic for a given thread count")
+@pytest.mark.xfail(strict=False, reason="identical in 4 manual reruns after the registration "
+                   "transform was snapped (register.snap_transform), but one pytest run on "
+                   "2026-12-15 still differed; suspect Open3D's threaded FPFH-RANSAC picking "
+                   "another coarse hypothesis. Make strict once that is found")
 def test_rerun_gives_byte_identical_reconstruction_csv(truck_run: Path):
     """Same input and config, SfM run again: the same clouds and tables (pycolmap gets the
     rule's threads and a fixed seed)."""

@@ -158,11 +158,21 @@ def _icp(src, tgt, init: np.ndarray, dist: float, iters: int, scale: bool = Fals
 
 
 def _two_way(src, tgt, t: np.ndarray, dist: float) -> tuple[float, float, float]:
-    o3d = _o3d()
-    ev = o3d.pipelines.registration.evaluate_registration
-    a = ev(src, tgt, dist, t)
-    b = ev(tgt, src, dist, np.linalg.inv(t))
-    return float(a.fitness), float(b.fitness), float(a.inlier_rmse)
+    """Fitness both ways and the inlier RMSE, as Open3D's ``evaluate_registration`` defines
+    them, computed with a KD-tree and a sequential sum: Open3D's own reduction runs in
+    parallel and its RMSE changes in the last digits from run to run, which then decided
+    ties between hypotheses differently on a rerun."""
+    from scipy.spatial import cKDTree
+
+    a = apply_transform(np.asarray(src.points), t)
+    b = np.asarray(tgt.points)
+    d_ab, _ = cKDTree(b).query(a, k=1, distance_upper_bound=dist)
+    d_ba, _ = cKDTree(a).query(b, k=1, distance_upper_bound=dist)
+    inl = np.isfinite(d_ab) & (d_ab <= dist)
+    fit = float(inl.mean()) if len(a) else 0.0
+    cov = float((np.isfinite(d_ba) & (d_ba <= dist)).mean()) if len(b) else 0.0
+    rmse = float(np.sqrt(np.mean(d_ab[inl] ** 2))) if inl.any() else 0.0
+    return fit, cov, rmse
 
 
 def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, fine: float,
@@ -205,7 +215,7 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     best = None
     for name, t0 in hyps:
         res = _icp(src_d, tgt_d, t0, 3 * voxel, 20)
-        t = np.asarray(res.transformation)
+        t = snap_transform(np.asarray(res.transformation))
         fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel)
         score = (fit + cov) / 2
         if best is None or score > best[0] + 1e-9 or (abs(score - best[0]) <= 1e-9 and rmse < best[3]):
@@ -230,6 +240,7 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
         t = np.asarray(_icp(src_f, tgt_f, t, voxel / 2, 100, scale=True).transformation)
         scale = float(np.cbrt(np.linalg.det(t[:3, :3])))
 
+    t = snap_transform(t)
     threshold = voxel
     fit, cov, rmse = _two_way(_pcd(source), _pcd(target), t, threshold)
     status, reason = "ok", ""
@@ -238,6 +249,18 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
         reason = (f"registration failed: only {fit:.1%} of the cloud and {cov:.1%} of the reference "
                   f"lie within {threshold:.4g} of each other (< {opt.min_fitness:.0%})")
     return Registration(status, reason, t, fit, cov, rmse, threshold, scale, name)
+
+
+SNAP_DECIMALS = 9
+"""Decimals a registration transform keeps (rotation terms, translation in cloud units)."""
+
+
+def snap_transform(t: np.ndarray) -> np.ndarray:
+    """Round a transform far below anything measurable (1e-9 of a rotation term moves a point
+    100 mm away by 1e-7 mm). Open3D's ICP sums its residuals in parallel in an order that
+    changes from run to run, so its transform differs in the 15th digit and every figure
+    measured through it would too; rounded, a rerun on the same clouds gives identical files."""
+    return np.round(np.asarray(t, dtype=np.float64), SNAP_DECIMALS) + 0.0
 
 
 def apply_transform(xyz: np.ndarray, t: np.ndarray) -> np.ndarray:
