@@ -13,6 +13,8 @@
 # SUBSCENE_SLURM_NO_INSTALL=1 skips the apt-get step. Exit status 3: Slurm cannot be had here
 # (packages missing and not installable, or no root).
 set -euo pipefail
+# The daemons live in /usr/sbin, which a non-login shell or a CI runner may leave off PATH.
+export PATH="$PATH:/usr/sbin:/sbin"
 
 STATE=${SUBSCENE_SLURM_DIR:-/tmp/subscene-slurm}
 CONF=/etc/slurm/slurm.conf
