@@ -13,9 +13,9 @@ synth:
   fps: 30
 
 # The detector of `detect.backend: trained`: a CNN taught by the controlled videos of the sample
-# sheet (one class per subject), on the CPU; the demo's takes up to 10 min on 2 cores.
+# sheet (one class per subject), on the CPU; the demo's takes about 9 min on 2 cores.
 train_detector:
-  steps: 600           # optimiser steps of `batch` composite images
+  steps: 800           # optimiser steps of `batch` composite images
   time_limit: 600      # seconds; training stops at whichever budget runs out first
   batch: 16
   input_size: [320, 240]   # network input width, height (frames are letterboxed into it)
@@ -23,7 +23,7 @@ train_detector:
   frame_step: 2        # every N-th frame of each controlled video gives a view
 
 detect:
-  backend: motion      # demo: background subtraction (fixed camera). `trained` runs the detector above; its accuracy is not yet verified on the demo (issue 10); coco-ssd for real footage
+  backend: trained     # demo: the detector above (deep learning, as in the paper); motion = background subtraction (fixed camera); coco-ssd for real footage of COCO objects
   model: ""            # tf-zoo / onnx: model file; trained: a train-detector folder (default: the one this workflow trains)
   config: ""           # tf-zoo: pbtxt
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all

@@ -124,8 +124,9 @@ def _occluder(rng: np.random.Generator, h: int, w: int, box: tuple[int, int, int
 
 
 def _place(crop: Crop, rng: np.random.Generator, w: int, h: int, scale_range: tuple[float, float]
-           ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """Resized, maybe flipped crop and mask, and its top-left corner (may hang out of the image)."""
+           ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
+    """Resized, maybe flipped crop and mask, its top-left corner (may hang out of the image)
+    and the input pixels per pixel of the crop's source frame."""
     ch, cw = crop.mask.shape
     side = rng.uniform(*scale_range) * w  # the object's longer side, in input pixels
     s = side / max(cw, ch)
@@ -140,7 +141,7 @@ def _place(crop: Crop, rng: np.random.Generator, w: int, h: int, scale_range: tu
     out = 0.5 if rng.random() < 0.15 else 0.0
     x = int(rng.uniform(-out * nw, w - nw + out * nw)) if w > nw else int(rng.uniform(w - nw, 0))
     y = int(rng.uniform(-out * nh, h - nh + out * nh)) if h > nh else int(rng.uniform(h - nh, 0))
-    return rgb, mask, x, y
+    return rgb, mask, x, y, s * crop.frame_scale
 
 
 def _paste(canvas: np.ndarray, owner: np.ndarray, rgb: np.ndarray, mask: np.ndarray,
@@ -188,9 +189,11 @@ def composite(crops_by_class: Sequence[Sequence[Crop]], backgrounds: BackgroundP
     for k in range(1, n + 1):
         c = present[int(rng.integers(len(present)))]
         group = crops_by_class[c]
-        rgb, mask, x, y = _place(group[int(rng.integers(len(group)))], rng, w, h, scale_range)
-        if rng.random() < 0.3:  # a dark disc below the object, like a turntable
-            _turntable(canvas, rng, x, y, mask.shape[1], mask.shape[0])
+        rgb, mask, x, y, px_per_frame_px = _place(group[int(rng.integers(len(group)))], rng, w, h,
+                                                  scale_range)
+        if rng.random() < 0.5:
+            _turntable(canvas, owner, rng, x, y, mask.shape[1], mask.shape[0],
+                       _widest(group) * px_per_frame_px)
         _paste(canvas, owner, rgb, mask, x, y, k)
         classes.append(c)
         full.append(int((mask > 127).sum()))
@@ -227,10 +230,30 @@ def composite(crops_by_class: Sequence[Sequence[Crop]], backgrounds: BackgroundP
     return Sample(canvas, boxes_a, np.asarray(keep_cls, int), ignore)
 
 
-def _turntable(canvas: np.ndarray, rng: np.random.Generator, x: int, y: int, nw: int, nh: int) -> None:
-    centre = (int(x + nw / 2), int(y + nh * rng.uniform(0.8, 1.0)))
-    axes = (max(2, int(nw * rng.uniform(0.5, 0.7))), max(1, int(nh * rng.uniform(0.1, 0.3))))
-    cv2.ellipse(canvas, centre, axes, 0, 0, 360, [int(v) for v in rng.integers(5, 30, 3)], -1)
+def _widest(group: Sequence[Crop]) -> float:
+    """The object's widest view in its source frames' pixels (its turntable is wider still)."""
+    return max(c.mask.shape[1] / c.frame_scale for c in group)
+
+
+def _turntable(canvas: np.ndarray, owner: np.ndarray, rng: np.random.Generator, x: int, y: int,
+               nw: int, nh: int, widest: float) -> None:
+    """A dark disc with a visible rim under the object, as wide as a turntable that carries
+    every view of it: seen end-on, the object is far narrower than its disc, and a detector
+    that never saw that learns the disc as part of the object."""
+    a = max(2, int(0.5 * widest * rng.uniform(1.0, 1.35)))
+    b = max(1, int(a * rng.uniform(0.12, 0.6)))  # from a low to a high camera
+    cx = int(x + nw / 2 + rng.uniform(-0.08, 0.08) * nw)
+    cy = int(y + nh - b * rng.uniform(0.3, 1.0))
+    rim = max(1, int(a * rng.uniform(0.02, 0.1)))
+    side = [int(v) for v in rng.integers(3, 25, 3)]
+    top = [int(v) for v in rng.integers(5, 35, 3)]
+    disc = np.zeros(owner.shape, np.uint8)
+    cv2.ellipse(disc, (cx, cy + rim), (a, b), 0, 0, 180, 1, -1)
+    cv2.rectangle(disc, (cx - a, cy), (cx + a, cy + rim), 1, -1)
+    cv2.ellipse(disc, (cx, cy), (a, b), 0, 0, 360, 2, -1)
+    canvas[disc == 1] = side
+    canvas[disc == 2] = top
+    owner[disc > 0] = 0  # it hides what was pasted before it
 
 
 def _finish(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -32,6 +32,7 @@ class Crop:
     mask: np.ndarray  # (h, w) uint8, 255 = object
     cls: int
     source: str  # "video:frame", for messages
+    frame_scale: float = 1.0  # crop pixels per frame pixel (crops are shrunk to max_side)
 
 
 @dataclass
@@ -96,7 +97,8 @@ def controlled_crops(video: str | Path, cls: int, step: int = 1, threshold: int 
             size = (max(1, round(w * s)), max(1, round(h * s)))
             rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
             m = cv2.resize(m, size, interpolation=cv2.INTER_NEAREST)
-        crops.append(Crop(np.ascontiguousarray(rgb), np.ascontiguousarray(m), cls, f"{video}:{frame}"))
+        crops.append(Crop(np.ascontiguousarray(rgb), np.ascontiguousarray(m), cls,
+                          f"{video}:{frame}", s))
     if not crops:
         raise InputError(f"{video}: no object found before a black background (no pixel above "
                          f"grey level {threshold}); is this a controlled video? For other footage "

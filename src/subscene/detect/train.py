@@ -55,7 +55,7 @@ class TrainOptions:
 
     input_size: tuple[int, ...] = opt((320, 240), min=32, metavar="W,H")
     """network input width,height (multiples of 8); frames are letterboxed into it"""
-    steps: int = opt(600, min=1)
+    steps: int = opt(800, min=1)
     """optimiser steps (each one batch)"""
     time_limit: float = opt(600.0, min=0.0)
     """stop after this many seconds of training (0: no limit); the demo's budget is 10 min"""
@@ -182,12 +182,14 @@ def make_targets(samples: list[Sample], n_classes: int, size: tuple[int, int]
     heat = np.zeros((len(samples), n_classes, gh, gw), np.float32)
     boxes = np.zeros((len(samples), 4, gh, gw), np.float32)
     weight = np.zeros((len(samples), gh, gw), np.float32)
+    owner_g = np.zeros((gh, gw), np.float32)
     valid = np.ones((len(samples), gh, gw), np.float32)
     ys = (np.arange(gh) + 0.5) * STRIDE
     xs = (np.arange(gw) + 0.5) * STRIDE
     for i, s in enumerate(samples):
         if s.ignore.any():
             valid[i] = 1.0 - s.ignore[ys.astype(int)[:, None], xs.astype(int)[None, :]]
+        owner_g[:] = 0.0
         for (left, top, w, h), c in zip(s.boxes, s.classes, strict=True):
             cx, cy = left + w / 2, top + h / 2
             ci, cj = min(gh - 1, int(cy // STRIDE)), min(gw - 1, int(cx // STRIDE))
@@ -198,8 +200,12 @@ def make_targets(samples: list[Sample], n_classes: int, size: tuple[int, int]
             inside = ((xs[None, :] >= left) & (xs[None, :] <= left + w)
                       & (ys[:, None] >= top) & (ys[:, None] <= top + h))
             inside[ci, cj] = True  # the peak cell always regresses, however thin the box
-            take = inside & (g >= 0.3) & (g > weight[i])
-            weight[i][take] = g[take]
+            take = inside & (g >= 0.3) & (g > owner_g)
+            owner_g[take] = g[take]
+            # Every object weighs the same in the box loss, however many cells it covers:
+            # else the side views of an object (wide boxes, many cells) drown its end-on
+            # views (a few cells) and every box regresses towards the class's mean shape.
+            weight[i][take] = g[take] / g[take].sum()
             for k, v in enumerate((left, top, left + w, top + h)):
                 boxes[i, k][take] = v
     return {k: torch.from_numpy(v) for k, v in
