@@ -99,6 +99,11 @@ def cloud_dirs(video, obj, variant, engine):
 RECON, EVAL = cloud_dirs("{video}", "{object}", "{variant}", "{engine}")
 
 
+def features_db(wildcards):
+    """The matched feature database both engines of one frame set share (beside their folders)."""
+    return f"results/{wildcards.video}/recon/{wildcards.object}/{wildcards.variant}/features.db"
+
+
 def optional(flag, value):
     """[flag, value] for a shell line's {params.x:q} (each item quoted), or [] when the value
     is unset (None, "", []); lists are given comma-separated."""

@@ -37,6 +37,9 @@ rule reconstruct:
         max_features=config["reconstruct"]["max_features"],
         dense=config["reconstruct"]["dense"],
         extra=extra_args(config["reconstruct"].get("extra"), "--colmap-option"),
+        # Both engines of one frame set match the same features: the first job extracts and
+        # matches into this file, the other copies it (a lock orders two jobs running at once).
+        database=features_db,
     conda:
         CONDA_ENV
     log:
@@ -51,4 +54,4 @@ rule reconstruct:
         "{SUBSCENE} reconstruct {params.args:q} --out {params.out:q} --engine {wildcards.engine:q}"
         " --matcher {params.matcher:q} --camera-model {params.camera_model:q}"
         " --max-features {params.max_features:q} --dense {params.dense:q}"
-        " --threads {threads:q} {params.extra:q} > {log:q} 2>&1"
+        " --threads {threads:q} --database {params.database:q} {params.extra:q} > {log:q} 2>&1"
