@@ -17,7 +17,7 @@ from subscene.core.mot import read_gt, read_mot
 from subscene.core.video import read_frames
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.ap import average_precision, evaluate_detections
-from subscene.detect.augment import BackgroundPool, Sample, composite
+from subscene.detect.augment import BackgroundPool, Sample, _turntable, composite
 from subscene.detect.labels import (
     controlled_crops,
     mask_box,
@@ -105,6 +105,35 @@ def test_composites_label_the_visible_pixels(scenes):
     peak = np.argwhere(t["heat"][0, 1].numpy() >= 0.999).tolist()
     assert peak == [[25 // 8, 40 // 8]]  # the cell holding the box centre (40, 25)
     assert t["boxes"][0, :, 3, 5].tolist() == [20.0, 10.0, 60.0, 40.0]
+
+
+def test_every_object_weighs_the_same_in_the_box_loss():
+    # A wide side view covers many cells, an end-on view a few; each must still count once,
+    # or the boxes regress towards the class's mean shape.
+    wide = Sample(np.zeros((120, 160, 3), np.uint8), np.array([[8.0, 8.0, 120.0, 48.0],
+                                                              [60.0, 70.0, 14.0, 44.0]]),
+                  np.array([0, 0]), np.zeros((120, 160), bool))
+    w = make_targets([wide], 1, (160, 120))["weight"][0].numpy()
+    cells_wide = w[1:7, 1:16]
+    cells_thin = w[8:15, 7:10]
+    assert (cells_wide > 0).sum() > 3 * (cells_thin > 0).sum()
+    assert cells_wide.sum() == pytest.approx(1.0, abs=1e-5)
+    assert cells_thin.sum() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_turntable_discs_are_as_wide_as_the_widest_view(scenes):
+    crops = controlled_crops(scenes["truck"].video, 0, 1)
+    widest = max(c.mask.shape[1] / c.frame_scale for c in crops)
+    gt = read_gt(scenes["truck"].gt_txt)
+    assert widest == pytest.approx(gt["width"].max(), abs=3)
+    # On a plain grey canvas the dark pixels below a narrow (end-on) view are its disc.
+    rng = np.random.default_rng(3)
+    canvas = np.full((200, 300, 3), 128, np.uint8)
+    owner = np.ones((200, 300), np.int16)
+    _turntable(canvas, owner, rng, 140, 60, 20, 60, widest=100.0)
+    dark = np.flatnonzero((canvas.max(axis=2) < 60).any(axis=0))
+    assert dark[-1] - dark[0] + 1 >= 100  # wider than the widest view, not the 20 px one
+    assert (owner[canvas.max(axis=2) < 60] == 0).all()  # it hides what it covers
 
 
 def test_training_writes_an_onnx_model_and_resumes(trained, scenes, tmp_path):
