@@ -49,7 +49,8 @@ objects:
   exclude: [person]    # never reconstruct IDs of these classes (a hand holding the object); [] = none
 
 mask:
-  samples: 40          # the paper used 200
+  samples: 60          # demo: views per object (stage default 40; the paper used 200). At 40 (9 deg
+                       # apart) the banana's end-on views share too few features and its model splits
   pad: 0.1
   refine: static       # demo: fixed camera, so drop pixels that match the background (stage default
                        # none, the paper's plain box) | grabcut

@@ -266,6 +266,11 @@ def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] |
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = opts.seed
     verification.filter_stationary_matches = opts.filter_stationary
+    # An object turning before the camera is never a planar scene, but a thin one (a banana)
+    # fits a homography within 4 px almost as well as a fundamental matrix: at COLMAP's 0.8
+    # its pairs became PLANAR_OR_PANORAMIC (206 of 215 on the demo banana), GLOMAP's
+    # calibration found no pair and incremental mapping no initial pair.
+    verification.max_H_inlier_ratio = 0.95
     sequential = pycolmap.SequentialPairingOptions()
     sequential.overlap = opts.sequential_overlap
     sequential.quadratic_overlap = True
