@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from test_video import moving_square
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import write_mot
@@ -16,17 +17,10 @@ from subscene.objects.mask import MaskOptions, sample_and_mask, sample_frames
 
 def _video(path: Path, n: int = 30, size=(160, 120)) -> list[tuple[int, int, int, int]]:
     """A textured square moving right over a textured background; returns its true boxes."""
-    rng = np.random.default_rng(0)
-    bg = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
-    tex = rng.integers(0, 255, (30, 30, 3), dtype=np.uint8)
+    frames, boxes = moving_square(n, size)
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, size)
-    boxes = []
-    for i in range(n):
-        img = bg.copy()
-        x, y = 10 + 3 * i, 40
-        img[y:y + 30, x:x + 30] = tex
+    for img in frames:
         writer.write(img)
-        boxes.append((x, y, 30, 30))
     writer.release()
     return boxes
 

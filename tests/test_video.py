@@ -31,7 +31,8 @@ def _grey_number(img: np.ndarray) -> int:
     return int(round(float(np.median(img[h - 10:, w - 10:])) / 10)) + 1
 
 
-def _moving_square(n: int, size=(160, 120)) -> tuple[list[np.ndarray], list[tuple]]:
+def moving_square(n: int, size=(160, 120)) -> tuple[list[np.ndarray], list[tuple]]:
+    """A textured 30 px square moving right over a textured background, and its true boxes."""
     rng = np.random.default_rng(0)
     bg = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
     tex = rng.integers(0, 255, (30, 30, 3), dtype=np.uint8)
@@ -68,7 +69,7 @@ def test_header_count_one_too_many_decoding_decides(tmp_path: Path):
 def test_motion_detect_and_static_mask_on_a_file_whose_header_overcounts(tmp_path: Path):
     """The phone/webcam case: header 30 frames, 29 decode; detect and mask used to fail with
     'frames [30] are past the end of the video'."""
-    frames, boxes = _moving_square(30)
+    frames, boxes = moving_square(30)
     video = break_last_frame(write_video(tmp_path / "v.mp4", frames))
     assert probe(video).header_frames == 30 and count_frames(video) == 29
     det = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion"))
@@ -153,7 +154,7 @@ def test_folder_with_images_of_another_size_names_the_file(tmp_path: Path):
 
 
 def test_detect_and_mask_accept_a_folder_of_images(tmp_path: Path):
-    frames, boxes = _moving_square(24)
+    frames, boxes = moving_square(24)
     folder = _image_folder(tmp_path / "photos", frames, [f"{i:03d}.png" for i in range(1, 25)])
     det = run_detect(folder, tmp_path / "det.txt", DetectOptions(backend="motion"))
     assert det.n_frames == 24 and det.n_detections > 0

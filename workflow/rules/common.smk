@@ -89,11 +89,16 @@ wildcard_constraints:
     subject=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
 
 
+def frame_set_dir(video, obj, variant):
+    """The reconstructions of one frame set (a folder per engine beside what they share)."""
+    return f"results/{video}/recon/{obj}/{variant}"
+
+
 def cloud_dirs(video, obj, variant, engine):
     """(reconstruction folder, evaluation folder) of one cloud: the one place that spells
     them, also for the rules that read another video's clouds (reference)."""
-    tail = f"{obj}/{variant}/{engine}"
-    return f"results/{video}/recon/{tail}", f"results/{video}/eval/{tail}"
+    return (f"{frame_set_dir(video, obj, variant)}/{engine}",
+            f"results/{video}/eval/{obj}/{variant}/{engine}")
 
 
 RECON, EVAL = cloud_dirs("{video}", "{object}", "{variant}", "{engine}")
@@ -101,7 +106,7 @@ RECON, EVAL = cloud_dirs("{video}", "{object}", "{variant}", "{engine}")
 
 def features_db(wildcards):
     """The matched feature database both engines of one frame set share (beside their folders)."""
-    return f"results/{wildcards.video}/recon/{wildcards.object}/{wildcards.variant}/features.db"
+    return f"{frame_set_dir(wildcards.video, wildcards.object, wildcards.variant)}/features.db"
 
 
 def optional(flag, value):
