@@ -102,7 +102,8 @@ def test_missing_reference_is_a_user_error(tmp_path: Path, capsys) -> None:
     assert rc == 2 and "nope.ply" in capsys.readouterr().err
 
 
-def test_ground_truth_mesh(tmp_path: Path) -> None:
+def _truck_mesh(path: Path, shift: float = 0.0) -> Path:
+    """toy_truck's true surface as a triangle mesh (moved along x by ``shift``)."""
     import open3d as o3d
 
     parts = [((-35, -15, 5), (35, 15, 20)), ((10, -14, 20), (35, 14, 32)),
@@ -111,10 +112,15 @@ def test_ground_truth_mesh(tmp_path: Path) -> None:
     for lo, hi in parts:
         v, f = _box_faces(lo, hi)
         faces.append(f + sum(len(x) for x in verts))
-        verts.append(v)
+        verts.append(v + [shift, 0, 0])
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.concatenate(verts)),
                                      o3d.utility.Vector3iVector(np.concatenate(faces)))
-    o3d.io.write_triangle_mesh(str(tmp_path / "gt.ply"), mesh)
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return path
+
+
+def test_ground_truth_mesh(tmp_path: Path) -> None:
+    _truck_mesh(tmp_path / "gt.ply")
     rng = np.random.default_rng(3)
     cloud = toy_truck(6000, rng)
     write_ply(tmp_path / "ref.ply", toy_truck(8000, rng))
@@ -145,3 +151,36 @@ def test_options_come_from_one_place(tmp_path: Path, capsys) -> None:
     rc = main(["evaluate", str(tmp_path / "c.ply"), "--reference", str(tmp_path / "c.ply"),
                "--out", str(tmp_path / "m.json"), "--min-fitness", "2"])
     assert rc == 2 and "min_fitness" in capsys.readouterr().err
+
+
+def test_reference_measured_against_its_mesh_starts_each_cloud(tmp_path: Path) -> None:
+    """`reference --mesh` measures the reference against the truth (the reference-vs-mesh
+    row) and keeps its transform; a cloud evaluated with that report reaches the mesh through
+    its reference with one ICP, landing where the full search lands. A report made against
+    another mesh file is not trusted."""
+    mesh = _truck_mesh(tmp_path / "gt.ply")
+    rng = np.random.default_rng(5)
+    ref = _moved(toy_truck(8000, rng), 3)  # the reference's own frame is not the mesh's
+    ref[:, 2] += rng.normal(0, 0.1, len(ref))
+    write_ply(tmp_path / "ref.ply", ref)
+    assert main(["reference", str(tmp_path / "ref.ply"), "--out", str(tmp_path / "clean.ply"),
+                 "--report", str(tmp_path / "clean.json"), "--mesh", str(mesh), "--no-plane",
+                 "--sor-neighbors", "0", "--no-cluster"]) == 0
+    clean = json.loads((tmp_path / "clean.json").read_text())
+    assert clean["status_gt"] == "ok" and 0 < clean["mean_gt"] < 0.15
+    assert clean["mesh"] == str(mesh) and "n_valid_gt" in clean
+
+    write_ply(tmp_path / "cloud.ply", _moved(toy_truck(6000, rng), 2))
+    runs = {"full": [], "through": ["--reference-report", str(tmp_path / "clean.json")]}
+    other = _truck_mesh(tmp_path / "other.ply", shift=0.001)
+    for name, extra in (*runs.items(), ("other", ["--reference-report", str(tmp_path / "clean.json")])):
+        m = other if name == "other" else mesh
+        main(["evaluate", str(tmp_path / "cloud.ply"), "--reference", str(tmp_path / "clean.ply"),
+              "--out", str(tmp_path / f"{name}.json"), "--mesh", str(m), *extra])
+    full, through, against_other = (json.loads((tmp_path / f"{n}.json").read_text())
+                                    for n in ("full", "through", "other"))
+    assert through["registration_gt"]["hypothesis"] == "given"
+    assert full["registration_gt"]["hypothesis"] != "given"
+    assert against_other["registration_gt"]["hypothesis"] != "given"
+    assert through["status_gt"] == full["status_gt"] == "ok"
+    assert through["mean_gt"] == pytest.approx(full["mean_gt"], abs=0.01) and full["mean_gt"] < 0.05

@@ -136,7 +136,10 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[Pa
             clean = _write(base / "reference" / "clean.json", {
                 "status": "ok", "n_input": 455_800, "n_after_plane": 300_000,
                 "n_after_outliers": 200_000, "n_after_cluster": N_REF, "n_output": N_REF,
-                "dimensions": dims})
+                "dimensions": dims,
+                # reference --mesh: the reference itself against the true mesh
+                "status_gt": "ok", "mean_gt": 0.31 if subject == "truck" else 0.42,
+                "sd_gt": 0.2, "n_valid_gt": N_REF})
             records.append(_record(
                 base / "reference" / "record.json",
                 RecordInputs(recon_status=status, cameras=cams, scale=scl, clean=clean, gt=gt),
@@ -259,6 +262,17 @@ def test_table3_errors_and_table4_statistics(built) -> None:
     assert _md_cell(tables / "table3.md", "Truck", "incremental Err") == "0.04"
     assert _md_cell(tables / "table3.md", "Truck", "MM") == "71.00"
     assert _md_cell(tables / "table3.md", "Car", "global") == "NA"
+
+
+def test_reference_rows_against_the_true_mesh(built) -> None:
+    """Each reference has its own row in the ground-truth table, from its cleaning report."""
+    tables, _, records, _ = built
+    gt = pd.read_csv(tables / "gt_accuracy.csv")
+    ref = gt[gt["variant"] == "reference"].set_index(["subject", "engine"])
+    assert len(ref) == 4 and ref.loc[("truck", "global"), "mean_gt"] == 0.31
+    assert ref.loc[("car", "incremental"), "mean_gt"] == 0.42
+    rec = json.loads(next(r for r in records if "reference" in r.parts).read_text())
+    assert rec["stages"]["evaluate_gt"] == "ok" and "n_valid_gt" not in rec["clean_steps"]
 
 
 def test_tables_2_8_9_10(built) -> None:

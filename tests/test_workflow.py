@@ -143,6 +143,8 @@ def test_reconstruction_half_end_to_end_fills_every_table(truck_run: Path):
     assert ctrl.status == "ok", ctrl.reason
     assert abs(float(ctrl.scale_error_pct)) < 2.0
     assert float(ctrl.mean_gt) < 2.0  # mm, against the generator's mesh
+    ref = table[table["variant"] == "reference"].iloc[0]
+    assert float(ref.mean_gt) < 2.0  # the reference itself, measured by the reference stage
     for name in ("table2.md", "table3.md", "table4.md", "table5_incremental.md", "table10.md",
                  "summary.md"):
         assert (workdir / "results/tables" / name).stat().st_size > 0, name

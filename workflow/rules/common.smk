@@ -153,6 +153,14 @@ def gt_input(wildcards):
     return [g] if g else []
 
 
+def mesh_option(gt, subject):
+    """``--mesh`` and the subject's true mesh in a ground-truth folder, or [] without one."""
+    if not gt:
+        return []
+    mesh = Path(gt[0]) / "meshes" / f"{subject}.ply"
+    return ["--mesh", str(mesh)] if mesh.is_file() else []
+
+
 def measurements_file(video):
     m = SAMPLES[video]["measurements"]
     if m:

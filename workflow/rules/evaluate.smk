@@ -6,15 +6,14 @@ def evaluate_inputs(wildcards):
     return {"cloud": f"{EVAL.format(**wildcards)}/scaled.ply",
             "scale": f"{EVAL.format(**wildcards)}/scale.json",
             "reference": f"results/reference/{subject}/{wildcards.engine}/reference.ply",
+            "reference_report": f"results/reference/{subject}/{wildcards.engine}/clean.json",
             "gt": gt_input(wildcards)}
 
 
 def mesh_arg(wildcards, input):
-    if not input.gt:
-        return []
-    subject = subject_of(wildcards.video, wildcards.object)
-    mesh = Path(input.gt[0]) / "meshes" / f"{subject}.ply"
-    return ["--mesh", str(mesh)] if mesh.is_file() else []
+    args = mesh_option(input.gt, subject_of(wildcards.video, wildcards.object))
+    # the reference's own registration to the mesh starts this cloud's
+    return args + ["--reference-report", input.reference_report] if args else []
 
 
 rule evaluate:

@@ -17,8 +17,10 @@ def reference_cloud(subject, engine):
 
 def reference_source(wildcards):
     _, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
+    video = controlled_video(wildcards.subject)
     return {"cloud": f"{ev}/scaled.ply", "scale": f"{ev}/scale.json",
-            "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json"}
+            "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json",
+            "gt": [gt_dir(video)] if gt_dir(video) else []}
 
 
 rule reference:
@@ -27,6 +29,8 @@ rule reference:
     output:
         cloud="results/reference/{subject}/{engine}/reference.ply",
         report="results/reference/{subject}/{engine}/clean.json",
+    params:
+        mesh=lambda wc, input: mesh_option(input.gt, wc.subject),
     conda:
         CONDA_ENV
     log:
@@ -41,4 +45,4 @@ rule reference:
         # Camera centres are in SfM units; the scale report turns them into mm like the cloud.
         "{SUBSCENE} reference {input.cloud:q} --cameras {input.cameras:q}"
         " --scale-report {input.scale:q} --out {output.cloud:q} --report {output.report:q}"
-        " --threads {threads:q} > {log:q} 2>&1"
+        " {params.mesh:q} --threads {threads:q} > {log:q} 2>&1"

@@ -10,6 +10,7 @@ A failed registration is a result, not an error: the JSON says ``"status": "NA"`
 from __future__ import annotations
 
 import argparse
+import filecmp
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -19,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from subscene.core.atomic import atomic_path, exit_on_sigterm
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.jsonio import write_json
+from subscene.core.jsonio import read_json, write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
 from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
@@ -147,9 +148,14 @@ def evaluate_arrays(
 
 def evaluate_cloud(
     cloud: Path, reference: Path, out: Path, options: EvaluateOptions | None = None,
-    mesh: Path | None = None,
+    mesh: Path | None = None, reference_report: Path | None = None,
 ) -> Path:
-    """Register ``cloud`` to ``reference``, write metrics JSON to ``out`` and return it."""
+    """Register ``cloud`` to ``reference``, write metrics JSON to ``out`` and return it.
+
+    With ``mesh``, also against the true mesh. ``reference_report`` (the reference's
+    clean.json, when the reference stage registered it to the same mesh) lets that second
+    registration start from cloud -> reference -> mesh: one ICP instead of a search.
+    """
     opt = options or EvaluateOptions()
     cloud, reference, out = Path(cloud), Path(reference), Path(out)
     xyz, rgb = read_ply(cloud)
@@ -165,7 +171,11 @@ def evaluate_cloud(
                        header="x,y,z,distance", comments="")
     if mesh is not None:
         metrics["mesh"] = str(mesh)
-        metrics.update(_mesh_metrics(xyz, Path(mesh), opt))
+        init = None
+        ref_to_mesh = reference_to_mesh(reference_report, Path(mesh)) if reference_report else None
+        if ref_to_mesh is not None and metrics["status"] == "ok":
+            init = ref_to_mesh @ np.asarray(metrics["registration"]["transform"])
+        metrics.update(mesh_metrics(xyz, Path(mesh), opt, init=init))
     unknown = set(metrics) - set(EVAL_KEYS)
     assert not unknown, f"eval.json keys {unknown} are not in EVAL_KEYS (and docs/contracts.md)"
     write_json(out, {k: metrics.get(k) for k in EVAL_KEYS})
@@ -174,13 +184,25 @@ def evaluate_cloud(
     return out
 
 
-def _mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions) -> dict:
+def mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions,
+                 init: np.ndarray | None = None) -> dict:
+    """The ``*_gt`` keys of eval.json: ``xyz`` registered to the true mesh and its distances.
+
+    ``init`` (cloud -> mesh, e.g. cloud -> reference composed with reference -> mesh) skips
+    the search over coarse hypotheses; should its ICP fail, the full search runs.
+    """
+    mesh = Path(mesh)
     if not mesh.is_file():
         raise InputError(f"ground-truth mesh not found: {mesh}")
     if len(xyz) == 0:
         return {"status_gt": "NA", "reason_gt": "cloud is empty"}
     samples = sample_mesh(mesh, opt.mesh_samples)
-    reg = register(xyz, samples, opt.registration) if opt.register else Registration("ok")
+    if not opt.register:
+        reg = Registration("ok")
+    else:
+        reg = register(xyz, samples, opt.registration, init=init) if init is not None else None
+        if reg is None or reg.status != "ok":
+            reg = register(xyz, samples, opt.registration)
     res: dict = {"registration_gt": reg.to_dict(), "status_gt": reg.status, "reason_gt": reg.reason}
     if reg.status == "ok":
         d = mesh_distances(apply_transform(xyz, reg.transform), mesh)
@@ -188,11 +210,33 @@ def _mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions) -> dict:
     return res
 
 
+def reference_to_mesh(report: Path, mesh: Path) -> np.ndarray | None:
+    """The reference -> ``mesh`` transform in a reference's clean.json; None when the report
+    has none or measured the reference against another mesh (a mesh in another frame would
+    make the composed start wrong, and ICP could settle there)."""
+    data = read_json(Path(report), "the reference's clean.json (subscene reference --mesh)")
+    reg = data.get("registration_gt") or {}
+    if data.get("status_gt") != "ok" or reg.get("transform") is None:
+        return None
+    theirs = Path(str(data.get("mesh") or ""))
+    if not theirs.is_file() or not filecmp.cmp(theirs, mesh, shallow=False):
+        logger.info("evaluate: %s measured the reference against %s, not %s; searching the "
+                    "registration to the mesh from scratch", report, theirs, mesh)
+        return None
+    t = np.asarray(reg["transform"], dtype=np.float64)
+    if t.shape != (4, 4) or not np.isfinite(t).all():
+        raise InputError(f"{report}: registration_gt.transform is not a finite 4x4 matrix")
+    return t
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("cloud", type=Path, help="cloud to evaluate (PLY)")
     p.add_argument("--reference", type=Path, required=True, help="reference cloud (PLY)")
     p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
     p.add_argument("--mesh", type=Path, help="ground-truth mesh: also report mean_gt/sd_gt")
+    p.add_argument("--reference-report", type=Path,
+                   help="the reference's clean.json: when it registered the reference to the "
+                        "same --mesh, this cloud's mesh registration starts from it")
     add_options(p, EvaluateOptions)
     add_options(p, C2COptions, skip=("threads",), group="C2C distance (CloudCompare's)")
     add_options(p, RegisterOptions, group="registration")
@@ -203,5 +247,6 @@ def run_cli(args: argparse.Namespace) -> int:
                     registration=from_args(RegisterOptions, args))
     limit_open3d_threads(opt.threads)
     with exit_on_sigterm():
-        evaluate_cloud(args.cloud, args.reference, args.out, opt, mesh=args.mesh)
+        evaluate_cloud(args.cloud, args.reference, args.out, opt, mesh=args.mesh,
+                       reference_report=args.reference_report)
     return 0

@@ -27,6 +27,7 @@ from subscene.core.jsonio import write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
 from subscene.evaluation.dimensions import dimensions
+from subscene.evaluation.evaluate import EvaluateOptions, mesh_metrics
 from subscene.evaluation.register import limit_open3d_threads
 from subscene.reconstruction.scale import read_scale_factor
 
@@ -291,8 +292,14 @@ def _camera_centres(path: Path, factor: float) -> np.ndarray:
 def clean_reference(
     cloud: Path, out: Path, report: Path, options: ReferenceOptions | None = None,
     cameras: Path | None = None, camera_scale: float = 1.0, scale_report: Path | None = None,
+    mesh: Path | None = None,
 ) -> tuple[Path | None, Path]:
     """Clean ``cloud`` into ``out`` (PLY) and write the step counts to ``report`` (JSON).
+
+    With ``mesh`` (a generated scene's true mesh), the cleaned reference is registered to it
+    and measured like any cloud (the ``*_gt`` keys of eval.json): how far the reference itself
+    is from the truth, and the transform that lets each evaluated cloud reach the mesh
+    through its reference.
 
     Camera centres are in SfM units; a cloud scaled to mm needs them scaled too: by
     ``camera_scale``, or by the factor of ``scale_report`` (scale.json; an NA scale leaves the
@@ -313,6 +320,13 @@ def clean_reference(
     rep = {"cloud": str(cloud), **rep, "camera_scale": camera_scale if cameras else None,
            "options": asdict(opt)}
     written = None
+    if mesh is not None:
+        rep["mesh"] = str(mesh)
+        if rep["status"] == "ok":
+            logger.info("reference: measuring the cleaned cloud against %s", mesh)
+            rep.update(mesh_metrics(xyz[keep], Path(mesh), EvaluateOptions(threads=opt.threads)))
+        else:
+            rep.update(status_gt="NA", reason_gt=rep["reason"])
     if rep["status"] == "ok":
         write_ply(out, xyz[keep], None if rgb is None else rgb[keep])
         written = Path(out)
@@ -330,6 +344,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", type=Path, required=True, help="cleaning report (JSON)")
     p.add_argument("--cameras", type=Path,
                    help="cameras.csv: camera centres decide which side is up")
+    p.add_argument("--mesh", type=Path,
+                   help="true mesh of the subject (generated scenes): also measure the "
+                        "reference against it (mean_gt, sd_gt ... in the report)")
     scaling = p.add_mutually_exclusive_group()
     scaling.add_argument("--scale-report", type=Path,
                          help="scale.json of the cloud: its scale_factor brings the camera "
@@ -344,5 +361,5 @@ def run_cli(args: argparse.Namespace) -> int:
     limit_open3d_threads(opt.threads)
     with exit_on_sigterm():
         clean_reference(args.cloud, args.out, args.report, opt, args.cameras, args.camera_scale,
-                        scale_report=args.scale_report)
+                        scale_report=args.scale_report, mesh=args.mesh)
     return 0

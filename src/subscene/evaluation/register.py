@@ -186,8 +186,13 @@ def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, 
     return np.asarray(_icp(_pcd(src), tgt_p, t, dist, 30).transformation)
 
 
-def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None) -> Registration:
-    """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``."""
+def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None,
+             init: np.ndarray | None = None) -> Registration:
+    """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``.
+
+    ``init``: a transform already known to be close (e.g. composed from two registrations);
+    it replaces the search over coarse hypotheses, and only the ICP refinement runs.
+    """
     opt = options or RegisterOptions()
     source = np.asarray(source, dtype=np.float64).reshape(-1, 3)
     target = np.asarray(target, dtype=np.float64).reshape(-1, 3)
@@ -205,9 +210,11 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
         return Registration("NA", f"too few points after {voxel:.4g} voxel downsampling")
 
     hyps: list[tuple[str, np.ndarray]] = [("identity", np.eye(4))]
-    if opt.method in ("auto", "pca"):
+    if init is not None:
+        hyps = [("given", np.asarray(init, dtype=np.float64))]
+    elif opt.method in ("auto", "pca"):
         hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
-    if opt.method in ("auto", "fpfh"):
+    if init is None and opt.method in ("auto", "fpfh"):
         t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
         if t is not None:
             hyps.append(("fpfh", t))

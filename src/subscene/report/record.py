@@ -303,13 +303,15 @@ def build_record(inputs: RecordInputs, options: RecordOptions) -> dict[str, Any]
     if cam_failure:
         failures["cameras"] = cam_failure
 
-    # The one eval.json holds the ground-truth comparison too, with its own status.
-    ev_raw = loaded["evaluate_ref"][0] or {}
+    # The one eval.json holds the ground-truth comparison too, with its own status; a
+    # reference was measured against the true mesh by its cleaning stage (clean.json).
+    gt_source = "clean" if options.variant == "reference" else "evaluate_ref"
+    ev_raw = loaded[gt_source][0] or {}
     gt: dict[str, Any] = {}
     sources["evaluate_gt"] = None
     # (eval.json lists every key; they are null when no mesh was given)
     if ev_raw.get("status_gt") is not None or ev_raw.get("mean_gt") is not None:
-        sources["evaluate_gt"] = sources["evaluate_ref"]
+        sources["evaluate_gt"] = sources[gt_source]
         if is_ok(ev_raw, "status_gt"):
             gt = ev_raw
         else:
@@ -347,7 +349,8 @@ def build_record(inputs: RecordInputs, options: RecordOptions) -> dict[str, Any]
         "dimensions": dims,
         "true_dimensions": true_dimensions(inputs.gt, subject) if subject else None,
         "scale_pairs": data["scale"].get("pairs") or [],
-        "clean_steps": {k: integer(v) for k, v in cln.items() if k.startswith("n_")} or None,
+        "clean_steps": {k: integer(v) for k, v in cln.items()
+                        if k.startswith("n_") and not k.endswith("_gt")} or None,
         "cameras": cams,
         "stages": {s: ("NA" if s in failures else ("absent" if sources.get(s) is None else "ok"))
                    for s in STAGES},
