@@ -311,8 +311,8 @@ def test_pure_noise_images_are_na(tmp_path):
     res = reconstruct(imgs, tmp_path / "recon", ReconstructOptions(min_registered=5))
     assert res.status == "NA" and res.reason
     status = json.loads((tmp_path / "recon" / "status.json").read_text())
-    # the second try found nothing more than the first: no third one (hopeless, stop early)
-    assert status["status"] == "NA" and status["map_attempts"] == 2
+    # the first try registered under a quarter of the views: hopeless, no second seed
+    assert status["status"] == "NA" and status["map_attempts"] == 1
 
 
 def test_rerun_replaces_the_output_folder(scene, tmp_path):

@@ -102,7 +102,12 @@ class ReconstructOptions:
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
     map_attempts: int = opt(3, min=1)
     """mapping tries (other seeds) while the largest model registers < 90% of the images;
-    a try that registers no more images than the best one so far stops the tries"""
+    a try that registers no more images than the best one so far, or under a quarter of
+    them (nothing to join: the views do not connect), stops the tries"""
+    map_init_trials: int = opt(50, min=1)
+    """incremental mapping: initial image pairs tried before giving up (COLMAP: 200). On a
+    hopeless set (a raw video's static background) every trial grows a model too small to
+    keep, about a second each; the demo's good sets needed at most 21"""
     database: Path | None = None
     """matched feature database shared by the runs on one frame set (e.g. both engines):
     reused when it was made from the same images, masks and extraction/matching settings,
@@ -279,6 +284,7 @@ def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] |
     sequential.num_threads = opts.threads
     if opts.engine == "incremental":
         pipeline = pycolmap.IncrementalPipelineOptions()
+        pipeline.init_num_trials = opts.map_init_trials
         if opts.max_map_seconds:
             pipeline.max_runtime_seconds = int(math.ceil(opts.max_map_seconds))
         if camera is not None:
@@ -444,7 +450,9 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
 
     Incremental mapping on a turntable sometimes splits into two models, and which views it
     keeps depends on RANSAC draws; a few more tries on the same matches are cheap when they
-    help. A try that finds no larger model than the best so far ends the retries.
+    help. A try that finds no larger model than the best so far ends the retries, and so
+    does a first try that registers under a quarter of the views (failing mappings are the
+    slowest jobs of a run).
     """
     best_models: dict = {}
     best_n = -1
@@ -457,6 +465,12 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
                     attempt + 1, n, n_images)
         if n >= 0.9 * n_images:
             return models, attempt + 1
+        if n < 0.25 * n_images:
+            # A split turntable model keeps about half the views in each part; a quarter or
+            # less means the views do not connect, and another seed will not join them.
+            logger.info("mapping attempt %d registers under a quarter of the images; the "
+                        "views do not connect, no further attempts", attempt + 1)
+            return models if n > best_n else best_models, attempt + 1
         if attempt > 0 and n <= best_n:
             # another seed found no larger model: the views do not connect (not an unlucky
             # split), and a failing mapping is the slowest job of a run; stop here
