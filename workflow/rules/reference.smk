@@ -30,7 +30,7 @@ rule reference:
         cloud="results/reference/{subject}/{engine}/reference.ply",
         report="results/reference/{subject}/{engine}/clean.json",
     params:
-        mesh=lambda wc, input: mesh_option(input.gt, wc.subject),
+        mesh=lambda wc, input: mesh_option(input.get("gt", []), wc.subject),
     conda:
         CONDA_ENV
     log:
