@@ -11,7 +11,7 @@ def evaluate_inputs(wildcards):
 
 
 def mesh_arg(wildcards, input):
-    args = mesh_option(input.gt, subject_of(wildcards.video, wildcards.object))
+    args = mesh_option(input.get("gt", []), subject_of(wildcards.video, wildcards.object))
     # the reference's own registration to the mesh starts this cloud's
     return args + ["--reference-report", input.reference_report] if args else []
 
