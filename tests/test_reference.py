@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +58,7 @@ def test_cleaning_keeps_object_and_drops_the_rest() -> None:
 def test_cameras_decide_up_and_cli(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     pts, is_obj = _scene(rng)
-    write_ply(tmp_path / "ctrl.ply", pts, np.full((len(pts), 3), 9, np.uint8))
+    write_ply(tmp_path / "ctrl.ply", pts, np.full((len(pts), 3), 150, np.uint8))
     a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     cams = np.column_stack([300 * np.cos(a), 300 * np.sin(a), np.full(12, 150.0)])
     rows = "\n".join(f"{i:06d}.jpg,{x},{y},{z}" for i, (x, y, z) in enumerate(cams / 10))
@@ -77,6 +78,68 @@ def test_cameras_decide_up_and_cli(tmp_path: Path) -> None:
     assert "no turntable" in rep2["plane_note"] and keep.mean() > 0.97
     assert rep2["up_from"] == "camera orbit axis" and rep2["up"][2] > 0.99
     assert rep2["dimensions"]["height"] == pytest.approx(31, abs=1.5)
+
+
+def _orbit(n: int = 12) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([300 * np.cos(a), 300 * np.sin(a), np.full(n, 150.0)])
+
+
+def test_black_turntable_slab_goes_by_its_colour() -> None:
+    """CPU stereo on a matt-black turntable gives a slab millimetres thick, into which the
+    object's base sinks: a plane fit leaves most of it (the demo's broccoli measured 140 x 138
+    x 38 mm, the disc). The slab's points are black; the object's are not."""
+    rng = np.random.default_rng(7)
+    obj = toy_truck(30000, rng)
+    obj = obj[obj[:, 2] > 0.3]
+    a = rng.uniform(0, 2 * np.pi, 40000)
+    r = 80 * np.sqrt(rng.uniform(0, 1, 40000))
+    slab = np.column_stack([r * np.cos(a), r * np.sin(a), rng.uniform(-4, 3, 40000)])
+    pts = np.concatenate([obj, slab])
+    rgb = np.concatenate([rng.integers(60, 250, (len(obj), 3)),
+                          rng.integers(0, 16, (len(slab), 3))]).astype(np.uint8)
+    keep, rep = clean_arrays(pts, ReferenceOptions(), _orbit(), rgb)
+    assert keep[len(obj):].mean() < 0.01 and keep[:len(obj)].mean() > 0.95
+    assert rep["n_after_dark"] == len(obj)
+    d = rep["dimensions"]
+    assert (d["length"], d["width"], d["height"]) == pytest.approx((72, 31, 32), abs=1.0)
+    _, blind = clean_arrays(pts, ReferenceOptions(dark_max=0), _orbit(), rgb)
+    assert blind["dimensions"]["length"] > 100  # without the colour: the disc
+
+
+def test_a_part_next_to_the_body_stays_a_far_blob_goes() -> None:
+    """A broccoli's stem: stereo leaves a gap under the head, and DBSCAN makes it a cluster of
+    its own; it is beside the body and substantial, so it stays. A far blob does not."""
+    rng = np.random.default_rng(8)
+    head = rng.normal(0, 1, (30000, 3))
+    head = head / np.linalg.norm(head, axis=1, keepdims=True) * 30 + [0, 0, 70]
+    a = rng.uniform(0, 2 * np.pi, 4000)
+    stem = np.column_stack([8 * np.cos(a), 8 * np.sin(a), rng.uniform(0, 36, 4000)])
+    far = rng.normal([250, 0, 50], 8, (2000, 3))
+    pts = np.concatenate([head, stem, far])
+    keep, rep = clean_arrays(pts, ReferenceOptions(sor_neighbors=0), _orbit())
+    assert keep[:34000].mean() > 0.98 and not keep[34000:].any()
+    assert rep["dimensions"]["height"] == pytest.approx(100, abs=1.5)
+
+
+def test_dimensions_are_measured_on_the_surface_not_its_noise() -> None:
+    """Noise across the surface puts the extreme points outside it; projected onto their
+    neighbours' plane, the box measures its size."""
+    rng = np.random.default_rng(9)
+    box = _box_points((71, 31, 26), 60000, rng)
+    # stereo noise runs along the viewing rays, across the surface: along each face's normal
+    lo, hi = np.array([-35.5, -15.5, 0]), np.array([35.5, 15.5, 26])
+    on_face = np.isclose(box, lo) | np.isclose(box, hi)
+    box = box + on_face * rng.normal(0, 0.3, box.shape)
+    opts = ReferenceOptions(plane=False, sor_neighbors=0, cluster=False)
+    _, raw = clean_arrays(box, replace(opts, surface_k=0))
+    _, surface = clean_arrays(box, opts)
+    true = np.array([71, 31, 26])
+    err = {name: np.abs([r["dimensions"][k] for k in ("length", "width", "height")] - true)
+           for name, r in (("raw", raw), ("surface", surface))}
+    # raw: 2.2-2.3 mm over in each dimension; on the surface about half of that
+    assert err["raw"].min() > 2.0 and (err["surface"] < 0.55 * err["raw"]).all()
+    assert surface["dimensions"]["surface_k"] == 30
 
 
 def test_scale_report_scales_the_camera_centres(tmp_path: Path) -> None:

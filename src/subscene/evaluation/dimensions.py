@@ -75,6 +75,31 @@ def robust_extent(values: np.ndarray, neighbours: int = 5, gap_fraction: float =
     return float(v[hi_i] - v[lo_i])
 
 
+def project_to_surface(xyz: np.ndarray, k: int = 30, chunk: int = 50_000,
+                       workers: int = -1) -> np.ndarray:
+    """Each point moved onto the least-squares plane of its ``k`` nearest neighbours: the
+    surface the points sample, without the noise across it (a moving-least-squares step of
+    degree one). Measured at their extremes, raw points overstate every dimension by about
+    the noise amplitude on each side."""
+    from scipy.spatial import cKDTree
+
+    from subscene.evaluation.c2c import smallest_eigenpairs
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    k = min(k, len(xyz))
+    tree = cKDTree(xyz)
+    out = np.empty_like(xyz)
+    for s in range(0, len(xyz), chunk):
+        q = xyz[s:s + chunk]
+        _, j = tree.query(q, k=k, workers=workers)
+        nb = xyz[j]
+        centre = nb.mean(1)
+        dev = nb - centre[:, None]
+        _, normal = smallest_eigenpairs(np.einsum("mki,mkj->mij", dev, dev))
+        out[s:s + chunk] = q - ((q - centre) * normal).sum(1)[:, None] * normal
+    return out
+
+
 def dimensions(xyz: np.ndarray, up: np.ndarray | None = None) -> dict:
     """Upright box: {length, width, height, up, axes} with length >= width."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)

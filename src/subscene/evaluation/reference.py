@@ -3,12 +3,22 @@
 The paper cleaned its references by hand (Table 2: noisy vs clean point counts); this does the
 same automatically, step by step, counting points after each step:
 
+0. black: a controlled capture has a black background and a matt-black turntable, and the
+   points CPU stereo places on them are noise: a slab several millimetres thick under the
+   object (29-64 % of the demo's controlled points), blobs beside its base. Points whose
+   brightest channel is at or below ``dark_max`` go (the object's own dark texture spots
+   lose a few points; its surface is seen in many other pixels);
 1. turntable: RANSAC fit of the dominant plane (the turntable top); points on it or below it
    are removed. "Up" is the side holding the camera centres when they are given, else the
    side holding more of the remaining points above the disc;
 2. footprint: points whose projection falls outside the turntable disc (background) go;
 3. statistical outliers (Open3D ``remove_statistical_outlier``);
-4. largest cluster: DBSCAN with eps from the point spacing keeps the biggest connected part.
+4. clusters: DBSCAN with eps from the point spacing keeps the biggest connected part and the
+   parts next to it that are not crumbs (a broccoli's stem, which stereo separates from the
+   head by a gap where the head's underside is hidden).
+
+The dimensions are measured on the surface the points sample, each point projected onto the
+plane of its neighbours: the extremes of the raw points lie a noise amplitude outside it.
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
-from subscene.evaluation.dimensions import dimensions
+from subscene.evaluation.dimensions import dimensions, project_to_surface
 from subscene.evaluation.evaluate import EvaluateOptions, mesh_metrics
 from subscene.evaluation.register import limit_open3d_threads
 from subscene.reconstruction.scale import read_scale_factor
@@ -38,6 +48,9 @@ logger = logging.getLogger(__name__)
 class ReferenceOptions:
     """Cleaning settings (distances in cloud units; none = derived from the point spacing)."""
 
+    dark_max: int = opt(20, min=0, max=255)
+    """remove points whose brightest channel is at or below this (a controlled capture's black
+    background and turntable; the demo's turntable renders at 9 +- 2); 0: keep every colour"""
     plane: bool = True
     """remove the dominant plane (turntable) and everything below it"""
     plane_dist: float | None = opt(None, gt=0.0)
@@ -59,7 +72,15 @@ class ReferenceOptions:
     sor_std: float = opt(2.0, gt=0.0)
     """statistical outlier removal: standard-deviation ratio"""
     cluster: bool = True
-    """keep only the largest DBSCAN cluster"""
+    """keep the largest DBSCAN cluster and the substantial ones beside it"""
+    cluster_min_fraction: float = opt(0.02, min=0.0, max=1.0)
+    """another cluster stays when it holds at least this fraction of the largest one's points"""
+    cluster_max_gap: float = opt(0.2, min=0.0)
+    """... and lies within this fraction of the largest cluster's diagonal from it (the demo
+    broccoli's stem: 15 % of the head's points, 22 mm below it, diagonal 146 mm)"""
+    surface_k: int = opt(30, min=0)
+    """neighbours of the local plane each point is projected onto before measuring the
+    dimensions (0: measure the raw points)"""
     cluster_eps: float | None = opt(None, gt=0.0)
     """DBSCAN eps; none: 1.5 x median distance to the cluster_min_points-th neighbour"""
     cluster_min_points: int = opt(10, min=1)
@@ -138,7 +159,8 @@ def _ring_fraction(xyz: np.ndarray, plane: np.ndarray, inl: np.ndarray, above: n
 
 
 def _find_turntable(
-    xyz: np.ndarray, spacing: float, opt: ReferenceOptions, centres: np.ndarray | None, rep: dict
+    xyz: np.ndarray, spacing: float, opt: ReferenceOptions, centres: np.ndarray | None, rep: dict,
+    candidates: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float] | None:
     """The turntable plane (oriented up), heights, radii, cut and disc radius; None if absent.
 
@@ -150,14 +172,16 @@ def _find_turntable(
     """
     dist = opt.plane_dist or 2 * spacing
     axis = _camera_axis(centres)
-    pool = np.arange(len(xyz))
+    live = np.ones(len(xyz), dtype=bool) if candidates is None else candidates
+    pool = np.flatnonzero(live)
+    n_live = len(pool)
     rep["plane_candidates"] = []
     for _ in range(opt.max_planes):
-        if len(pool) < max(10, opt.min_plane_fraction * len(xyz)):
+        if len(pool) < max(10, opt.min_plane_fraction * n_live):
             break
         plane, inl_local = _fit_plane(xyz[pool], dist, opt.seed)
         inl = pool[inl_local]
-        if len(inl) < opt.min_plane_fraction * len(xyz):
+        if len(inl) < opt.min_plane_fraction * n_live:
             break
         pool = np.setdiff1d(pool, inl, assume_unique=True)
         h = xyz @ plane[:3] + plane[3]
@@ -168,7 +192,7 @@ def _find_turntable(
         centre = xyz[inl].mean(0)
         r = np.linalg.norm(xyz - centre - np.outer(h - (centre @ plane[:3] + plane[3]), plane[:3]), axis=1)
         disc_r = float(np.percentile(r[inl], 99)) * opt.footprint_margin
-        inside = r <= disc_r
+        inside = (r <= disc_r) & live
         above, below = int((inside & (h > cut)).sum()), int((inside & (h < -cut)).sum())
         cand = {"n_inliers": int(len(inl)), "normal": plane[:3].tolist(), "above": above,
                 "below": below}
@@ -202,9 +226,11 @@ def _find_turntable(
 
 
 def clean_arrays(
-    xyz: np.ndarray, options: ReferenceOptions | None = None, camera_centres: np.ndarray | None = None
+    xyz: np.ndarray, options: ReferenceOptions | None = None, camera_centres: np.ndarray | None = None,
+    rgb: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
-    """Boolean mask of the points to keep and the cleaning report."""
+    """Boolean mask of the points to keep and the cleaning report (``rgb``: the points'
+    colours, for the black step; without them that step is skipped)."""
     opt = options or ReferenceOptions()
     n = len(xyz)
     keep = np.ones(n, dtype=bool)
@@ -214,9 +240,16 @@ def clean_arrays(
         return keep, rep
     spacing = point_spacing(xyz, seed=opt.seed, workers=opt.threads)
     rep["spacing"] = spacing
+    if opt.dark_max > 0 and rgb is not None and len(rgb) == n:
+        keep &= np.asarray(rgb).max(axis=1) > opt.dark_max
+        rep["n_after_dark"] = int(keep.sum())
+        if not keep.any():
+            rep.update(status="NA", reason=f"every point is black (brightest channel <= "
+                       f"{opt.dark_max}); lower --dark-max", n_output=0)
+            return keep, rep
     up = None
     if opt.plane:
-        found = _find_turntable(xyz, spacing, opt, camera_centres, rep)
+        found = _find_turntable(xyz, spacing, opt, camera_centres, rep, keep)
         if found is None:
             rep["n_after_plane"] = int(keep.sum())
             axis = _camera_axis(camera_centres)
@@ -253,7 +286,11 @@ def clean_arrays(
     if rep["n_output"] == 0:
         rep.update(status="NA", reason="cleaning removed every point")
     else:
-        rep["dimensions"] = dimensions(xyz[keep], up)
+        pts = xyz[keep]
+        if opt.surface_k > 0 and len(pts) > opt.surface_k:
+            pts = project_to_surface(pts, opt.surface_k, workers=opt.threads)
+        rep["dimensions"] = dimensions(pts, up)
+        rep["dimensions"]["surface_k"] = opt.surface_k
     return keep, rep
 
 
@@ -273,8 +310,21 @@ def _largest_cluster_labels(xyz: np.ndarray, eps: float, opt: ReferenceOptions) 
     valid = labels >= 0
     if not valid.any():
         return np.ones(len(xyz), dtype=bool)
-    biggest = np.bincount(labels[valid]).argmax()
-    return labels == biggest
+    sizes = np.bincount(labels[valid])
+    biggest = int(sizes.argmax())
+    keep = labels == biggest
+    main = xyz[keep]
+    reach = opt.cluster_max_gap * float(np.linalg.norm(main.max(0) - main.min(0)))
+    tree = None
+    for label in np.flatnonzero(sizes >= opt.cluster_min_fraction * sizes[biggest]):
+        if label == biggest:
+            continue
+        part = labels == label
+        tree = tree or cKDTree(main)
+        gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=opt.threads)
+        if np.isfinite(gap).any():
+            keep |= part
+    return keep
 
 
 def _camera_centres(path: Path, factor: float) -> np.ndarray:
@@ -316,7 +366,7 @@ def clean_reference(
     xyz, rgb = read_ply(cloud)
     centres = _camera_centres(Path(cameras), camera_scale) if cameras else None
     logger.info("reference: cleaning %s (%d points)", cloud, len(xyz))
-    keep, rep = clean_arrays(xyz, opt, centres)
+    keep, rep = clean_arrays(xyz, opt, centres, rgb)
     rep = {"cloud": str(cloud), **rep, "camera_scale": camera_scale if cameras else None,
            "options": asdict(opt)}
     written = None
