@@ -68,10 +68,6 @@ class DensifyOptions:
     """statistical outlier filter: neighbours of each fused point"""
     outlier_std: float = opt(2.0, gt=0.0)
     """statistical outlier filter: keep mean neighbour distances within mean + this x SD"""
-    see_through_views: int = opt(0, min=0)
-    """drop a point that at least this many of the checked depth maps see through (they saw
-    a surface behind it along the same ray): stereo's fattened outlines and floating
-    mismatches lie in space other views show empty; 0: no free-space check"""
     max_pairs: int = opt(200, min=1)
     """most stereo pairs matched"""
     carve_views: int = opt(1, min=0)
@@ -463,22 +459,11 @@ def _match_pairs(views: list[_View], pairs: list[tuple[int, int]], images: _Imag
 
 # --------------------------------------------------------------------------- phase 3: fuse
 
-def _nearest_depth(depth: np.ndarray) -> np.ndarray:
-    """Per pixel, the nearest depth of its 3 x 3 neighbourhood (inf where none): what a view
-    saw at a pixel, tolerant of the half-pixel rounding of a projection at an outline."""
-    d = np.where(depth > 0, depth, np.inf).astype(np.float32)
-    return cv2.erode(d, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
-
-
-def _support(world: np.ndarray, dm: _DepthMap, tol: float,
-             near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(agree, see-through): 1 where the depth map sees the point at the same depth; 1 where
-    it saw a surface farther than the point along the same ray, even allowing for its
-    neighbouring pixels (``near``) - that view looked through where the point would be."""
+def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> np.ndarray:
+    """1 where the depth map sees the point at the same depth, else 0."""
     Xc = dm.R @ world.T + dm.t[:, None]
     z = Xc[2]
-    agree_out = np.zeros(len(world), np.int32)
-    through_out = np.zeros(len(world), np.int32)
+    out = np.zeros(len(world), np.int32)
     front = z > 1e-9
     uv = dm.K @ Xc[:, front]
     u = np.rint(uv[0] / uv[2]).astype(int)
@@ -488,41 +473,24 @@ def _support(world: np.ndarray, dm: _DepthMap, tol: float,
     idx = np.flatnonzero(front)[inside]
     zm = dm.depth[v[inside], u[inside]]
     agree = (zm > 0) & (np.abs(zm - z[idx]) <= tol * zm)
-    agree_out[idx[agree]] = 1
-    if near is not None:
-        zn = near[v[inside], u[inside]]
-        through = np.isfinite(zn) & (z[idx] < zn * (1 - 2 * tol))
-        through_out[idx[through]] = 1
-    return agree_out, through_out
+    out[idx[agree]] = 1
+    return out
 
 
 def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: DensifyOptions
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Points that at least ``min_consistent`` depth maps (their own included) agree on and
-    fewer than ``see_through_views`` see through."""
+    """Points that at least ``min_consistent`` depth maps (their own included) agree on."""
     kept_xyz, kept_rgb = [], []
-    near = [_nearest_depth(c.depth.depth) for c in clouds] if opts.see_through_views else None
-    n_through = 0
     for p, cloud in enumerate(clouds):
         # compare against the pairs that look from the most similar directions
         dirs = [_angle(c.depth.centre - centre, cloud.depth.centre - centre) for c in clouds]
         order = [q for q in np.argsort(dirs) if q != p][: opts.check_pairs]
         count = np.ones(len(cloud.world), np.int32)
-        through = np.zeros(len(cloud.world), np.int32)
         for q in order:
-            a, t = _support(cloud.world, clouds[q].depth, opts.depth_tolerance,
-                            None if near is None else near[q])
-            count += a
-            through += t
+            count += _support(cloud.world, clouds[q].depth, opts.depth_tolerance)
         keep = count >= opts.min_consistent
-        if opts.see_through_views:
-            seen_through = keep & (through >= opts.see_through_views)
-            n_through += int(seen_through.sum())
-            keep &= ~seen_through
         kept_xyz.append(cloud.world[keep])
         kept_rgb.append(cloud.rgb[keep])
-    if opts.see_through_views:
-        logger.info("CPU stereo: free-space check drops %d points", n_through)
     return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
 
 
