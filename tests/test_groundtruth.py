@@ -58,13 +58,16 @@ def test_gt_boxes_from_the_folder_or_its_gt_txt_drop_ignore_rows(tmp_path):
 
 
 def test_true_dimensions_policy(tmp_path):
-    gt = _gt_dir(tmp_path, {"1": {"name": "truck", "size_mm": [71, 31, 26]}, "2": "car"})
+    gt = _gt_dir(tmp_path, {"1": {"name": "truck", "size_mm": [71, 31, 26]}, "2": "car",
+                            "3": {"name": "airplane", "size_mm": [91, 93, 27]}})
     assert true_dimensions(gt, "truck") == {"length": 71.0, "width": 31.0, "height": 26.0}
+    # length is the longer side of the footprint, as the measured clouds' is
+    assert true_dimensions(gt, "airplane") == {"length": 93.0, "width": 91.0, "height": 27.0}
     assert true_dimensions(gt, "car") is None  # named, but no size
     assert true_dimensions(gt, "banana") is None  # not in this scene
     assert true_dimensions(None, "truck") is None  # real footage: no ground truth
     assert true_dimensions(tmp_path / "elsewhere", "truck") is None  # no objects.json
-    assert object_names(gt / "gt.txt") == {1: "truck", 2: "car"}
+    assert object_names(gt / "gt.txt") == {1: "truck", 2: "car", 3: "airplane"}
 
 
 @pytest.mark.parametrize("text, match", [

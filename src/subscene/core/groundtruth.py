@@ -123,9 +123,12 @@ def true_dimensions(gt_dir: str | Path | None, subject: str) -> dict[str, float]
 
     None where there is no gt folder, no objects.json, no object named ``subject`` or no
     size_mm for it (real footage has no truth: its tables say NA); InputError naming the file
-    where objects.json is malformed.
+    where objects.json is malformed. Length is the longer side of the footprint, as
+    ``evaluation.dimensions`` measures it: the generator's airplane is 91 long and 93 wide
+    (wingspan), and a measured 93 x 91 compared side by side with 91 x 93 was 2 mm off twice.
     """
     for obj in read_objects(gt_dir).values():
         if obj.name == subject and obj.size_mm is not None:
-            return dict(zip(DIMENSIONS, obj.size_mm, strict=True))
+            length, width, height = obj.size_mm
+            return {"length": max(length, width), "width": min(length, width), "height": height}
     return None
