@@ -27,7 +27,7 @@ rule record:
     params:
         role=lambda wc: SAMPLES[wc.video]["role"],
         eval=lambda wc, input: optional("--eval", input.get("eval")),
-        gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
+        gt=lambda wc, input: optional("--gt", (input.get("gt") or [""])[0]),
         no_reference=lambda wc: optional("--no-reference", no_reference_reason(wc.video, wc.object)),
     conda:
         CONDA_ENV
@@ -57,7 +57,7 @@ rule reference_record:
         "results/reference/{subject}/{engine}/record.json",
     params:
         video=lambda wc: controlled_video(wc.subject),
-        gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
+        gt=lambda wc, input: optional("--gt", (input.get("gt") or [""])[0]),
     conda:
         CONDA_ENV
     log:
