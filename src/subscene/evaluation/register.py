@@ -41,7 +41,8 @@ class RegisterOptions:
     with_scale: bool = False
     """also estimate a uniform scale in the last ICP stage"""
     full_resolution_points: int = opt(200_000, min=0)
-    """last ICP pass on (a random subset of at most this many of) the original points; 0: skip"""
+    """last ICP pass on the original points (a random subset of at most this many of each
+    cloud); 0: skip"""
     seed: int = opt(0, min=0)
     """RANSAC seed (results are deterministic for a given seed)"""
 
@@ -153,7 +154,8 @@ def _icp(src, tgt, init: np.ndarray, dist: float, iters: int, scale: bool = Fals
         est = reg.TransformationEstimationPointToPoint(with_scaling=True)
     else:
         est = reg.TransformationEstimationPointToPlane()
-    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=iters)
+    # 1e-6: converged to far below a micrometre; at 1e-9 every pass ran all its iterations
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=iters)
     return reg.registration_icp(src, tgt, dist, init, est, crit)
 
 
@@ -181,7 +183,10 @@ def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, 
     rng = np.random.default_rng(opt.seed)
     cap = opt.full_resolution_points
     src = source if len(source) <= cap else source[rng.choice(len(source), cap, replace=False)]
-    tgt_p = _pcd(target)
+    # The target is subsampled too: point-to-plane ICP needs its normals, not all its points,
+    # and against a whole 600 K-point reference this pass took 18 s of an evaluate job's 30.
+    tgt = target if len(target) <= cap else target[rng.choice(len(target), cap, replace=False)]
+    tgt_p = _pcd(tgt)
     tgt_p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * fine, max_nn=30))
     return np.asarray(_icp(_pcd(src), tgt_p, t, dist, 30).transformation)
 
