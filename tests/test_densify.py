@@ -13,6 +13,7 @@ from subscene.reconstruction.densify import (
     _scene_centre_and_extent,
     _views,
     densify,
+    drop_dark_points,
     select_pairs,
     statistical_outliers,
 )
@@ -113,3 +114,19 @@ def test_cameras_table_round_trips(model, tmp_path):
     _, _, rec = model
     path = write_cameras_csv(camera_rows(rec), tmp_path / "cameras.csv")
     assert len(path.read_text().splitlines()) == rec.num_reg_images() + 1
+
+
+def test_black_points_are_background():
+    """Black is background: a point coloured like the matt-black turntable goes, a dark but
+    coloured one stays, and 0 keeps everything."""
+    xyz = np.arange(12.0).reshape(4, 3)
+    rgb = np.array([[9, 9, 9], [20, 5, 5], [21, 0, 0], [200, 180, 90]], np.uint8)
+    kept, kept_rgb = drop_dark_points(xyz, rgb, 20)
+    assert kept.tolist() == xyz[2:].tolist() and kept_rgb.tolist() == rgb[2:].tolist()
+    assert len(drop_dark_points(xyz, rgb, 0)[0]) == 4
+
+
+def test_dense_cloud_has_no_black_points(model):
+    scene, _, rec = model
+    cloud = densify(rec, scene / "images", scene / "masks")
+    assert len(cloud.xyz) and (cloud.rgb.max(axis=1) > DensifyOptions().dark_point_max).all()

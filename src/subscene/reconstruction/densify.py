@@ -70,6 +70,11 @@ class DensifyOptions:
     """statistical outlier filter: keep mean neighbour distances within mean + this x SD"""
     max_pairs: int = opt(200, min=1)
     """most stereo pairs matched"""
+    dark_point_max: int = opt(20, min=0, max=255)
+    """drop points whose colour's brightest channel is at or below this: black is background
+    here, and stereo on a matt-black turntable (rendered at 9 +- 2, half of it above
+    black_threshold) gives a slab of noise that was 16 % of the demo airplane's masked
+    cloud; 0: keep every colour"""
     carve_views: int = opt(1, min=0)
     """drop a point that lands on masked-out pixels (black, or outside the COLMAP mask) of at
     least this many views: stereo fattens an object beyond its outline, and every other view
@@ -520,6 +525,16 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
     return xyz[keep], rgb[keep]
 
 
+def drop_dark_points(xyz: np.ndarray, rgb: np.ndarray, max_value: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The points whose brightest colour channel is above ``max_value`` (0: all of them)."""
+    if max_value <= 0 or len(xyz) == 0:
+        return xyz, rgb
+    keep = np.asarray(rgb).max(axis=1) > max_value
+    logger.info("CPU stereo: %d black points dropped of %d", int((~keep).sum()), len(xyz))
+    return xyz[keep], rgb[keep]
+
+
 def _voxel_mean(xyz: np.ndarray, rgb: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     keys = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
@@ -585,6 +600,7 @@ def densify(rec, images: Path, masks: Path | None = None,
         n_vertical = sum(c.vertical for c in clouds)
         xyz, rgb = _consistent_points(clouds, sparse.centre, opts)                 # phase 3
         xyz, rgb = _carve(xyz, rgb, views, source, opts)
+    xyz, rgb = drop_dark_points(xyz, rgb, opts.dark_point_max)
     xyz, rgb = _fuse(xyz, rgb, sparse.extent, opts)
     seconds = time.perf_counter() - t0
     logger.info("CPU stereo: %d raw -> %d fused points from %d pairs in %.1f s",
