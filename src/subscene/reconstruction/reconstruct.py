@@ -104,10 +104,6 @@ class ReconstructOptions:
     """mapping tries (other seeds) while the largest model registers < 90% of the images;
     a try that registers no more images than the best one so far, or under a quarter of
     them (nothing to join: the views do not connect), stops the tries"""
-    map_init_trials: int = opt(50, min=1)
-    """incremental mapping: initial image pairs tried before giving up (COLMAP: 200). On a
-    hopeless set (a raw video's static background) every trial grows a model too small to
-    keep, about a second each; the demo's good sets needed at most 21"""
     database: Path | None = None
     """matched feature database shared by the runs on one frame set (e.g. both engines):
     reused when it was made from the same images, masks and extraction/matching settings,
@@ -284,7 +280,6 @@ def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] |
     sequential.num_threads = opts.threads
     if opts.engine == "incremental":
         pipeline = pycolmap.IncrementalPipelineOptions()
-        pipeline.init_num_trials = opts.map_init_trials
         if opts.max_map_seconds:
             pipeline.max_runtime_seconds = int(math.ceil(opts.max_map_seconds))
         if camera is not None:
