@@ -61,6 +61,8 @@ def test_outline_check_removes_points_beyond_the_object(model):
     d_all = surface_distance(_to_object_frame(scene, out, kept_all.xyz))
     assert len(carved.xyz) > 0.8 * len(kept_all.xyz)
     assert np.mean(d_carved > 1.0) < np.mean(d_all > 1.0)
+    # what the check dropped is counted: a small share for a model that fits its images
+    assert 0 < carved.n_outside < 0.2 * carved.n_consistent and kept_all.n_outside == 0
 
 
 def test_vertical_pairs_are_matched_too(tmp_path):

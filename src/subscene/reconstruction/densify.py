@@ -99,6 +99,8 @@ class DenseCloud:
     n_raw: int
     seconds: float
     n_vertical: int = 0  # pairs rectified one above the other (matched on transposed images)
+    n_consistent: int = 0  # points the depth maps agree on, before the outline check
+    n_outside: int = 0  # of those, points the outline check dropped
 
     @classmethod
     def empty(cls, seconds: float = 0.0) -> DenseCloud:
@@ -599,10 +601,12 @@ def densify(rec, images: Path, masks: Path | None = None,
         n_raw = sum(len(c.world) for c in clouds)
         n_vertical = sum(c.vertical for c in clouds)
         xyz, rgb = _consistent_points(clouds, sparse.centre, opts)                 # phase 3
+        n_consistent = len(xyz)
         xyz, rgb = _carve(xyz, rgb, views, source, opts)
+        n_outside = n_consistent - len(xyz)
     xyz, rgb = drop_dark_points(xyz, rgb, opts.dark_point_max)
     xyz, rgb = _fuse(xyz, rgb, sparse.extent, opts)
     seconds = time.perf_counter() - t0
     logger.info("CPU stereo: %d raw -> %d fused points from %d pairs in %.1f s",
                 n_raw, len(xyz), len(clouds), seconds)
-    return DenseCloud(xyz, rgb, len(clouds), n_raw, seconds, n_vertical)
+    return DenseCloud(xyz, rgb, len(clouds), n_raw, seconds, n_vertical, n_consistent, n_outside)

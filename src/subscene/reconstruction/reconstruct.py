@@ -662,8 +662,13 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
     except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
         logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
         return replace(sparse, error=f"{type(exc).__name__}: {exc}")
+    # Points of a consistent model project inside the object in every view; a deformed one
+    # (the demo's banana masked global: 95 %, the multi truck: 100 %) loses most of them here,
+    # whatever number of views it registered.
+    outside = cloud.n_outside / cloud.n_consistent if cloud.n_consistent else None
     stereo = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
-              "raw_points": cloud.n_raw}
+              "raw_points": cloud.n_raw, "consistent_points": cloud.n_consistent,
+              "outside_outline": cloud.n_outside, "outside_fraction": outside}
     if len(cloud.xyz) < len(sparse.xyz):
         logger.warning("CPU densification kept %d consistent points, fewer than the sparse "
                        "model; cloud.ply is sparse", len(cloud.xyz))
@@ -704,7 +709,7 @@ class ReconStatus:
     """points in cloud.ply"""
     dense: str = "none"
     """cuda-mvs, cpu-stereo or none (cloud.ply is the sparse cloud)"""
-    dense_stereo: dict[str, int] | None = None
+    dense_stereo: dict[str, float | None] | None = None
     """CPU stereo: pairs, vertical_pairs, raw_points"""
     dense_error: str | None = None
     intrinsics: dict[str, Any] = field(default_factory=dict)
