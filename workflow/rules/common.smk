@@ -148,9 +148,14 @@ def gt_dir(video):
     return SAMPLES[video]["gt"]
 
 
-def gt_input(wildcards):
-    g = gt_dir(wildcards.video)
+def gt_list(video):
+    """The ground-truth folder of a video as an input list (empty without one)."""
+    g = gt_dir(video)
     return [g] if g else []
+
+
+def gt_input(wildcards):
+    return gt_list(wildcards.video)
 
 
 def mesh_option(gt, subject):

@@ -47,7 +47,7 @@ def reference_record_inputs(wildcards):
     video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
     return {"clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
             "scale": f"{ev}/scale.json", "cameras": f"{recon}/cameras.csv",
-            "recon_status": f"{recon}/status.json", "gt": [gt_dir(video)] if gt_dir(video) else []}
+            "recon_status": f"{recon}/status.json", "gt": gt_list(video)}
 
 
 rule reference_record:

@@ -16,11 +16,10 @@ def reference_cloud(subject, engine):
 
 
 def reference_source(wildcards):
-    _, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
-    video = controlled_video(wildcards.subject)
+    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
     return {"cloud": f"{ev}/scaled.ply", "scale": f"{ev}/scale.json",
             "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json",
-            "gt": [gt_dir(video)] if gt_dir(video) else []}
+            "gt": gt_list(video)}
 
 
 rule reference:

@@ -279,7 +279,7 @@ def clean_arrays(
         # points whatever the sampling: nearest-neighbour spacing fragments random samples
         eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points,
                                                      seed=opt.seed, workers=opt.threads)
-        labels = _largest_cluster_labels(xyz[idx], eps, opt)
+        labels = _body_clusters(xyz[idx], eps, opt)
         keep[idx[~labels]] = False
         rep.update(cluster_eps=eps, n_after_cluster=int(keep.sum()))
     rep["n_output"] = int(keep.sum())
@@ -294,7 +294,7 @@ def clean_arrays(
     return keep, rep
 
 
-def _largest_cluster_labels(xyz: np.ndarray, eps: float, opt: ReferenceOptions) -> np.ndarray:
+def _body_clusters(xyz: np.ndarray, eps: float, opt: ReferenceOptions) -> np.ndarray:
     pts = xyz
     back = None
     if len(xyz) > opt.max_cluster_points:
@@ -313,14 +313,15 @@ def _largest_cluster_labels(xyz: np.ndarray, eps: float, opt: ReferenceOptions) 
     sizes = np.bincount(labels[valid])
     biggest = int(sizes.argmax())
     keep = labels == biggest
+    others = [c for c in np.flatnonzero(sizes >= opt.cluster_min_fraction * sizes[biggest])
+              if c != biggest]
+    if not others:
+        return keep
     main = xyz[keep]
     reach = opt.cluster_max_gap * float(np.linalg.norm(main.max(0) - main.min(0)))
-    tree = None
-    for label in np.flatnonzero(sizes >= opt.cluster_min_fraction * sizes[biggest]):
-        if label == biggest:
-            continue
+    tree = cKDTree(main)
+    for label in others:
         part = labels == label
-        tree = tree or cKDTree(main)
         gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=opt.threads)
         if np.isfinite(gap).any():
             keep |= part

@@ -214,15 +214,16 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     if len(src_d.points) < 6 or len(tgt_d.points) < 6:
         return Registration("NA", f"too few points after {voxel:.4g} voxel downsampling")
 
-    hyps: list[tuple[str, np.ndarray]] = [("identity", np.eye(4))]
     if init is not None:
-        hyps = [("given", np.asarray(init, dtype=np.float64))]
-    elif opt.method in ("auto", "pca"):
-        hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
-    if init is None and opt.method in ("auto", "fpfh"):
-        t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
-        if t is not None:
-            hyps.append(("fpfh", t))
+        hyps: list[tuple[str, np.ndarray]] = [("given", np.asarray(init, dtype=np.float64))]
+    else:
+        hyps = [("identity", np.eye(4))]
+        if opt.method in ("auto", "pca"):
+            hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
+        if opt.method in ("auto", "fpfh"):
+            t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
+            if t is not None:
+                hyps.append(("fpfh", t))
 
     best = None
     for name, t0 in hyps:

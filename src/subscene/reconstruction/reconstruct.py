@@ -710,7 +710,8 @@ class ReconStatus:
     dense: str = "none"
     """cuda-mvs, cpu-stereo or none (cloud.ply is the sparse cloud)"""
     dense_stereo: dict[str, float | None] | None = None
-    """CPU stereo: pairs, vertical_pairs, raw_points"""
+    """CPU stereo: pairs, vertical_pairs, raw_points, consistent_points, outside_outline,
+    outside_fraction"""
     dense_error: str | None = None
     intrinsics: dict[str, Any] = field(default_factory=dict)
     mean_reprojection_error: float | None = None
