@@ -132,3 +132,47 @@ def test_dense_cloud_has_no_black_points(model):
     scene, _, rec = model
     cloud = densify(rec, scene / "images", scene / "masks")
     assert len(cloud.xyz) and (cloud.rgb.max(axis=1) > DensifyOptions().dark_point_max).all()
+
+
+def test_disparity_has_no_lag_down_the_image():
+    """A plane whose disparity grows down the image (a turntable's roof seen from above): a
+    matcher whose paths run one way down the image lags behind the gradient and places the
+    roof too deep and the walls too close; the disparities must be unbiased."""
+    import cv2
+
+    from subscene.reconstruction.densify import _sgbm
+
+    rng = np.random.default_rng(0)
+    H, W = 240, 320
+    tex = cv2.GaussianBlur((rng.random((H, W + 200)) * 255).astype(np.float32), (0, 0), 1.2)
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    truth = 20 + 0.2 * y
+    left = np.clip(tex[:, 100:100 + W], 0, 255).astype(np.uint8)
+    right = cv2.remap(tex, x + 100 + truth, y, cv2.INTER_LINEAR)
+    right = np.clip(right, 0, 255).astype(np.uint8)
+    est = _sgbm(left, right, 0, 64, 5)
+    inner = (slice(20, -20), slice(80, -20))
+    ok = est[inner] > 0
+    err = (est - truth)[inner][ok]
+    assert ok.mean() > 0.9
+    assert abs(err.mean()) < 0.04  # the three-way mode: -0.08 px
+
+
+def test_projection_matches_opencv():
+    import cv2
+
+    from subscene.core.colmap_io import project_points
+
+    rng = np.random.default_rng(2)
+    xyz = rng.normal(size=(500, 3)) * 0.5 + [0, 0, 3]
+    R, _ = cv2.Rodrigues(np.array([0.1, -0.2, 0.05]))
+    t = np.array([0.1, 0.2, 0.3])
+    K = np.array([[900.0, 0, 320], [0, 950, 240], [0, 0, 1]])
+    for dist in (np.zeros(5), np.array([-0.04, 0.01, 0.001, -0.002, 0.003]),
+                 np.array([-0.04, 0.01, 0.001, -0.002, 0.003, 0.01, 0.002, 0.001])):
+        ref, _ = cv2.projectPoints(xyz, cv2.Rodrigues(R)[0], t, K, dist)
+        uv, z = project_points(xyz, R, t, K, dist)
+        assert np.abs(uv - ref[:, 0]).max() < 1e-6
+        assert np.allclose(z, (xyz @ R.T + t)[:, 2])
+    behind = project_points(np.array([[0.0, 0, -1]]), np.eye(3), np.zeros(3), K, np.zeros(5))[0]
+    assert np.isnan(behind).all()

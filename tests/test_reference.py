@@ -211,3 +211,26 @@ def test_dimensions_of_a_cross_with_a_thin_fin() -> None:
         spin = Rotation.from_euler("z", angle, degrees=True).as_matrix()
         d = dimensions(plane @ spin.T, up=np.array([0, 0, 1.0]))
         assert (d["length"], d["width"], d["height"]) == pytest.approx((93, 91, 27), abs=0.6)
+
+
+def test_dimensions_see_past_noise_correlated_over_a_stereo_window() -> None:
+    """CPU stereo errs by patches a matching window wide (millimetres), so 30 neighbours share
+    one offset; planes fitted among voxel means span the patch, and the box measures closer
+    to its size."""
+    rng = np.random.default_rng(4)
+    box = _box_points((71, 31, 26), 150000, rng)
+    lo, hi = np.array([-35.5, -15.5, 0]), np.array([35.5, 15.5, 26])
+    on_face = np.isclose(box, lo) | np.isclose(box, hi)
+    # a smooth random field with a 3 mm wavelength, SD 0.2 mm, plus some pixel noise
+    w = rng.normal(size=(24, 3))
+    w *= 2 * np.pi / 3.0 / np.linalg.norm(w, axis=1, keepdims=True)
+    field = np.cos(box @ w.T + rng.uniform(0, 2 * np.pi, 24)).sum(1) * 0.2 / np.sqrt(12)
+    box = box + on_face * (field[:, None] + rng.normal(0, 0.05, box.shape))
+    opts = ReferenceOptions(plane=False, sor_neighbors=0, cluster=False)
+    true = np.array([71, 31, 26])
+    err = {}
+    for voxel in (0.0, 4.0):
+        _, rep = clean_arrays(box, replace(opts, surface_voxel=voxel))
+        err[voxel] = np.abs([rep["dimensions"][k] for k in ("length", "width", "height")] - true)
+    assert err[4.0].mean() < 0.8 * err[0.0].mean()
+    assert rep["dimensions"]["surface_voxel"] == 4.0

@@ -153,3 +153,27 @@ def read_status(recon_dir: str | Path) -> dict:
     if not path.is_file():
         raise InputError(f"{path} not found; run `subscene reconstruct` for this folder first")
     return json.loads(path.read_text())
+
+
+def project_points(xyz: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray,
+                   dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel positions (N, 2) and camera depths (N,) of world points, OpenCV's camera model
+    (distortion k1 k2 p1 p2 [k3 [k4 k5 k6]]) in numpy: ``cv2.projectPoints`` took 0.66 s
+    per million points, eight times as long, and the outline check projects every dense point
+    into every view. Points at or behind the camera get NaN pixels."""
+    Xc = np.asarray(xyz, dtype=np.float64) @ np.asarray(R, dtype=np.float64).T + t
+    z = Xc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(z > 1e-12, 1.0 / z, np.nan)
+    x, y = Xc[:, 0] * inv, Xc[:, 1] * inv
+    d = np.zeros(8)
+    d[: min(len(dist), 8)] = np.asarray(dist, dtype=np.float64).ravel()[:8]
+    if d.any():
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xy2 = 2 * x * y
+        x, y = (x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2)
+    uv = np.column_stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]])
+    return uv, z

@@ -75,29 +75,55 @@ def robust_extent(values: np.ndarray, neighbours: int = 5, gap_fraction: float =
     return float(v[hi_i] - v[lo_i])
 
 
-def project_to_surface(xyz: np.ndarray, k: int = 30, chunk: int = 50_000,
-                       workers: int = -1) -> np.ndarray:
-    """Each point moved onto the least-squares plane of its ``k`` nearest neighbours: the
-    surface the points sample, without the noise across it (a moving-least-squares step of
-    degree one). Measured at their extremes, raw points overstate every dimension by about
-    the noise amplitude on each side."""
-    from scipy.spatial import cKDTree
-
+def _local_planes(xyz: np.ndarray, tree, k: int, chunk: int, workers: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and normal of each point's ``k`` nearest neighbours."""
     from subscene.evaluation.c2c import smallest_eigenpairs
 
-    xyz = np.asarray(xyz, dtype=np.float64)
-    k = min(k, len(xyz))
-    tree = cKDTree(xyz)
-    out = np.empty_like(xyz)
+    centres = np.empty_like(xyz)
+    normals = np.empty_like(xyz)
     for s in range(0, len(xyz), chunk):
-        q = xyz[s:s + chunk]
-        _, j = tree.query(q, k=k, workers=workers)
+        _, j = tree.query(xyz[s:s + chunk], k=k, workers=workers)
         nb = xyz[j]
-        centre = nb.mean(1)
-        dev = nb - centre[:, None]
-        _, normal = smallest_eigenpairs(np.einsum("mki,mkj->mij", dev, dev))
-        out[s:s + chunk] = q - ((q - centre) * normal).sum(1)[:, None] * normal
-    return out
+        centres[s:s + chunk] = nb.mean(1)
+        dev = nb - centres[s:s + chunk, None]
+        _, normals[s:s + chunk] = smallest_eigenpairs(np.einsum("mki,mkj->mij", dev, dev))
+    return centres, normals
+
+
+def project_to_surface(xyz: np.ndarray, k: int = 30, chunk: int = 50_000,
+                       workers: int = -1, voxel: float = 0.0) -> np.ndarray:
+    """Each point moved onto a least-squares plane of its neighbourhood: the surface the points
+    sample, without the noise across it (a moving-least-squares step of degree one). Measured
+    at their extremes, raw points overstate every dimension by about the noise amplitude on
+    each side.
+
+    With ``voxel`` > 0 the planes are fitted to ``k`` neighbours among the voxel means of the
+    cloud, so that each plane spans ``voxel`` x sqrt(k) rather than the point spacing (stereo
+    error is correlated over a whole matching window); each point is still moved along the
+    normal only, so the edges of what was seen stay where they were (averaging the points
+    themselves would pull an open edge in by half a voxel)."""
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    support = voxel_mean(xyz, voxel) if voxel > 0 else xyz
+    k = min(k, len(support))
+    tree = cKDTree(support)
+    centres, normals = _local_planes(support, tree, k, chunk, workers)
+    if support is xyz:
+        idx = np.arange(len(xyz))
+    else:
+        _, idx = tree.query(xyz, k=1, workers=workers)
+    off = ((xyz - centres[idx]) * normals[idx]).sum(1)
+    return xyz - off[:, None] * normals[idx]
+
+
+def voxel_mean(xyz: np.ndarray, voxel: float) -> np.ndarray:
+    """One point per occupied voxel of edge ``voxel``: the mean of the points inside."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
+    return np.asarray(pcd.voxel_down_sample(voxel).points)
 
 
 def dimensions(xyz: np.ndarray, up: np.ndarray | None = None) -> dict:

@@ -81,6 +81,11 @@ class ReferenceOptions:
     surface_k: int = opt(30, min=0)
     """neighbours of the local plane each point is projected onto before measuring the
     dimensions (0: measure the raw points)"""
+    surface_voxel: float = opt(4.0, min=0.0)
+    """fit those planes among the voxel means of the cloud, voxels of this many point
+    spacings: stereo errors are correlated across a matching window (about 1.7 mm wide on
+    the demo's clouds), far wider than 30 neighbours (0.4 mm), and their tails set the
+    extremes a box is measured on; 0: among the points themselves"""
     cluster_eps: float | None = opt(None, gt=0.0)
     """DBSCAN eps; none: 1.5 x median distance to the cluster_min_points-th neighbour"""
     cluster_min_points: int = opt(10, min=1)
@@ -288,9 +293,10 @@ def clean_arrays(
     else:
         pts = xyz[keep]
         if opt.surface_k > 0 and len(pts) > opt.surface_k:
-            pts = project_to_surface(pts, opt.surface_k, workers=opt.threads)
+            pts = project_to_surface(pts, opt.surface_k, workers=opt.threads,
+                                     voxel=opt.surface_voxel * spacing)
         rep["dimensions"] = dimensions(pts, up)
-        rep["dimensions"]["surface_k"] = opt.surface_k
+        rep["dimensions"].update(surface_k=opt.surface_k, surface_voxel=opt.surface_voxel)
     return keep, rep
 
 

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from subscene.core.colmap_io import opencv_camera
+from subscene.core.colmap_io import opencv_camera, project_points
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.options import opt, validate
 
@@ -79,8 +79,10 @@ class DensifyOptions:
     """drop a point that lands on masked-out pixels (black, or outside the COLMAP mask) of at
     least this many views: stereo fattens an object beyond its outline, and every other view
     of that spot sees the background; 0: keep every point"""
-    carve_margin_px: int = opt(2, min=0)
-    """outline tolerance of the carving (pixels at stereo resolution)"""
+    carve_margin_px: int = opt(1, min=0)
+    """outline tolerance of the carving (pixels at stereo resolution): one pixel for pose
+    error; stereo's flaps past an edge reach about two (demo car at 2: 74.4 x 30.4 mm for
+    73 x 29, at 1: 74.3 x 30.3, at 0: 74.1 x 30.0 but 12 % of the points gone)"""
     threads: int = opt(-1, min=-1, cli=False)
     """OpenCV and KD-tree threads (-1: all cores); reconstruct passes its own --threads"""
 
@@ -392,12 +394,17 @@ def _rectify_images(pair: _StereoPair, images: _Images) -> _RectifiedImages:
 
 
 def _sgbm(left: np.ndarray, right: np.ndarray, dmin: int, num: int, block: int) -> np.ndarray:
+    """Disparities by semi-global matching over all eight path directions. The three-way
+    mode's paths run down the image and not up, which drags each disparity towards the one
+    above it: on the demo car (camera 25 degrees above) vertical faces came out 0.2 mm outside
+    and the roof 0.13 mm inside the true surface. Eight paths remove both offsets; on 640 px
+    images they cost no more time."""
     cn = 1
     sgbm = cv2.StereoSGBM_create(
         minDisparity=dmin, numDisparities=num, blockSize=block,
         P1=8 * cn * block * block, P2=32 * cn * block * block, disp12MaxDiff=-1,
         uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
-        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+        mode=cv2.STEREO_SGBM_MODE_HH)
     return sgbm.compute(left, right).astype(np.float32) / 16.0
 
 
@@ -466,11 +473,11 @@ def _match_pairs(views: list[_View], pairs: list[tuple[int, int]], images: _Imag
 
 # --------------------------------------------------------------------------- phase 3: fuse
 
-def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> np.ndarray:
-    """1 where the depth map sees the point at the same depth, else 0."""
+def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the points the depth map sees at the same depth, and those points moved
+    along the map's rays to the depth it measured (its estimate of the same surface)."""
     Xc = dm.R @ world.T + dm.t[:, None]
     z = Xc[2]
-    out = np.zeros(len(world), np.int32)
     front = z > 1e-9
     uv = dm.K @ Xc[:, front]
     u = np.rint(uv[0] / uv[2]).astype(int)
@@ -480,23 +487,29 @@ def _support(world: np.ndarray, dm: _DepthMap, tol: float) -> np.ndarray:
     idx = np.flatnonzero(front)[inside]
     zm = dm.depth[v[inside], u[inside]]
     agree = (zm > 0) & (np.abs(zm - z[idx]) <= tol * zm)
-    out[idx[agree]] = 1
-    return out
+    idx = idx[agree]
+    moved = Xc[:, idx] * (zm[agree] / z[idx])
+    return idx, (dm.R.T @ (moved - dm.t[:, None])).T
 
 
 def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: DensifyOptions
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Points that at least ``min_consistent`` depth maps (their own included) agree on."""
+    """Points that at least ``min_consistent`` depth maps (their own included) agree on, each
+    at the mean of those maps' depths: one pair's error is correlated over its SGBM windows
+    and survives the voxel average, while independent pairs average it out."""
     kept_xyz, kept_rgb = [], []
     for p, cloud in enumerate(clouds):
         # compare against the pairs that look from the most similar directions
         dirs = [_angle(c.depth.centre - centre, cloud.depth.centre - centre) for c in clouds]
         order = [q for q in np.argsort(dirs) if q != p][: opts.check_pairs]
         count = np.ones(len(cloud.world), np.int32)
+        total = cloud.world.copy()
         for q in order:
-            count += _support(cloud.world, clouds[q].depth, opts.depth_tolerance)
+            idx, moved = _support(cloud.world, clouds[q].depth, opts.depth_tolerance)
+            count[idx] += 1
+            total[idx] += moved
         keep = count >= opts.min_consistent
-        kept_xyz.append(cloud.world[keep])
+        kept_xyz.append(total[keep] / count[keep, None])
         kept_rgb.append(cloud.rgb[keep])
     return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
 
@@ -510,18 +523,13 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
     misses = np.zeros(len(xyz), np.int32)
     for v in views:
         outline = images.outline(v)
-        z = xyz @ v.R[2] + v.t[2]
-        front = np.flatnonzero(z > 1e-9)
-        if len(front) == 0:
-            continue
-        rvec, _ = cv2.Rodrigues(v.R)
-        uv, _ = cv2.projectPoints(xyz[front], rvec, v.t, v.K, v.dist)
-        u = np.rint(uv[:, 0, 0]).astype(np.int64)
-        w = np.rint(uv[:, 0, 1]).astype(np.int64)
+        uv, z = project_points(xyz, v.R, v.t, v.K, v.dist)
         H, W = outline.shape
-        inside = (u >= 0) & (u < W) & (w >= 0) & (w < H)
-        idx = front[inside]
-        misses[idx[~outline[w[inside], u[inside]]]] += 1
+        with np.errstate(invalid="ignore"):
+            u = np.rint(uv[:, 0])
+            w = np.rint(uv[:, 1])
+            idx = np.flatnonzero((z > 1e-9) & (u >= 0) & (u < W) & (w >= 0) & (w < H))
+        misses[idx[~outline[w[idx].astype(np.int64), u[idx].astype(np.int64)]]] += 1
     keep = misses < opts.carve_views
     logger.info("CPU stereo: outline check drops %d of %d points", int((~keep).sum()), len(xyz))
     return xyz[keep], rgb[keep]
