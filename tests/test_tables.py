@@ -253,12 +253,14 @@ def test_table3_errors_and_table4_statistics(built) -> None:
         assert r.true_mm == TRUE_DIMS[r.subject][i]
         assert r.measured_mm == pytest.approx(MEASURED[(r.subject, r.engine)][i])
         assert r.error_mm == pytest.approx(abs(r.measured_mm - r.true_mm))
-    t4 = pd.read_csv(tables / "table4.csv").set_index("engine")
+    t4 = pd.read_csv(tables / "table4.csv").set_index(["subjects", "engine"])
     for engine in ("incremental", "global"):
         errs = t3.loc[t3.engine == engine, "error_mm"].dropna().to_numpy()
-        assert t4.loc[engine, "n"] == len(errs)
-        assert t4.loc[engine, "mean_err_mm"] == pytest.approx(errs.mean())
-        assert t4.loc[engine, "sd_err_mm"] == pytest.approx(errs.std(ddof=0))
+        # truck and car only: the paper's set and every subject hold the same rows
+        for subjects in ("paper", "all"):
+            assert t4.loc[(subjects, engine), "n"] == len(errs)
+            assert t4.loc[(subjects, engine), "mean_err_mm"] == pytest.approx(errs.mean())
+            assert t4.loc[(subjects, engine), "sd_err_mm"] == pytest.approx(errs.std(ddof=0))
     assert _md_cell(tables / "table3.md", "Truck", "incremental Err") == "0.04"
     assert _md_cell(tables / "table3.md", "Truck", "MM") == "71.00"
     assert _md_cell(tables / "table3.md", "Car", "global") == "NA"
@@ -462,3 +464,22 @@ def test_dimensions_from_the_cleaning_report_and_several_id_tables(tmp_path: Pat
     assert {"table9_multi.csv", "table9_truck_uncontrolled.csv"} <= {p.name for p in written}
     t3 = pd.read_csv(tmp_path / "t" / "table3.csv")
     assert t3["error_mm"].tolist() == pytest.approx([1.0, 1.0, 1.0])
+
+
+def test_table4_averages_the_papers_objects_and_every_subject(tmp_path: Path) -> None:
+    """The paper's Table 4 covers truck, car and airplane; a banana's curved box must not
+    weigh in that row, only in the row over every subject."""
+    from subscene.report.tables import _table3_4, _Writer
+
+    true = {"truck": (71, 31, 26), "car": (73, 29, 31), "airplane": (93, 91, 27),
+            "banana": (180, 35, 35)}
+    recs = [{"subject": s, "engine": "incremental", "variant": "reference", "status": "ok",
+             "true_dimensions": dict(zip(("length", "width", "height"), t, strict=True)),
+             "dimensions": dict(zip(("length", "width", "height"),
+                                    np.add(t, 9.0 if s == "banana" else 0.5), strict=True))}
+            for s, t in true.items()]
+    _table3_4(recs, ["incremental"], _Writer(tmp_path))
+    t4 = pd.read_csv(tmp_path / "table4.csv").set_index("subjects")
+    assert t4.loc["paper", "n"] == 9 and t4.loc["paper", "mean_err_mm"] == pytest.approx(0.5)
+    assert t4.loc["all", "n"] == 12 and t4.loc["all", "mean_err_mm"] == pytest.approx(2.625)
+    assert "Mean Err, all subjects" in (tmp_path / "table4.md").read_text()

@@ -27,6 +27,8 @@ from subscene.core.mot import read_gt
 
 # The paper's objects, in the order its tables list them; other subjects follow by name.
 SUBJECT_ORDER = ("truck", "car", "airplane", "broccoli", "banana")
+# The objects whose dimensions the paper measured by hand (its Tables 3 and 4).
+PAPER_DIMENSION_SUBJECTS = ("truck", "car", "airplane")
 DIMENSIONS = ("length", "width", "height")
 
 

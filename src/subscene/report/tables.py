@@ -24,7 +24,7 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import InputError
-from subscene.core.groundtruth import SUBJECT_ORDER
+from subscene.core.groundtruth import PAPER_DIMENSION_SUBJECTS, SUBJECT_ORDER
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.report.record import (
     DIMENSIONS,
@@ -269,18 +269,27 @@ def _table3_4(recs: list[dict[str, Any]], engines: list[str], w: _Writer) -> pd.
          markdown_table(header, rows, n_label_cols=2))
 
     t4 = []
-    for engine in engines:
-        errs = t3.loc[t3["engine"] == engine, "error_mm"].dropna().to_numpy(float)
-        t4.append({"engine": engine, "n": len(errs),
-                   "mean_err_mm": float(errs.mean()) if len(errs) else None,
-                   # population SD: it reproduces the paper's Table 4 from its Table 3
-                   "sd_err_mm": float(errs.std(ddof=0)) if len(errs) else None})
-    t4df = pd.DataFrame(t4, columns=["engine", "n", "mean_err_mm", "sd_err_mm"])
+    # The paper's Tables 3 and 4 measure only these three (true dimensions of the others
+    # were hard to take by hand); every subject is averaged in the second set.
+    for label, names in (("paper", PAPER_DIMENSION_SUBJECTS), ("all", tuple(subjects))):
+        for engine in engines:
+            pick = (t3["engine"] == engine) & t3["subject"].isin(names)
+            errs = t3.loc[pick, "error_mm"].dropna().to_numpy(float)
+            t4.append({"subjects": label, "engine": engine, "n": len(errs),
+                       "mean_err_mm": float(errs.mean()) if len(errs) else None,
+                       # population SD: it reproduces the paper's Table 4 from its Table 3
+                       "sd_err_mm": float(errs.std(ddof=0)) if len(errs) else None})
+    t4df = pd.DataFrame(t4, columns=["subjects", "engine", "n", "mean_err_mm", "sd_err_mm"])
     w.csv("table4", t4df)
-    rows4 = [["Mean Err"] + [fmt_f(r["mean_err_mm"], 3) for r in t4],
-             ["Err SD"] + [fmt_f(r["sd_err_mm"], 3) for r in t4]]
+    paper = [r for r in t4 if r["subjects"] == "paper"]
+    every = [r for r in t4 if r["subjects"] == "all"]
+    rows4 = [["Mean Err"] + [fmt_f(r["mean_err_mm"], 3) for r in paper],
+             ["Err SD"] + [fmt_f(r["sd_err_mm"], 3) for r in paper],
+             ["Mean Err, all subjects"] + [fmt_f(r["mean_err_mm"], 3) for r in every],
+             ["Err SD, all subjects"] + [fmt_f(r["sd_err_mm"], 3) for r in every]]
     w.md("table4", "Table 4", "Mean dimension error and its (population) standard deviation per "
-         "engine, in millimetres.", markdown_table([""] + engines, rows4))
+         f"engine, in millimetres, over the paper's objects ({', '.join(PAPER_DIMENSION_SUBJECTS)})"
+         " and over every subject.", markdown_table([""] + engines, rows4))
     return t3
 
 
