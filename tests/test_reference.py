@@ -234,3 +234,36 @@ def test_dimensions_see_past_noise_correlated_over_a_stereo_window() -> None:
         err[voxel] = np.abs([rep["dimensions"][k] for k in ("length", "width", "height")] - true)
     assert err[4.0].mean() < 0.8 * err[0.0].mean()
     assert rep["dimensions"]["surface_voxel"] == 4.0
+
+
+def _plate(rng: np.random.Generator, lo, hi, density: float = 8.0) -> np.ndarray:
+    """Points on an axis-aligned rectangle (one of ``hi - lo`` is 0), ``density`` per mm^2."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    ext = hi - lo
+    flat = int(np.argmin(ext))
+    p = rng.uniform(lo, hi, (int(np.prod(np.delete(ext, flat)) * density), 3))
+    p[:, flat] = lo[flat]
+    return p
+
+
+def test_a_flat_part_of_the_object_is_not_a_turntable() -> None:
+    """With the turntable gone (CPU stereo drops black points), the widest plane left may be
+    a flat part of the object with most of the object on the cameras' side: a plane through
+    the demo airplane's wings and tailplane (92 % of the points above it), where it measured
+    17.6 of its 27 mm. The object covers most of such a plane (ring fraction 0.20 there); a
+    turntable reaches well past it (0.5-0.9)."""
+    rng = np.random.default_rng(5)
+    box = [_plate(rng, (-30, -15, 5), (30, 15, 5)) * [1, 1, 0] + [0, 0, 25]]  # lid
+    box += [_plate(rng, (-30, y, 5), (30, y, 25)) for y in (-15, 15)]
+    box += [_plate(rng, (x, -15, 5), (x, 15, 25)) for x in (-30, 30)]
+    stand = _plate(rng, (-32, -17, 5), (32, 17, 5))  # the plate the box stands on
+    legs = [_plate(rng, (x - 2, y, 0.5), (x + 2, y, 5)) for x in (-30, 30) for y in (-17, 17)]
+    pts = np.concatenate(box + [stand] + legs)
+    pts += rng.normal(0, 0.05, pts.shape)
+    keep, rep = clean_arrays(pts, ReferenceOptions(), _orbit())
+    assert not any(c["accepted"] for c in rep["plane_candidates"])
+    assert keep.mean() > 0.95
+    assert rep["dimensions"]["height"] == pytest.approx(24.5, abs=0.5)
+    # the old threshold took the plate and cut the legs
+    _, cut = clean_arrays(pts, ReferenceOptions(min_ring_fraction=0.1), _orbit())
+    assert cut["dimensions"]["height"] < 21

@@ -59,8 +59,10 @@ class ReferenceOptions:
     """dominant planes tried, largest first, before concluding there is no turntable"""
     min_plane_fraction: float = opt(0.03, gt=0.0, max=1.0)
     """a turntable candidate holds at least this fraction of the points"""
-    min_ring_fraction: float = opt(0.1, min=0.0, max=1.0)
-    """a turntable candidate has at least this fraction of its points outside the object's shadow"""
+    min_ring_fraction: float = opt(0.3, min=0.0, max=1.0)
+    """a turntable candidate has at least this fraction of its points outside the object's
+    shadow: 0.5-0.9 for turntables, 0.20 for the plane through the demo airplane's wings and
+    tailplane, which 0.1 accepted (a reference 17.6 of 27 mm tall)"""
     max_axis_angle_deg: float = opt(20.0, min=0.0, max=90.0)
     """with cameras: max angle between the plane normal and the camera orbit's axis"""
     footprint: bool = True
