@@ -43,7 +43,8 @@ def _recon(d: Path, engine: str, n_points: int, status: str = "ok", reason: str 
         "n_images": 40, "n_registered": 0 if status != "ok" else 38, "n_points": n_points,
         "n_points_sparse": n_points // 10, "dense": "cpu-stereo",
         "camera_model": "SIMPLE_RADIAL" if engine == "incremental" else "OPENCV",
-        "intrinsics": intr if status == "ok" else {}, "mean_reprojection_error": 0.7})
+        "intrinsics": intr if status == "ok" else {}, "mean_reprojection_error": 0.7,
+        "dense_stereo": {"outside_fraction": 0.04} if status == "ok" else None})
 
 
 def _cameras(d: Path, n: int = 24) -> Path:
@@ -74,7 +75,8 @@ def _eval(d: Path, mean: float, sd: float, n_points: int, n_ref: int,
           gt: tuple[float, float] | None = None) -> Path:
     """eval.json as `subscene evaluate` writes it; ``gt``: (mean, sd) against the true mesh."""
     data = {"status": "ok", "n_points": n_points, "n_reference": n_ref, "o2s": n_ref / n_points,
-            "mean": mean, "sd": sd, "units": "mm", "registration": {"fitness": 0.9, "rmse": 0.5}}
+            "mean": mean, "sd": sd, "units": "mm", "registration": {"fitness": 0.9, "rmse": 0.5},
+            "near_fraction": 0.97, "coverage_fraction": 0.88}
     if gt is not None:
         data.update(status_gt="ok", reason_gt="", mean_gt=gt[0], sd_gt=gt[1])
     return _write(d / "eval.json", data)
@@ -214,6 +216,10 @@ def test_reconstruction_csv_has_every_cloud_with_na_reasons(built) -> None:
     assert ok["status"] == "ok" and ok["mean"] == pytest.approx(2.36)
     assert ok["mean_gt"] == pytest.approx(1.18) and ok["scale_factor"] == 25.0
     assert ok["o2s"] == pytest.approx(N_REF / 215_000)
+    # the consistency figures stand beside ok
+    assert (ok["outside_fraction"], ok["near_fraction"], ok["coverage_fraction"]) == (
+        0.04, 0.97, 0.88)
+    assert math.isnan(failed["outside_fraction"]) and math.isnan(failed["near_fraction"])
     ref = key.loc[("truck", "incremental", "reference", "controlled")]
     assert ref["n_points"] == N_REF  # the reference cloud is the cleaned one
     # NA is written literally so a spreadsheet reader sees it

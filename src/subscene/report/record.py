@@ -260,6 +260,10 @@ def _metrics(recon: dict, recon_raw: dict, ev: dict, gt: dict, scl: dict, cln: d
         "matcher": recon.get("matcher"),
         "camera_model": recon.get("camera_model") or (recon.get("intrinsics") or {}).get("model"),
         "mean_reprojection_error": num(recon.get("mean_reprojection_error")),
+        # consistency beside ok: registered views alone let a smeared model pass
+        "outside_fraction": num((recon.get("dense_stereo") or {}).get("outside_fraction")),
+        "near_fraction": num(ev.get("near_fraction")),
+        "coverage_fraction": num(ev.get("coverage_fraction")),
         "n_reference": n_reference,
         "o2s": o2s,
         "mean": num(ev.get("mean")),

@@ -56,7 +56,8 @@ RECONSTRUCTION_COLUMNS = [
     "dense", "n_registered", "n_images", "status", "reason",
     # beyond the brief's list, still useful to a reader of the CSV
     "failed_stage", "n_points_sparse", "n_reference", "median", "p95", "max", "units",
-    "registration_fitness", "registration_rmse", "mean_reprojection_error", "matcher",
+    "registration_fitness", "registration_rmse", "mean_reprojection_error",
+    "outside_fraction", "near_fraction", "coverage_fraction", "matcher",
     "camera_model", "n_noisy", "n_clean",
 ]
 
