@@ -110,12 +110,11 @@ def project_to_surface(xyz: np.ndarray, k: int = 30, chunk: int = 50_000,
     k = min(k, len(support))
     tree = cKDTree(support)
     centres, normals = _local_planes(support, tree, k, chunk, workers)
-    if support is xyz:
-        idx = np.arange(len(xyz))
-    else:
+    if support is not xyz:
         _, idx = tree.query(xyz, k=1, workers=workers)
-    off = ((xyz - centres[idx]) * normals[idx]).sum(1)
-    return xyz - off[:, None] * normals[idx]
+        centres, normals = centres[idx], normals[idx]
+    off = ((xyz - centres) * normals).sum(1)
+    return xyz - off[:, None] * normals
 
 
 def voxel_mean(xyz: np.ndarray, voxel: float) -> np.ndarray:
