@@ -249,6 +249,40 @@ def test_engines_share_one_extraction_and_matching(scene, tmp_path):
     assert third["features"] == "built"
 
 
+def _keypoints(db: Path) -> dict[str, bytes]:
+    import sqlite3
+
+    with sqlite3.connect(db) as con:
+        rows = con.execute("SELECT i.name, k.data, d.data FROM images i JOIN keypoints k "
+                           "USING (image_id) JOIN descriptors d USING (image_id)").fetchall()
+    return {name: k + d for name, k, d in rows}
+
+
+def test_raw_and_masked_runs_share_one_extraction(scene, tmp_path):
+    """--features: an unmasked run extracts once; a run with COLMAP masks keeps the keypoints
+    inside them, exactly those (and the model) a masked extraction of its own gives."""
+    features = tmp_path / "raw-features.db"
+    # the same extraction settings with and without masks (the default count differs)
+    base = ReconstructOptions(engine="incremental", dense="none", features=features,
+                              max_features=8192)
+    reconstruct(scene / "images", tmp_path / "raw", base)
+    raw = json.loads((tmp_path / "raw" / "status.json").read_text())
+    assert raw["extraction"] == "built" and features.is_file()
+    shared = dataclasses.replace(base, database=tmp_path / "shared.db")
+    reconstruct(scene / "images", tmp_path / "shared", shared, masks=scene / "masks")
+    status = json.loads((tmp_path / "shared" / "status.json").read_text())
+    assert status["extraction"] == "reused" and status["status"] == "ok"
+    own = dataclasses.replace(base, features=None, database=tmp_path / "own.db")
+    reconstruct(scene / "images", tmp_path / "own", own, masks=scene / "masks")
+    assert json.loads((tmp_path / "own" / "status.json").read_text())["extraction"] == "own"
+    masked = _keypoints(tmp_path / "own.db")
+    assert _keypoints(tmp_path / "shared.db") == masked
+    unmasked = _keypoints(features)
+    assert sum(map(len, masked.values())) < sum(map(len, unmasked.values()))  # masks dropped some
+    assert (tmp_path / "shared" / "sparse.ply").read_bytes() == (
+        tmp_path / "own" / "sparse.ply").read_bytes()
+
+
 def test_incremental_cloud_lies_on_the_ground_truth_surface(incremental, scene):
     _, _, _, cam_residual = gt_alignment(scene, incremental / "cameras.csv")
     assert cam_residual < 2.0  # mm, cameras ~220 mm from the object

@@ -109,6 +109,18 @@ def features_db(wildcards):
     return f"{frame_set_dir(wildcards.video, wildcards.object, wildcards.variant)}/features.db"
 
 
+# Variants that read the untouched frames (objects/{object}/raw); the other two read other images.
+RAW_FRAME_VARIANTS = ("raw", "masked_colmap")
+
+
+def raw_features_db(wildcards):
+    """The unmasked SIFT features the variants of RAW_FRAME_VARIANTS share (masked_colmap
+    keeps those inside its masks), or "" for a variant that reads other images."""
+    if wildcards.variant not in RAW_FRAME_VARIANTS:
+        return ""
+    return f"results/{wildcards.video}/recon/{wildcards.object}/raw-features.db"
+
+
 def optional(flag, value):
     """[flag, value] for a shell line's {params.x:q} (each item quoted), or [] when the value
     is unset (None, "", []); lists are given comma-separated."""

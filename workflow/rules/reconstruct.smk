@@ -40,6 +40,8 @@ rule reconstruct:
         # Both engines of one frame set match the same features: the first job extracts and
         # matches into this file, the other copies it (a lock orders two jobs running at once).
         database=features_db,
+        # raw and masked_colmap read the same frames: SIFT runs once on them, unmasked
+        features=lambda wildcards: optional("--features", raw_features_db(wildcards)),
     conda:
         CONDA_ENV
     log:
@@ -54,4 +56,5 @@ rule reconstruct:
         "{SUBSCENE} reconstruct {params.args:q} --out {params.out:q} --engine {wildcards.engine:q}"
         " --matcher {params.matcher:q} --camera-model {params.camera_model:q}"
         " --max-features {params.max_features:q} --dense {params.dense:q}"
-        " --threads {threads:q} --database {params.database:q} {params.extra:q} > {log:q} 2>&1"
+        " --threads {threads:q} --database {params.database:q} {params.features:q}"
+        " {params.extra:q} > {log:q} 2>&1"

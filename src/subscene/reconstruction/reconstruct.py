@@ -108,6 +108,12 @@ class ReconstructOptions:
     """matched feature database shared by the runs on one frame set (e.g. both engines):
     reused when it was made from the same images, masks and extraction/matching settings,
     else built and written there; none: a private one"""
+    features: Path | None = None
+    """unmatched SIFT database shared by the runs on the same frames with and without COLMAP
+    masks (raw, masked_colmap): extracted once without masks, and a run with masks keeps the
+    keypoints inside them, which is what COLMAP's own masking does (it detects on the whole
+    image, then drops the keypoints under the mask); reused when made from the same images
+    and extraction settings, else built and written there; none: extract in every run"""
     colmap: tuple[str, ...] = opt((), cli=False)
     """pycolmap settings as SECTION.KEY=VALUE (sections: see COLMAP_SECTIONS), applied over
     the ones this stage chooses; the command line gives them as repeated --colmap-option"""
@@ -433,6 +439,7 @@ class _Sfm:
     model: Any | None  # pycolmap.Reconstruction
     reason: str = ""
     features: str | None = None
+    extraction: str | None = None
     n_models: int | None = None
     map_attempts: int | None = None
     seconds: dict[str, float] = field(default_factory=dict)
@@ -486,11 +493,18 @@ class _PhaseError(Exception):
 
 
 def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colmap,
-                       matcher: str, single_camera: bool, seconds: dict[str, float]) -> None:
+                       matcher: str, single_camera: bool, seconds: dict[str, float],
+                       features: Path | None = None, masks: Path | None = None) -> str:
+    """Extract (or take the shared ``features``) and match into ``db`` -> how the features
+    came: "own", or "built" / "reused" (the shared ones)."""
     t = time.perf_counter()
     logger.info("extracting SIFT features from %d images", len(names))
     try:
-        _extract(db, images, names, settings, single_camera)
+        if features is None:
+            _extract(db, images, names, settings, single_camera)
+            how = "own"
+        else:
+            how = _shared_features(db, features, images, names, settings, single_camera, masks)
     except (RuntimeError, ValueError) as exc:
         raise _PhaseError("extract") from exc
     seconds["extract"] = round(time.perf_counter() - t, 3)
@@ -501,6 +515,112 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
     except (RuntimeError, ValueError) as exc:
         raise _PhaseError("match") from exc
     seconds["match"] = round(time.perf_counter() - t, 3)
+    return how
+
+
+def _features_key(images: Path, names: list[str], settings: _Colmap,
+                  single_camera: bool) -> str:
+    """What unmasked SIFT features depend on: the image bytes, the reader (its mask folder
+    aside) and extraction settings (threads aside), and pycolmap."""
+    import pycolmap
+
+    h = hashlib.sha256()
+    for name in names:
+        h.update(name.encode() + b"\0" + (images / name).read_bytes())
+    used = [settings.reader, settings.extraction]
+    h.update(json.dumps([single_camera, pycolmap.__version__,
+                         *(_plain_settings(o.todict()) for o in used)], sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _shared_features(db: Path, features: Path, images: Path, names: list[str],
+                     settings: _Colmap, single_camera: bool, masks: Path | None) -> str:
+    """Copy the unmasked features of ``features`` to ``db`` (extracting them there first when
+    they were made from other inputs), then keep only the keypoints inside ``masks``.
+    Returns "reused" or "built"."""
+    key = _features_key(images, names, settings, single_camera)
+    key_file = features.with_name(features.name + ".key")
+    features.parent.mkdir(parents=True, exist_ok=True)
+    with open(features.with_name(features.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        how = "reused"
+        if not (features.is_file() and key_file.is_file()
+                and key_file.read_text().strip() == key):
+            unmasked = replace(settings, reader=_without_masks(settings.reader))
+            with atomic_path(features) as tmp:
+                _extract(tmp, images, names, unmasked, single_camera)
+            with atomic_path(key_file) as tmp:
+                tmp.write_text(key + "\n")
+            how = "built"
+        shutil.copyfile(features, db)
+    if masks is not None:
+        kept, total = apply_masks(db, masks)
+        logger.info("%s features: %d of %d keypoints lie inside the masks", how, kept, total)
+    return how
+
+
+def _without_masks(reader: Any) -> Any:
+    import pycolmap
+
+    # Field by field: a path that was never set reads back as ".", and given back it would
+    # name a mask file COLMAP looks for.
+    copy = pycolmap.ImageReaderOptions()
+    for key, value in reader.todict().items():
+        if key != "mask_path" and not (isinstance(value, Path) and str(value) == "."):
+            setattr(copy, key, value)
+    return copy
+
+
+def apply_masks(db: Path, masks: Path) -> tuple[int, int]:
+    """Drop the keypoints (and their descriptors) of every image of ``db`` that lie where its
+    mask ``masks/<image>.png`` is 0 -> (kept, total).
+
+    COLMAP's extractor does the same after detection: it looks the keypoint up at its
+    truncated pixel coordinates and drops it where the mask is 0 or off the image, so this
+    gives the keypoints a masked extraction gives, in the same order.
+    """
+    import sqlite3
+
+    kept = total = 0
+    with contextlib.closing(sqlite3.connect(db)) as con:
+        rows = con.execute("SELECT i.image_id, i.name, k.rows, k.cols, k.data, d.rows, d.data"
+                           " FROM images i JOIN keypoints k USING (image_id)"
+                           " JOIN descriptors d USING (image_id)").fetchall()
+        for image_id, name, k_rows, k_cols, k_data, d_rows, d_data in rows:
+            mask_path = masks / f"{name}.png"
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+            if mask is None:
+                raise InputError(f"cannot read mask {mask_path} for image {name}")
+            if k_rows != d_rows:
+                raise RuntimeError(f"{db}: image {name} has {k_rows} keypoints but "
+                                   f"{d_rows} descriptors")
+            if k_rows == 0:
+                continue
+            kp = np.frombuffer(k_data, np.float32).reshape(k_rows, k_cols)
+            # bytes per descriptor row, whatever the descriptor type
+            desc = np.frombuffer(d_data, np.uint8).reshape(d_rows, -1)
+            x = np.floor(kp[:, 0]).astype(np.int64)
+            y = np.floor(kp[:, 1]).astype(np.int64)
+            h, w = mask.shape
+            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            keep = np.zeros(k_rows, bool)
+            keep[inside] = mask[y[inside], x[inside]] > 0
+            kept += int(keep.sum())
+            total += k_rows
+            con.execute("UPDATE keypoints SET rows = ?, data = ? WHERE image_id = ?",
+                        (int(keep.sum()), np.ascontiguousarray(kp[keep]).tobytes(), image_id))
+            con.execute("UPDATE descriptors SET rows = ?, data = ? WHERE image_id = ?",
+                        (int(keep.sum()), np.ascontiguousarray(desc[keep]).tobytes(), image_id))
+        con.commit()
+    return kept, total
+
+
+def _plain_settings(obj: Any) -> Any:
+    """Settings as plain JSON, without those the result does not depend on."""
+    if isinstance(obj, dict):
+        return {k: _plain_settings(v) for k, v in obj.items()
+                if k not in ("num_threads", "mask_path", "gpu_index")}
+    return str(obj)
 
 
 def _database_key(images: Path, names: list[str], masks: Path | None, settings: _Colmap,
@@ -515,27 +635,23 @@ def _database_key(images: Path, names: list[str], masks: Path | None, settings: 
         if masks is not None:
             h.update((masks / f"{name}.png").read_bytes())
 
-    def plain(obj: Any) -> Any:
-        if isinstance(obj, dict):
-            return {k: plain(v) for k, v in obj.items()
-                    if k not in ("num_threads", "mask_path", "gpu_index")}
-        return str(obj)
-
     used = [settings.reader, settings.extraction, settings.matching, settings.verification,
             settings.exhaustive if matcher == "exhaustive" else settings.sequential]
     h.update(json.dumps([matcher, single_camera, masks is not None, pycolmap.__version__,
-                         *(plain(o.todict()) for o in used)], sort_keys=True).encode())
+                         *(_plain_settings(o.todict()) for o in used)], sort_keys=True).encode())
     return h.hexdigest()
 
 
 def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
                      settings: _Colmap, matcher: str, single_camera: bool,
-                     masks: Path | None, seconds: dict[str, float]) -> str:
+                     masks: Path | None, seconds: dict[str, float],
+                     features: Path | None = None) -> tuple[str, str | None]:
     """Copy ``shared`` to ``db`` when it was made from the same inputs, else build it there.
 
     The runs of one frame set (incremental and global engine) match the same features; a
     lock makes a second run wait for the first instead of extracting and matching again.
-    Returns "reused" or "built".
+    Returns "reused" or "built", and how the features came when it was built (see
+    :func:`_extract_and_match`).
     """
     key = _database_key(images, names, masks, settings, matcher, single_camera)
     key_file = shared.with_name(shared.name + ".key")
@@ -547,13 +663,14 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
             shutil.copyfile(shared, db)
             seconds["copy_database"] = round(time.perf_counter() - t, 3)
             logger.info("reusing the matched database %s", shared)
-            return "reused"
-        _extract_and_match(db, images, names, settings, matcher, single_camera, seconds)
+            return "reused", None
+        how = _extract_and_match(db, images, names, settings, matcher, single_camera, seconds,
+                                 features, masks)
         with atomic_path(shared) as tmp:
             shutil.copyfile(db, tmp)
         with atomic_path(key_file) as tmp:
             tmp.write_text(key + "\n")
-        return "built"
+        return "built", how
 
 
 def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
@@ -568,12 +685,14 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
     try:
         with _quiet_colmap():
             if opts.database is None:
-                _extract_and_match(db, images, names, settings, matcher, single_camera, seconds)
+                result.extraction = _extract_and_match(db, images, names, settings, matcher,
+                                                       single_camera, seconds, opts.features,
+                                                       masks)
                 result.features = "built"
             else:
-                result.features = _shared_database(db, Path(opts.database), images, names,
-                                                   settings, matcher, single_camera, masks,
-                                                   seconds)
+                result.features, result.extraction = _shared_database(
+                    db, Path(opts.database), images, names, settings, matcher, single_camera,
+                    masks, seconds, opts.features)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
             models, result.map_attempts = _map_with_retries(
@@ -700,6 +819,10 @@ class ReconStatus:
     """the shared matched database (--database), or null: a private one"""
     features: str | None = None
     """built (extracted and matched here) or reused (from --database); null: SfM did not run"""
+    extraction: str | None = None
+    """how this run's SIFT features came: own (extracted here), built / reused (the shared
+    unmasked features of --features, masked here); null: none extracted here (the matched
+    database was reused, or SfM did not run)"""
     n_registered: int = 0
     n_models: int | None = None
     map_attempts: int | None = None
@@ -815,7 +938,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.seconds.update(sfm.seconds)
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
-        status.features = sfm.features
+        status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
         if rec is not None:
             t = time.perf_counter()
