@@ -518,15 +518,42 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
     return how
 
 
+def _hash_images(images: Path, names: list[str], masks: Path | None = None) -> Any:
+    """A sha256 fed with each image's name and bytes (and its mask's bytes)."""
+    h = hashlib.sha256()
+    for name in names:
+        h.update(name.encode() + b"\0" + (images / name).read_bytes())
+        if masks is not None:
+            h.update((masks / f"{name}.png").read_bytes())
+    return h
+
+
+@contextlib.contextmanager
+def _keyed_cache(path: Path, key: str) -> Iterator[bool]:
+    """Hold the lock of the file cache ``path`` -> whether it was made from ``key``'s inputs.
+
+    A job that finds it stale writes ``path`` (atomically) inside the block; leaving the block
+    without an error then records ``key`` beside it. Two jobs of one cache run one at a time,
+    so the second reuses what the first wrote.
+    """
+    key_file = path.with_name(path.name + ".key")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        fresh = path.is_file() and key_file.is_file() and key_file.read_text().strip() == key
+        yield fresh
+        if not fresh:
+            with atomic_path(key_file) as tmp:
+                tmp.write_text(key + "\n")
+
+
 def _features_key(images: Path, names: list[str], settings: _Colmap,
                   single_camera: bool) -> str:
     """What unmasked SIFT features depend on: the image bytes, the reader (its mask folder
     aside) and extraction settings (threads aside), and pycolmap."""
     import pycolmap
 
-    h = hashlib.sha256()
-    for name in names:
-        h.update(name.encode() + b"\0" + (images / name).read_bytes())
+    h = _hash_images(images, names)
     used = [settings.reader, settings.extraction]
     h.update(json.dumps([single_camera, pycolmap.__version__,
                          *(_plain_settings(o.todict()) for o in used)], sort_keys=True).encode())
@@ -539,20 +566,13 @@ def _shared_features(db: Path, features: Path, images: Path, names: list[str],
     they were made from other inputs), then keep only the keypoints inside ``masks``.
     Returns "reused" or "built"."""
     key = _features_key(images, names, settings, single_camera)
-    key_file = features.with_name(features.name + ".key")
-    features.parent.mkdir(parents=True, exist_ok=True)
-    with open(features.with_name(features.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        how = "reused"
-        if not (features.is_file() and key_file.is_file()
-                and key_file.read_text().strip() == key):
+    with _keyed_cache(features, key) as fresh:
+        if not fresh:
             unmasked = replace(settings, reader=_without_masks(settings.reader))
             with atomic_path(features) as tmp:
                 _extract(tmp, images, names, unmasked, single_camera)
-            with atomic_path(key_file) as tmp:
-                tmp.write_text(key + "\n")
-            how = "built"
         shutil.copyfile(features, db)
+    how = "reused" if fresh else "built"
     if masks is not None:
         kept, total = apply_masks(db, masks)
         logger.info("%s features: %d of %d keypoints lie inside the masks", how, kept, total)
@@ -629,11 +649,7 @@ def _database_key(images: Path, names: list[str], masks: Path | None, settings: 
     matching setting (threads aside: the result does not depend on them) and pycolmap."""
     import pycolmap
 
-    h = hashlib.sha256()
-    for name in names:
-        h.update(name.encode() + b"\0" + (images / name).read_bytes())
-        if masks is not None:
-            h.update((masks / f"{name}.png").read_bytes())
+    h = _hash_images(images, names, masks)
 
     used = [settings.reader, settings.extraction, settings.matching, settings.verification,
             settings.exhaustive if matcher == "exhaustive" else settings.sequential]
@@ -654,11 +670,8 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
     :func:`_extract_and_match`).
     """
     key = _database_key(images, names, masks, settings, matcher, single_camera)
-    key_file = shared.with_name(shared.name + ".key")
-    shared.parent.mkdir(parents=True, exist_ok=True)
-    with open(shared.with_name(shared.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if shared.is_file() and key_file.is_file() and key_file.read_text().strip() == key:
+    with _keyed_cache(shared, key) as fresh:
+        if fresh:
             t = time.perf_counter()
             shutil.copyfile(shared, db)
             seconds["copy_database"] = round(time.perf_counter() - t, 3)
@@ -668,8 +681,6 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
                                  features, masks)
         with atomic_path(shared) as tmp:
             shutil.copyfile(db, tmp)
-        with atomic_path(key_file) as tmp:
-            tmp.write_text(key + "\n")
         return "built", how
 
 
