@@ -41,6 +41,7 @@ from subscene.core.jsonio import json_safe, read_json, write_json
 from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import DensifyOptions, densify
+from subscene.reconstruction.incremental import incremental_passes
 
 logger = logging.getLogger(__name__)
 
@@ -421,7 +422,10 @@ def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions, sett
     pipeline.mapper.random_seed = seed
     if opts.engine == "incremental":
         pipeline.triangulation.random_seed = seed
-        return pycolmap.incremental_mapping(db, images, model_dir, options=pipeline)
+        if opts.max_map_seconds:
+            # COLMAP's runtime cap counts from its own Run(); our pass loop would bypass it
+            return pycolmap.incremental_mapping(db, images, model_dir, options=pipeline)
+        return incremental_passes(db, images, pipeline)
     if not fixed_intrinsics:
         # GLOMAP relies on focal-length priors; without them, estimate focal lengths from the
         # fundamental matrices first (COLMAP's view_graph_calibrator).
