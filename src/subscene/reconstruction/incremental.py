@@ -29,6 +29,7 @@ logger = logging.getLogger(__name__)
 
 # IncrementalPipeline's callback ids (colmap/controllers/incremental_pipeline.h)
 _INITIAL_PAIR_CALLBACK = 0
+_NEXT_IMAGE_CALLBACK = 1
 
 
 def _inlier_counts(cache: Any) -> list[int]:
@@ -82,6 +83,9 @@ def incremental_passes(db: Path, images: Path, options: Any) -> dict[int, Any]:
     n_images = cache.num_images()
     found = [0]
     pipeline.add_callback(_INITIAL_PAIR_CALLBACK, lambda: found.__setitem__(0, found[0] + 1))
+    # reconstruct() holds the GIL: Python runs a SIGTERM or Ctrl-C handler only inside a
+    # callback, so one per registered image keeps a cancelled job from mapping on
+    pipeline.add_callback(_NEXT_IMAGE_CALLBACK, lambda: None)
     stop = pycolmap.IncrementalPipelineStatus.STOP
 
     def run(label: str) -> bool:
