@@ -111,3 +111,23 @@ def test_scale_refinement() -> None:
     src = apply_transform(ref, np.linalg.inv(true)) * 1.02
     reg = register(src, ref, RegisterOptions(with_scale=True))
     assert reg.scale == pytest.approx(1 / 1.02, rel=2e-3)
+
+
+def test_refinement_ignores_cloud_points_far_from_the_reference(caplog) -> None:
+    """A raw cloud holds the whole room around the object: the refinement runs on the
+    points near the reference only, and still lands the object on it."""
+    rng = np.random.default_rng(6)
+    ref = toy_truck(15000, rng)
+    true = _motion(rng, 30)
+    room = rng.uniform(-3000, 3000, (60000, 3))
+    room = room[np.abs(room).max(1) > 400]  # nothing of the room within 0.4 m of the truck
+    src = apply_transform(np.vstack([toy_truck(15000, rng), room]), np.linalg.inv(true))
+    # start near the answer, as from a reference already registered to the mesh
+    start = true.copy()
+    start[:3, 3] += 2.0
+    with caplog.at_level("INFO", logger="subscene.evaluation.register"):
+        reg = register(src, ref, init=start)
+    assert f"refining on the 15000 of {len(src)} cloud points" in caplog.text
+    assert reg.status == "ok" and reg.coverage > 0.95 and reg.fitness < 0.3
+    ang, dt = _errors(reg.transform, true, 80.0)
+    assert ang < 1e-3 and dt < 1e-3

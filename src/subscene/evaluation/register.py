@@ -177,6 +177,12 @@ def _two_way(src, tgt, t: np.ndarray, dist: float) -> tuple[float, float, float]
     return fit, cov, rmse
 
 
+def _near_box(xyz: np.ndarray, target: np.ndarray, margin: float) -> np.ndarray:
+    """Mask of the points of ``xyz`` inside ``target``'s bounding box grown by ``margin``."""
+    lo, hi = target.min(0) - margin, target.max(0) + margin
+    return np.all((xyz >= lo) & (xyz <= hi), axis=1)
+
+
 def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, fine: float,
                          dist: float, opt: RegisterOptions) -> np.ndarray:
     o3d = _o3d()
@@ -241,17 +247,28 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     # support, so the refinement voxel stays at a quarter of the coarse one; a final
     # threshold below the noise level would cut the inlier set one-sidedly, so stop at v/2.
     fine = voxel / 4
-    src_f, tgt_f = _prepare(source, fine), _prepare(target, fine)
-    for dist in (2 * voxel, voxel, voxel / 2):
-        t = np.asarray(_icp(src_f, tgt_f, t, dist, 60).transformation)
-    if opt.full_resolution_points:
-        # Voxel centroids of two different samplings of one surface do not coincide, which
-        # biases ICP by a fraction of the voxel; finish on the original points.
-        t = _full_resolution_icp(source, target, t, fine, voxel / 2, opt)
+    # A cloud much larger than its reference (a raw cloud with the whole room in it) spent
+    # minutes here on points that no ICP pass below can pair with the reference. Only points
+    # within the widest pairing distance of the reference's box, plus a quarter of its
+    # diagonal for how far the refinement may still move the cloud, take part; a cloud that
+    # lies on its reference keeps every point, so its result is unchanged.
+    near = _near_box(apply_transform(source, t), target, 2 * voxel + diag / 4)
+    source_near = source[near]
+    if len(source_near) < len(source):
+        logger.info("registration: refining on the %d of %d cloud points near the reference",
+                    len(source_near), len(source))
     scale = 1.0
-    if opt.with_scale:
-        t = np.asarray(_icp(src_f, tgt_f, t, voxel / 2, 100, scale=True).transformation)
-        scale = float(np.cbrt(np.linalg.det(t[:3, :3])))
+    if len(source_near) >= opt.min_points:
+        src_f, tgt_f = _prepare(source_near, fine), _prepare(target, fine)
+        for dist in (2 * voxel, voxel, voxel / 2):
+            t = np.asarray(_icp(src_f, tgt_f, t, dist, 60).transformation)
+        if opt.full_resolution_points:
+            # Voxel centroids of two different samplings of one surface do not coincide,
+            # which biases ICP by a fraction of the voxel; finish on the original points.
+            t = _full_resolution_icp(source_near, target, t, fine, voxel / 2, opt)
+        if opt.with_scale:
+            t = np.asarray(_icp(src_f, tgt_f, t, voxel / 2, 100, scale=True).transformation)
+            scale = float(np.cbrt(np.linalg.det(t[:3, :3])))
 
     t = snap_transform(t)
     threshold = voxel
