@@ -489,3 +489,20 @@ def test_table4_averages_the_papers_objects_and_every_subject(tmp_path: Path) ->
     assert t4.loc["paper", "n"] == 9 and t4.loc["paper", "mean_err_mm"] == pytest.approx(0.5)
     assert t4.loc["all", "n"] == 12 and t4.loc["all", "mean_err_mm"] == pytest.approx(2.625)
     assert "Mean Err, all subjects" in (tmp_path / "table4.md").read_text()
+
+
+def test_masked_vs_raw_uses_a_log_axis_when_values_span_decades(tmp_path, monkeypatch) -> None:
+    """A smeared raw cloud 200 mm off its reference beside 0.1 mm masked clouds: on a linear
+    axis the masked bars vanish."""
+    from subscene.report import figures
+
+    saved = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: saved.append(fig) or path)
+    rows = [("truck", "incremental", "masked", 0.1), ("truck", "incremental", "raw", 200.0),
+            ("car", "incremental", "masked", 0.12), ("car", "incremental", "raw", np.nan)]
+    df = pd.DataFrame(rows, columns=["subject", "engine", "variant", "mean"]).assign(sd=0.05)
+    for spread, scale in ((200.0, "log"), (1.0, "linear")):
+        df.loc[1, "mean"] = spread
+        figures._grouped_bars(df, "mean", "sd", ["incremental"], ["masked", "raw"], "mm", "t",
+                              tmp_path / "f.png", log_if_spread=True)
+        assert saved[-1].axes[0].get_yscale() == scale

@@ -188,10 +188,15 @@ def _ordered(values: Sequence[Any], preferred: Sequence[str]) -> list[str]:
 
 
 def _grouped_bars(df: pd.DataFrame, value: str, err: str | None, engines: Sequence[str],
-                  variants: Sequence[str], ylabel: str, title: str, path: Path) -> Path:
+                  variants: Sequence[str], ylabel: str, title: str, path: Path,
+                  log_if_spread: bool = False) -> Path:
+    """``log_if_spread``: a log axis where the values span more than two decades (a smeared
+    raw cloud 200 mm off would flatten 0.1 mm masked bars to nothing)."""
     subjects = _ordered(list(df["subject"]), SUBJECT_ORDER)
     if df.empty or not subjects or df[value].notna().sum() == 0:
         return _empty(path, title, "NA: no values to plot")
+    positive = df[value][df[value] > 0]
+    log = bool(log_if_spread and len(positive) and positive.max() > 100 * positive.min())
     fig, axes = plt.subplots(1, len(engines), figsize=(1.2 + 1.6 * len(subjects) * len(engines), 4),
                              sharey=True, squeeze=False)
     width = 0.8 / max(len(variants), 1)
@@ -207,11 +212,17 @@ def _grouped_bars(df: pd.DataFrame, value: str, err: str | None, engines: Sequen
                 e = sel[err].dropna() if err else pd.Series(dtype=float)
                 errs.append(float(e.iloc[0]) if len(e) else 0.0)
             pos = x - 0.4 + width * (j + 0.5)
-            ax.bar(pos, np.nan_to_num(vals), width, yerr=errs if err else None, capsize=2,
+            heights, spread = np.nan_to_num(vals), np.asarray(errs)
+            # on a log axis a bar cannot reach 0 nor an error bar go below it
+            yerr = ([np.minimum(spread, 0.9 * heights), spread] if log else spread) if err else None
+            ax.bar(pos, heights, width, yerr=yerr, capsize=2,
                    label=_VARIANT_LABELS.get(variant, variant))
             for p, v in zip(pos, vals, strict=True):
                 if np.isnan(v):
-                    ax.text(p, 0, "NA", ha="center", va="bottom", fontsize=7, rotation=90)
+                    ax.text(p, 0.01, "NA", ha="center", va="bottom", fontsize=7, rotation=90,
+                            transform=ax.get_xaxis_transform())
+        if log:
+            ax.set_yscale("log")
         ax.set_xticks(x, [s.capitalize() for s in subjects])
         ax.set_title(engine)
         ax.grid(axis="y", alpha=0.3)
@@ -235,7 +246,7 @@ def write_figures(recs: Sequence[dict[str, Any]], df: pd.DataFrame, table3: pd.D
     out.append(_grouped_bars(single[single["variant"].isin(mr_variants)], "mean", "sd", engines,
                              mr_variants, "mean C2C distance to reference [mm] (± SD)",
                              "Masked vs raw: distance to the reference cloud",
-                             figures_dir / "masked_vs_raw.png"))
+                             figures_dir / "masked_vs_raw.png", log_if_spread=True))
     scale_variants = _ordered(list(df["variant"]), list(_VARIANT_LABELS))
     out.append(_grouped_bars(single, "scale_error_pct", None, engines, scale_variants,
                              "held-out pair error [%]", "Scale check on the held-out pair",
