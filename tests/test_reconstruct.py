@@ -219,12 +219,29 @@ def test_status_json_has_every_key_of_the_contract(incremental):
         assert f"`{key}`" in section, f"status.json key {key} is not in docs/contracts.md"
 
 
-def test_rerun_gives_byte_identical_clouds(incremental, scene, tmp_path):
-    """Extraction threads finish in any order; image ids (and so the model) must not."""
+def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
+    """Extraction threads finish in any order; image ids (and so the model) must not.
+
+    Not byte for byte: with two threads COLMAP's mapping occasionally differs in the last
+    digits between reruns (a CI run saw one such sparse.ply, same 1 393 points). A shuffled
+    image order would change the cameras' order, the points and their order."""
+    from scipy.spatial import cKDTree
+
     out = tmp_path / "again"
     reconstruct(scene / "images", out, ReconstructOptions(engine="incremental", dense="cpu"))
-    for name in ("sparse.ply", "cloud.ply", "cameras.csv"):
-        assert (out / name).read_bytes() == (incremental / name).read_bytes(), name
+    with (incremental / "cameras.csv").open() as a, (out / "cameras.csv").open() as b:
+        first, again = list(csv.DictReader(a)), list(csv.DictReader(b))
+    assert [r["image"] for r in again] == [r["image"] for r in first]
+    centre = [f"c{k}_world" for k in "xyz"]
+    ca = np.array([[float(r[k]) for k in centre] for r in first])
+    cb = np.array([[float(r[k]) for k in centre] for r in again])
+    extent = float(np.linalg.norm(ca.max(0) - ca.min(0)))
+    assert np.abs(ca - cb).max() < 1e-4 * extent
+    sa, sb = read_ply(incremental / "sparse.ply")[0], read_ply(out / "sparse.ply")[0]
+    assert len(sa) == len(sb) and np.abs(sa - sb).max() < 1e-4 * extent
+    da, db = read_ply(incremental / "cloud.ply")[0], read_ply(out / "cloud.ply")[0]
+    assert abs(len(da) - len(db)) <= 0.01 * len(da)
+    assert np.median(cKDTree(da).query(db)[0]) < 1e-4 * extent
 
 
 def test_engines_share_one_extraction_and_matching(scene, tmp_path):
