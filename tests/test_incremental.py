@@ -63,8 +63,9 @@ def test_passes_match_colmap_and_only_repeats_are_skipped(raw_turntable, tmp_pat
         ours = _models(incremental_passes(db, images, _options(min_inliers)))
     assert ours == theirs and ours[0][0] >= 2
     lines = [r.getMessage() for r in caplog.records]
-    assert [m for m in lines if "skipped" in m] == [f"mapping pass at {s} skipped: every pair "
-                                                   f"has {4 * int(s.split()[1])} or more verified "
+    assert [m for m in lines if "skipped" in m] == [f"mapping pass at {s} skipped: no pair has "
+                                                   f"{int(s.split()[1])} to "
+                                                   f"{4 * int(s.split()[1]) - 1} verified "
                                                    "inliers, so it would repeat the pass before"
                                                    for s in skipped]
     # at 400 the halved thresholds (200, 100) let pairs in that the pass before could not

@@ -5,7 +5,7 @@ time first halving ``init_min_num_inliers`` and then ``init_min_tri_angle``, and
 relaxation it tries every initial pair again. On a set that cannot be mapped (raw frames of a
 turntable: the static background gives every pair hundreds of inliers and no parallax) each
 pass tries all pairs, and halving the inlier threshold lets no new pair in: those passes
-repeat the one before, at 35-45 s each on a 60-view set.
+repeat the one before, at 10-45 s each on a 60-view set.
 
 This loop runs the same passes through pycolmap's ``IncrementalPipeline.reconstruct`` with the
 same options, and leaves out an inlier relaxation only when it cannot change the outcome:
@@ -74,13 +74,13 @@ def incremental_passes(db: Path, images: Path, options: Any) -> dict[int, Any]:
     finally:
         database.close()
     cache = pipeline.database_cache
-    if cache.num_images() == 0:
+    n_images = cache.num_images()
+    if n_images == 0:
         logger.warning("no images with matches in %s", db)
         return {}
     mapper = pycolmap.IncrementalMapper(cache)
     mapper_options = pipeline.options.get_mapper()
     counts = _inlier_counts(cache)
-    n_images = cache.num_images()
     found = [0]
     pipeline.add_callback(_INITIAL_PAIR_CALLBACK, lambda: found.__setitem__(0, found[0] + 1))
     # reconstruct() holds the GIL: Python runs a SIGTERM or Ctrl-C handler only inside a
@@ -107,9 +107,9 @@ def incremental_passes(db: Path, images: Path, options: Any) -> dict[int, Any]:
                   and _ran_out_of_pairs(mapper, mapper_options))
         mapper_options.init_min_num_inliers = threshold // 2
         if repeat:
-            logger.info("mapping pass at min %d inliers skipped: every pair has %d or more "
+            logger.info("mapping pass at min %d inliers skipped: no pair has %d to %d "
                         "verified inliers, so it would repeat the pass before",
-                        threshold // 2, 2 * threshold)
+                        threshold // 2, threshold // 2, 2 * threshold - 1)
         else:
             mapper.reset_initialization_stats()
             if run("relaxed inliers"):
