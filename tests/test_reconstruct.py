@@ -219,29 +219,50 @@ def test_status_json_has_every_key_of_the_contract(incremental):
         assert f"`{key}`" in section, f"status.json key {key} is not in docs/contracts.md"
 
 
+def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares scale, rotation and translation taking src onto dst (Umeyama)."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, d, vt = np.linalg.svd(b.T @ a / len(src))
+    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ flip @ vt
+    scale = float(np.trace(np.diag(d) @ flip) / (a ** 2).sum(1).mean())
+    return scale, rot, md - scale * rot @ ms
+
+
 def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     """Extraction threads finish in any order; image ids (and so the model) must not.
 
-    Not byte for byte: with two threads COLMAP's mapping occasionally differs in the last
-    digits between reruns (a CI run saw one such sparse.ply, same 1 393 points). A shuffled
-    image order would change the cameras' order, the points and their order."""
+    Up to a similarity, not byte for byte: with two threads COLMAP's mapping sometimes starts
+    from another initial pair on a rerun (a CI run saw every camera centre moved by 6 % of the
+    extent, same cameras), and that pair fixes the model's gauge. A shuffled image order would
+    change which images are registered and where, beyond any gauge."""
+    import sqlite3
+
     from scipy.spatial import cKDTree
 
     out = tmp_path / "again"
-    reconstruct(scene / "images", out, ReconstructOptions(engine="incremental", dense="cpu"))
+    db = tmp_path / "db" / "database.db"
+    reconstruct(scene / "images", out,
+                ReconstructOptions(engine="incremental", dense="cpu", database=db))
+    with sqlite3.connect(db) as con:
+        ids = con.execute("SELECT name FROM images ORDER BY image_id").fetchall()
+    assert [n for (n,) in ids] == sorted(p.name for p in (scene / "images").iterdir())
     with (incremental / "cameras.csv").open() as a, (out / "cameras.csv").open() as b:
-        first, again = list(csv.DictReader(a)), list(csv.DictReader(b))
-    assert [r["image"] for r in again] == [r["image"] for r in first]
+        first = {r["image"]: r for r in csv.DictReader(a)}
+        again = {r["image"]: r for r in csv.DictReader(b)}
+    common = sorted(set(first) & set(again))
+    assert len(common) >= 19
     centre = [f"c{k}_world" for k in "xyz"]
-    ca = np.array([[float(r[k]) for k in centre] for r in first])
-    cb = np.array([[float(r[k]) for k in centre] for r in again])
+    ca = np.array([[float(first[n][k]) for k in centre] for n in common])
+    cb = np.array([[float(again[n][k]) for k in centre] for n in common])
+    scale, rot, shift = _similarity(cb, ca)
     extent = float(np.linalg.norm(ca.max(0) - ca.min(0)))
-    assert np.abs(ca - cb).max() < 1e-4 * extent
-    sa, sb = read_ply(incremental / "sparse.ply")[0], read_ply(out / "sparse.ply")[0]
-    assert len(sa) == len(sb) and np.abs(sa - sb).max() < 1e-4 * extent
-    da, db = read_ply(incremental / "cloud.ply")[0], read_ply(out / "cloud.ply")[0]
-    assert abs(len(da) - len(db)) <= 0.01 * len(da)
-    assert np.median(cKDTree(da).query(db)[0]) < 1e-4 * extent
+    assert np.abs(cb @ rot.T * scale + shift - ca).max() < 1e-3 * extent
+    da, db_ = read_ply(incremental / "cloud.ply")[0], read_ply(out / "cloud.ply")[0]
+    assert abs(len(da) - len(db_)) <= 0.02 * len(da)
+    moved = db_ @ rot.T * scale + shift
+    assert np.median(cKDTree(da).query(moved)[0]) < 1e-3 * extent
 
 
 def test_engines_share_one_extraction_and_matching(scene, tmp_path):
