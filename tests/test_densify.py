@@ -65,6 +65,50 @@ def test_outline_check_removes_points_beyond_the_object(model):
     assert 0 < carved.n_outside < 0.2 * carved.n_consistent and kept_all.n_outside == 0
 
 
+def test_a_static_occluder_does_not_carve_the_object_behind_it(model, tmp_path):
+    """A pillar in front of a turning object, blacked out by the mask stage, hides a
+    different part of the object in every view; without being told where it stands, the
+    outline check takes it for background and drops most of the object (the multi demo's
+    truck lost all of its points)."""
+    import cv2
+
+    scene, out, rec = model
+    images = tmp_path / "images"
+    images.mkdir()
+    pillar = np.zeros((240, 320), np.uint8)
+    pillar[:, 150:170] = 255
+    for p in (scene / "images").iterdir():
+        img = cv2.imread(str(p))
+        img[pillar > 0] = 0
+        cv2.imwrite(str(images / p.name), img)
+    cv2.imwrite(str(tmp_path / "occluders.png"), pillar)
+    blind = densify(rec, images)
+    told = densify(rec, images, occluders=tmp_path / "occluders.png")
+    uncarved = densify(rec, images, options=DensifyOptions(carve_views=0))
+    assert blind.n_outside > 0.5 * blind.n_consistent
+    assert told.n_outside < 0.2 * told.n_consistent
+    assert len(told.xyz) > 0.8 * len(uncarved.xyz)
+    d = surface_distance(_to_object_frame(scene, out, told.xyz))
+    assert np.median(d) < 0.8 and np.mean(d < 2.0) > 0.95
+
+
+def test_occluder_pixels_count_only_between_the_objects_own(tmp_path):
+    """Static pixels beside the object are background carving must see; only those with the
+    object on both sides (in their row or column) may hide it."""
+    from subscene.reconstruction.densify import occluded
+
+    outline = np.zeros((10, 12), bool)
+    outline[2:8, 2:5] = outline[2:8, 7:10] = True  # the object, split by a pillar at x 5..6
+    static = np.zeros_like(outline)
+    static[:, 5:7] = True  # the pillar, from top to bottom
+    static[2:8, 10:12] = True  # background beside the object, also always in its box
+    hidden = occluded(outline, static)
+    assert hidden[2:8, 5:7].all()
+    assert hidden.sum() == 12  # not above or below the object, not beside it
+    outline[2:8, 5:7] = True
+    assert not occluded(outline, static).any()  # the object's own pixels are never hidden
+
+
 def test_vertical_pairs_are_matched_too(tmp_path):
     """Views stacked by elevation rectify one above the other: same accuracy as side by side."""
     poses = {k: turntable_pose(k % 4, 18, elev_deg=20 + 10 * (k // 4)) for k in range(16)}

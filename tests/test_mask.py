@@ -65,6 +65,8 @@ def test_mask_blackens_outside_padded_box_and_writes_colmap_masks(tmp_path):
         assert outside.mean() < 3
         raw = cv2.imread(str(res.raw / row.image))
         assert raw[mask == 0].mean() > 50  # the raw variant keeps the background
+    # without the static refinement nothing is known to be a static occluder
+    assert not cv2.imread(str(res.occluders), cv2.IMREAD_GRAYSCALE).any()
 
 
 def test_mask_unknown_id_and_missing_video_are_clear_errors(tmp_path):
@@ -143,6 +145,10 @@ def test_static_refinement_drops_a_static_occluder_inside_the_box(tmp_path):
         occluder[post] = True
         assert mask[occluder & in_box].mean() < 0.05
         assert mask[in_box & ~occluder].mean() > 0.95  # the object itself stays
+    # densification is told where the post hides the object: the post, not the background
+    marked = cv2.imread(str(res.occluders), cv2.IMREAD_GRAYSCALE) > 0
+    assert marked.shape == occluder.shape
+    assert marked[occluder & in_box].mean() > 0.9 and marked[~occluder].mean() < 0.02
 
 
 def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
@@ -184,3 +190,5 @@ def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
     assert kept["pillar"][1] > 0
     assert kept["pillar"][0] / kept["pillar"][1] < 0.15, kept
     assert kept["truck"][0] / kept["truck"][1] > 0.98, kept
+    marked = cv2.imread(str(res.occluders), cv2.IMREAD_GRAYSCALE) > 0
+    assert marked[pillar & box & (ids == 0)].mean() > 0.7 and not marked[ids == 1].any()

@@ -420,6 +420,13 @@ def test_missing_mask_names_the_image(scene, tmp_path):
         reconstruct(scene / "images", tmp_path / "recon", masks=masks)
 
 
+def test_missing_occluder_image_is_named(scene, tmp_path):
+    with pytest.raises(InputError, match="occluders.png"):
+        reconstruct(scene / "images", tmp_path / "recon",
+                    ReconstructOptions(occluders=tmp_path / "occluders.png"))
+    assert not (tmp_path / "recon").exists()
+
+
 def test_bad_options_raise_config_errors(scene, tmp_path):
     import pycolmap
 

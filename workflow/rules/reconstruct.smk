@@ -15,6 +15,8 @@ def recon_args(wildcards, input):
     args = [images]
     if wildcards.variant == "masked_colmap":
         args += ["--masks", f"{input[0]}/masks"]
+    if wildcards.variant in ("masked", "masked_colmap"):
+        args += ["--occluders", f"{input[0]}/occluders.png"]
     g = gt_dir(wildcards.video)
     if config["reconstruct"]["known_intrinsics"] and g:
         args += ["--intrinsics", f"{g}/camera.json"]

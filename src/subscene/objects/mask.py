@@ -62,6 +62,7 @@ class MaskResult:
     masks: Path
     raw: Path
     frames_csv: Path
+    occluders: Path
     n_images: int
 
 
@@ -88,6 +89,8 @@ MIN_BACKGROUND_SAMPLES = 15
 # in at least this share of the samples: a static occluder in front of the object, or a
 # patch of wall the object's box always covers. A turning object's pixel does not.
 STABLE_FRACTION = 0.9
+# Those pixels, frame-sized (255: static, yet inside the object's box in every sample).
+OCCLUDERS = "occluders.png"
 
 
 def padded_box(box: np.ndarray, pad: float, width: int, height: int) -> Box:
@@ -335,8 +338,16 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             if (i + 1) % 50 == 0:
                 log.info("  %d/%d frames written", i + 1, len(views))
         pd.DataFrame(records).to_csv(tmp / "frames.csv", index=False)
+        # Densification's outline check must not count a view in which a static occluder
+        # hides the object as one that sees background there (the multi scene's pillar).
+        occluders = np.zeros((H, W), np.uint8)
+        if occluder is not None:
+            occluders[ry0:ry1, rx0:rx1] = np.where(occluder, 255, 0)
+        if not cv2.imwrite(str(tmp / OCCLUDERS), occluders):
+            raise InputError(f"could not write {out / OCCLUDERS}")
     return MaskResult(images=out / "images", masks=out / "masks", raw=out / "raw",
-                      frames_csv=out / "frames.csv", n_images=len(records))
+                      frames_csv=out / "frames.csv", occluders=out / OCCLUDERS,
+                      n_images=len(records))
 
 
 # --- CLI -------------------------------------------------------------------------------------

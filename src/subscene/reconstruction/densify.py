@@ -11,7 +11,8 @@ COLMAP's patch-match MVS needs CUDA. On CPU, :func:`densify` runs three phases:
    keeps SGBM fast and free of gross mismatches;
 3. **fuse** (:func:`_consistent_points`, :func:`_carve`, :func:`_fuse`): keep only points
    that the depth maps of other pairs confirm (multi-view depth agreement) and that land
-   inside the object's outline in every view (stereo fattens an object beyond its edges),
+   inside the object's outline in every view (stereo fattens an object beyond its edges;
+   a view where a static occluder hides the spot does not count, see :func:`occluded`),
    average them on a voxel grid that bounds the output, and drop stragglers with a
    statistical outlier filter.
 """
@@ -215,9 +216,17 @@ class _Sparse:
 class _Images:
     """Each view's image at stereo resolution and its valid-pixel mask, read once."""
 
-    def __init__(self, images: Path, masks: Path | None, opts: DensifyOptions) -> None:
+    def __init__(self, images: Path, masks: Path | None, opts: DensifyOptions,
+                 occluders: Path | None = None) -> None:
         self.images, self.masks, self.opts = images, masks, opts
         self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._occluders: np.ndarray | None = None
+        if occluders is not None:
+            occ = cv2.imread(str(occluders), cv2.IMREAD_GRAYSCALE)
+            if occ is None:
+                raise InputError(f"cannot read the occluder image {occluders}; it is written "
+                                 "by `subscene mask` next to images/ (mask it again)")
+            self._occluders = occ > 0
 
     def get(self, view: _View) -> tuple[np.ndarray, np.ndarray]:
         if view.name not in self._cache:
@@ -236,8 +245,38 @@ class _Images:
             valid = cv2.dilate(valid, np.ones((k, k), np.uint8))
         return valid > 0
 
+    def carved(self, view: _View) -> np.ndarray:
+        """Pixels that show background: outside the outline and not hidden by an occluder."""
+        outline = self.outline(view)
+        if self._occluders is None:
+            return ~outline
+        occ = self._occluders
+        if occ.shape[::-1] != view.size:
+            occ = cv2.resize(occ.astype(np.uint8), view.size,
+                             interpolation=cv2.INTER_NEAREST) > 0
+        return ~outline & ~occluded(outline, occ)
+
     def _mask(self, view: _View) -> Path | None:
         return self.masks / f"{view.name}.png" if self.masks is not None else None
+
+
+def occluded(outline: np.ndarray, occluders: np.ndarray) -> np.ndarray:
+    """Occluder pixels lying between the object's pixels of their row or of their column.
+
+    ``occluders`` marks the static pixels the object's box always covers: a pillar in front
+    of the object, but also plain background next to it. Only where the object shows on
+    both sides of such a pixel can it be hiding the object; beside the object it is the
+    background that carving must see (stereo's flaps past the silhouette land there).
+    """
+    def between(axis: int) -> np.ndarray:
+        n = outline.shape[axis]
+        idx = np.arange(n).reshape((-1, 1) if axis == 0 else (1, -1))
+        first = np.where(outline.any(axis=axis, keepdims=True),
+                         np.argmax(outline, axis=axis, keepdims=True), n)
+        last = n - 1 - np.argmax(np.flip(outline, axis=axis), axis=axis, keepdims=True)
+        return (idx > first) & (idx < last)
+
+    return occluders & ~outline & (between(1) | between(0))
 
 
 def _load(path: Path, view: _View) -> np.ndarray:
@@ -522,14 +561,14 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
         return xyz, rgb
     misses = np.zeros(len(xyz), np.int32)
     for v in views:
-        outline = images.outline(v)
+        background = images.carved(v)
         uv, z = project_points(xyz, v.R, v.t, v.K, v.dist)
-        H, W = outline.shape
+        H, W = background.shape
         with np.errstate(invalid="ignore"):
             u = np.rint(uv[:, 0])
             w = np.rint(uv[:, 1])
             idx = np.flatnonzero((z > 1e-9) & (u >= 0) & (u < W) & (w >= 0) & (w < H))
-        misses[idx[~outline[w[idx].astype(np.int64), u[idx].astype(np.int64)]]] += 1
+        misses[idx[background[w[idx].astype(np.int64), u[idx].astype(np.int64)]]] += 1
     keep = misses < opts.carve_views
     logger.info("CPU stereo: outline check drops %d of %d points", int((~keep).sum()), len(xyz))
     return xyz[keep], rgb[keep]
@@ -591,8 +630,11 @@ def _opencv_threads(n: int) -> Iterator[None]:
 
 
 def densify(rec, images: Path, masks: Path | None = None,
-            options: DensifyOptions | None = None) -> DenseCloud:
-    """Dense coloured points (world = the model's frame) from rectified stereo pairs."""
+            options: DensifyOptions | None = None, occluders: Path | None = None
+            ) -> DenseCloud:
+    """Dense coloured points (world = the model's frame) from rectified stereo pairs.
+
+    ``occluders``: the mask stage's occluders.png (static pixels inside the object's box)."""
     opts = options or DensifyOptions()
     t0 = time.perf_counter()
     sparse = _Sparse.of(rec)
@@ -601,7 +643,7 @@ def densify(rec, images: Path, masks: Path | None = None,
     views = _views(rec, opts.max_image_size)
     pairs = select_pairs(views, sparse.centre, opts)                       # phase 1
     logger.info("CPU stereo: %d pairs from %d views", len(pairs), len(views))
-    source = _Images(images, masks, opts)
+    source = _Images(images, masks, opts, occluders)
     with _opencv_threads(opts.threads):
         clouds = _match_pairs(views, pairs, source, sparse, opts)                  # phase 2
         if not clouds:

@@ -82,6 +82,9 @@ class ReconstructOptions:
     """camera.json ({"model", "width", "height", "fx", "fy", "cx", "cy"}, optional
     "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
     intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
+    occluders: Path | None = None
+    """occluders.png of `subscene mask` (static pixels inside the object's box): the CPU
+    stereo's outline check does not count a view where one of them hides the object"""
     max_features: int | None = opt(None, min=1)
     """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
     it applies the mask)"""
@@ -792,13 +795,14 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
         except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
             logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
     try:
-        cloud = densify(rec, images, masks, replace(opts.densify, threads=opts.threads))
+        cloud = densify(rec, images, masks, replace(opts.densify, threads=opts.threads),
+                        opts.occluders)
     except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
         logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
         return replace(sparse, error=f"{type(exc).__name__}: {exc}")
     # Points of a consistent model project inside the object in every view; a deformed one
-    # (the demo's banana masked global: 95 %, the multi truck: 100 %) loses most of them here,
-    # whatever number of views it registered.
+    # (the demo's banana masked global: 95 %) loses most of them here, whatever number of
+    # views it registered. (The multi truck's 100 % was its pillar: see --occluders.)
     outside = cloud.n_outside / cloud.n_consistent if cloud.n_consistent else None
     stereo = {"pairs": cloud.n_pairs, "vertical_pairs": cloud.n_vertical,
               "raw_points": cloud.n_raw, "consistent_points": cloud.n_consistent,
@@ -912,6 +916,9 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
     names = list_images(images)
     if masks is not None:
         check_masks(masks, names)
+    if opts.occluders is not None and not Path(opts.occluders).is_file():
+        raise InputError(f"occluder image not found: {opts.occluders} (`subscene mask` writes "
+                         "occluders.png next to images/; leave --occluders out without one)")
     sizes = image_sizes(images, names)
     single_camera = len(set(sizes.values())) == 1
     camera = None
