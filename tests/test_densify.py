@@ -14,6 +14,7 @@ from subscene.reconstruction.densify import (
     _views,
     densify,
     drop_dark_points,
+    object_extent_px,
     select_pairs,
     statistical_outliers,
 )
@@ -132,6 +133,19 @@ def test_masks_restrict_the_dense_points(model, tmp_path):
         cv2.imwrite(str(masks / m.name), np.zeros((240, 320), np.uint8))
     cloud = densify(rec, scene / "images", masks)
     assert len(cloud.xyz) == 0
+
+
+def test_stereo_resolution_follows_the_object_not_the_frame(model):
+    """A small object in a large frame keeps its pixels: the multi demo's toys span a
+    quarter of their 960-pixel frames, and stereo at 640 across the frame doubled their
+    error against the same toy filmed alone."""
+    _, _, rec = model
+    extent = object_extent_px(rec)
+    assert 60 < extent < 320  # the box on its plate inside 320 x 240 images
+    views = _views(rec, 100)
+    assert all(v.scale == pytest.approx(100 / extent) for v in views)
+    assert views[0].size == (round(320 * 100 / extent), round(240 * 100 / extent))
+    assert all(v.scale == 1.0 for v in _views(rec, int(extent) + 1))
 
 
 def test_pairs_respect_the_angle_window(model):

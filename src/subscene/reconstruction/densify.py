@@ -42,7 +42,9 @@ class DensifyOptions:
     """CPU stereo densification settings."""
 
     max_image_size: int = opt(640, min=16, flag="--max-size")
-    """longest image side for stereo matching (larger images are downscaled; speed)"""
+    """longest side of the object for stereo matching: the box its sparse points span in the
+    view where it is largest (downscaled beyond, for speed; a small object in a large frame,
+    like each toy of the multi demo, is matched at full resolution)"""
     min_angle_deg: float = opt(4.0, min=0.0)
     """smallest angle between the two views of a pair, seen from the scene centre"""
     max_angle_deg: float = opt(25.0, gt=0.0)
@@ -137,15 +139,28 @@ class _DepthMap:
     centre: np.ndarray
 
 
+def object_extent_px(rec) -> float:
+    """Longest side of the box the sparse points span in any registered view (pixels)."""
+    extent = 0.0
+    for image_id in rec.reg_image_ids():
+        xy = np.array([p.xy for p in rec.images[image_id].points2D if p.has_point3D()])
+        if len(xy) >= 2:
+            extent = max(extent, float(np.ptp(xy, axis=0).max()))
+    return extent
+
+
 def _views(rec, max_size: int) -> list[_View]:
     views = []
+    # One scale for every view: the object's size, not the frame's, sets the stereo
+    # resolution (the multi demo's toys span a quarter of their 960-pixel frames).
+    extent = object_extent_px(rec)
     for image_id in rec.reg_image_ids():
         im = rec.images[image_id]
         cam = opencv_camera(rec.cameras[im.camera_id])
         pose = im.cam_from_world()
         R = np.asarray(pose.rotation.matrix(), dtype=np.float64)
         t = np.asarray(pose.translation, dtype=np.float64)
-        scale = min(1.0, max_size / max(cam.width, cam.height))
+        scale = min(1.0, max_size / (extent or max(cam.width, cam.height)))
         K = cam.K.copy()
         if scale < 1.0:
             # pixel centres at integers: x' = s (x + 0.5) - 0.5
