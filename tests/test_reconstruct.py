@@ -219,17 +219,6 @@ def test_status_json_has_every_key_of_the_contract(incremental):
         assert f"`{key}`" in section, f"status.json key {key} is not in docs/contracts.md"
 
 
-def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares scale, rotation and translation taking src onto dst (Umeyama)."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    u, d, vt = np.linalg.svd(b.T @ a / len(src))
-    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rot = u @ flip @ vt
-    scale = float(np.trace(np.diag(d) @ flip) / (a ** 2).sum(1).mean())
-    return scale, rot, md - scale * rot @ ms
-
-
 def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     """Extraction threads finish in any order; image ids (and so the model) must not.
 
@@ -256,7 +245,7 @@ def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     centre = [f"c{k}_world" for k in "xyz"]
     ca = np.array([[float(first[n][k]) for k in centre] for n in common])
     cb = np.array([[float(again[n][k]) for k in centre] for n in common])
-    scale, rot, shift = _similarity(cb, ca)
+    scale, rot, shift = umeyama(cb, ca)
     extent = float(np.linalg.norm(ca.max(0) - ca.min(0)))
     assert np.abs(cb @ rot.T * scale + shift - ca).max() < 1e-3 * extent
     da, db_ = read_ply(incremental / "cloud.ply")[0], read_ply(out / "cloud.ply")[0]
