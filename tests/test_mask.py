@@ -151,6 +151,55 @@ def test_static_refinement_drops_a_static_occluder_inside_the_box(tmp_path):
     assert marked[occluder & in_box].mean() > 0.9 and marked[~occluder].mean() < 0.02
 
 
+def _turning_in_a_loose_box(path: Path, n: int = 40, size=(160, 120)):
+    """A turning object whose width changes (side on: 60 px, end on: 30 px) inside a box
+    that stays 60 px wide, as a loose detector box does: the background beside the narrow
+    object is never outside the box, and the wide object hides it most of the time. A
+    plain patch in the object's middle changes shade slowly, as it turns under the light."""
+    rng = np.random.default_rng(2)
+    bg = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, size)
+    narrow = [(k // 8) % 3 == 2 for k in range(n)]  # a third of the frames, 8 at a time
+    for k in range(n):
+        img = bg.copy()
+        x0, x1 = (65, 95) if narrow[k] else (50, 110)
+        img[30:90, x0:x1] = cv2.resize(rng.integers(0, 255, (6, 6, 3), dtype=np.uint8),
+                                       (x1 - x0, 60), interpolation=cv2.INTER_NEAREST)
+        img[50:70, 72:88] = (30 + 3 * k, 200 - 2 * k, 120)
+        writer.write(img)
+    writer.release()
+    return [(50, 30, 60, 60)] * n, narrow
+
+
+def test_static_refinement_drops_background_a_loose_box_always_covers(tmp_path):
+    """Background beside a narrow view of the object goes although no frame shows it
+    outside the box: it does not change between neighbouring frames. The object's plain
+    patch barely changes between them either, but the object encloses it, so it stays."""
+    video = tmp_path / "v.mp4"
+    boxes, narrow = _turning_in_a_loose_box(video)
+    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    res = sample_and_mask(video, merged, 7, tmp_path / "obj",
+                          MaskOptions(n_samples=20, pad=0.0, refine="static"))
+    flanks = np.zeros((120, 160), bool)
+    flanks[34:86, 52:62] = flanks[34:86, 98:108] = True
+    patch = np.zeros_like(flanks)
+    patch[52:68, 74:86] = True
+    seen = 0
+    for row in pd.read_csv(res.frames_csv).itertuples():
+        mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE) > 0
+        object_px = np.zeros_like(mask)
+        if narrow[row.frame - 1]:
+            object_px[33:87, 68:92] = True
+            if narrow[row.frame - 3] and narrow[row.frame + 1]:  # its neighbours too: still
+                seen += 1
+                assert mask[flanks].mean() < 0.1, row.frame
+        else:
+            object_px[33:87, 53:107] = True
+        assert mask[object_px].mean() > 0.95, row.frame
+        assert mask[patch].all(), row.frame
+    assert seen >= 2  # frames 19 and 22 of the 20 sampled
+
+
 def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
     """The generated multi scene: the pillar's pixels inside the truck's box are blacked out
     (from 77 % kept to 4 % at 480x270 before/after), the truck's own pixels are kept."""

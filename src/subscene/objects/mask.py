@@ -89,6 +89,8 @@ MIN_BACKGROUND_SAMPLES = 15
 # in at least this share of the samples: a static occluder in front of the object, or a
 # patch of wall the object's box always covers. A turning object's pixel does not.
 STABLE_FRACTION = 0.9
+# Frames between a view and the two it is compared with for the still test (static_mask).
+STILL_GAP = 2
 # Those pixels, frame-sized (255: static, yet inside the object's box in every sample).
 OCCLUDERS = "occluders.png"
 
@@ -196,17 +198,27 @@ def static_background(samples: dict[int, np.ndarray], tracks: pd.DataFrame, pad:
 
 
 def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray, box: Box,
-                threshold: float, occluder: np.ndarray | None = None) -> np.ndarray:
+                threshold: float, occluder: np.ndarray | None = None,
+                still: np.ndarray | None = None) -> np.ndarray:
     """255 where the padded box holds something other than the static background.
 
-    ``image``, ``background``, ``known`` and ``occluder`` (pixels that are background only
-    because they never change, though a box always covers them) cover the same pixels."""
+    ``image``, ``background``, ``known``, ``occluder`` (pixels that are background only
+    because they never change, though a box always covers them) and ``still`` (pixels equal
+    in the frames just before and after this one) cover the same pixels.
+
+    Where the background is unknown (a box always covers the pixel), a still pixel is taken
+    for background too: a loose detector box keeps the wall beside a turning object in every
+    view, and the object itself moves between frames. Only a still region that the object's
+    pixels enclose is kept: a plain-coloured patch of the object moves without changing."""
     h, w = image.shape[:2]
     x0, y0, x1, y1 = box
     diff = np.abs(image.astype(np.float32) - background).max(axis=2)
-    moving = (diff > threshold) | ~known
+    # (the background is 0 where it is unknown: there only the still test can tell)
+    moving = (known & (diff > threshold)) | (~known if still is None else ~known & ~still)
     region = np.zeros((h, w), np.uint8)
     region[y0:y1, x0:x1] = np.where(moving[y0:y1, x0:x1], 255, 0)
+    if still is not None:
+        region |= _holes(region, ~known & still, box)
     # Texture of the object can match the background by chance: close small holes, then
     # keep a thin margin so SIFT sees the silhouette edge.
     region = cv2.morphologyEx(region, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
@@ -222,6 +234,29 @@ def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray, bo
     return out
 
 
+def _holes(region: np.ndarray, allowed: np.ndarray, box: Box) -> np.ndarray:
+    """255 on the ``allowed`` pixels of the box that ``region`` encloses (not connected to
+    the box's edge through pixels outside ``region``)."""
+    x0, y0, x1, y1 = box
+    inside = region[y0:y1, x0:x1] == 0
+    n, labels = cv2.connectedComponents(inside.astype(np.uint8), connectivity=4)
+    edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    enclosed = inside & ~np.isin(labels, edge)
+    out = np.zeros_like(region)
+    out[y0:y1, x0:x1] = np.where(enclosed & allowed[y0:y1, x0:x1], 255, 0)
+    return out
+
+
+def still_pixels(frame: np.ndarray, before: np.ndarray | None, after: np.ndarray | None,
+                 threshold: float) -> np.ndarray:
+    """Pixels of ``frame`` within ``threshold`` of the frames around it (all of those given)."""
+    still = np.ones(frame.shape[:2], bool)
+    for other in (before, after):
+        if other is not None:
+            still &= np.abs(frame.astype(np.int16) - other).max(axis=2) <= threshold
+    return still
+
+
 @dataclass
 class _View:
     frame: int
@@ -229,6 +264,8 @@ class _View:
     box: Box  # padded, in frame pixels
     crop_box: Box  # what is kept of the frame
     crop: np.ndarray | None = None
+    before: np.ndarray | None = None  # the crop STILL_GAP frames earlier, until ...
+    still: np.ndarray | None = None  # ... the one as many later gives still_pixels
 
 
 def _union(boxes: list[Box]) -> Box:
@@ -282,8 +319,21 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
         for sub in ("images", "masks", "raw"):
             (tmp / sub).mkdir(parents=True)
         params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
+        recent: dict[int, np.ndarray] = {}  # the last STILL_GAP frames, for the still test
         for idx, frame in iter_frames(video):
+            if static:
+                recent[idx] = frame
+                recent.pop(idx - STILL_GAP - 1, None)
+                earlier = views.get(idx - STILL_GAP)
+                if earlier is not None and earlier.crop is not None:
+                    x0, y0, x1, y1 = earlier.crop_box
+                    earlier.still = still_pixels(earlier.crop, earlier.before,
+                                                 frame[y0:y1, x0:x1], options.static_threshold)
+                    earlier.before = None
             view = views.get(idx)
+            if view is not None and static and idx - STILL_GAP in recent:
+                x0, y0, x1, y1 = view.crop_box
+                view.before = recent[idx - STILL_GAP][y0:y1, x0:x1].copy()
             if view is not None:
                 name = f"{idx:06d}.jpg"
                 if not cv2.imwrite(str(tmp / "raw" / name), frame, params):
@@ -318,8 +368,10 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             box = _shift(view.box, (cx0, cy0))
             if background is not None and known is not None and occluder is not None:
                 sub = (slice(cy0 - ry0, cy1 - ry0), slice(cx0 - rx0, cx1 - rx0))
+                if view.still is None:  # the video ends within STILL_GAP frames of it
+                    view.still = still_pixels(crop, view.before, None, options.static_threshold)
                 local = static_mask(crop, background[sub], known[sub], box,
-                                    options.static_threshold, occluder[sub])
+                                    options.static_threshold, occluder[sub], view.still)
             else:
                 inner = view.tracked - np.array([cx0, cy0, 0, 0], float)
                 local = box_mask(crop, box, options.refine, inner)
@@ -327,7 +379,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             mask[cy0:cy1, cx0:cx1] = local
             masked = np.zeros((H, W, 3), np.uint8)
             masked[cy0:cy1, cx0:cx1] = np.where(local[..., None] > 0, crop, 0)
-            view.crop = None
+            view.crop = view.before = view.still = None
             name = f"{view.frame:06d}.jpg"
             if not cv2.imwrite(str(tmp / "images" / name), masked, params):
                 raise InputError(f"could not write {out / 'images' / name}")
