@@ -197,14 +197,14 @@ def static_background(samples: dict[int, np.ndarray], tracks: pd.DataFrame, pad:
     return background, known, steady_only
 
 
-def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray, box: Box,
-                threshold: float, occluder: np.ndarray | None = None,
-                still: np.ndarray | None = None) -> np.ndarray:
+def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray,
+                still: np.ndarray, box: Box, threshold: float,
+                occluder: np.ndarray | None = None) -> np.ndarray:
     """255 where the padded box holds something other than the static background.
 
-    ``image``, ``background``, ``known``, ``occluder`` (pixels that are background only
-    because they never change, though a box always covers them) and ``still`` (pixels equal
-    in the frames just before and after this one) cover the same pixels.
+    ``image``, ``background``, ``known``, ``still`` (pixels equal in the frames just before
+    and after this one) and ``occluder`` (pixels that are background only because they never
+    change, though a box always covers them) cover the same pixels.
 
     Where the background is unknown (a box always covers the pixel), a still pixel is taken
     for background too: a loose detector box keeps the wall beside a turning object in every
@@ -214,11 +214,10 @@ def static_mask(image: np.ndarray, background: np.ndarray, known: np.ndarray, bo
     x0, y0, x1, y1 = box
     diff = np.abs(image.astype(np.float32) - background).max(axis=2)
     # (the background is 0 where it is unknown: there only the still test can tell)
-    moving = (known & (diff > threshold)) | (~known if still is None else ~known & ~still)
+    moving = (known & (diff > threshold)) | (~known & ~still)
     region = np.zeros((h, w), np.uint8)
     region[y0:y1, x0:x1] = np.where(moving[y0:y1, x0:x1], 255, 0)
-    if still is not None:
-        region |= _holes(region, ~known & still, box)
+    region |= _holes(region, ~known & still, box)
     # Texture of the object can match the background by chance: close small holes, then
     # keep a thin margin so SIFT sees the silhouette edge.
     region = cv2.morphologyEx(region, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
@@ -239,7 +238,7 @@ def _holes(region: np.ndarray, allowed: np.ndarray, box: Box) -> np.ndarray:
     the box's edge through pixels outside ``region``)."""
     x0, y0, x1, y1 = box
     inside = region[y0:y1, x0:x1] == 0
-    n, labels = cv2.connectedComponents(inside.astype(np.uint8), connectivity=4)
+    _, labels = cv2.connectedComponents(inside.astype(np.uint8), connectivity=4)
     edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     enclosed = inside & ~np.isin(labels, edge)
     out = np.zeros_like(region)
@@ -370,8 +369,8 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
                 sub = (slice(cy0 - ry0, cy1 - ry0), slice(cx0 - rx0, cx1 - rx0))
                 if view.still is None:  # the video ends within STILL_GAP frames of it
                     view.still = still_pixels(crop, view.before, None, options.static_threshold)
-                local = static_mask(crop, background[sub], known[sub], box,
-                                    options.static_threshold, occluder[sub], view.still)
+                local = static_mask(crop, background[sub], known[sub], view.still, box,
+                                    options.static_threshold, occluder[sub])
             else:
                 inner = view.tracked - np.array([cx0, cy0, 0, 0], float)
                 local = box_mask(crop, box, options.refine, inner)
