@@ -69,6 +69,10 @@ class EvaluateOptions:
         """The C2C settings with this evaluation's threads."""
         return replace(self.c2c, threads=max(self.threads, 0))  # c2c: 0 = all cores
 
+    def registration_options(self) -> RegisterOptions:
+        """The registration settings with this evaluation's threads."""
+        return replace(self.registration, threads=self.threads)
+
 
 STATS = ("mean", "sd", "median", "p95", "max", "rms", "n_valid")
 # eval.json, every key always present (null where it does not apply): docs/contracts.md
@@ -130,7 +134,7 @@ def evaluate_arrays(
         out.update(status="NA", reason="cloud is empty" if len(cloud) == 0 else "reference is empty")
         return out, None, None
     if opt.register:
-        reg = register(cloud, reference, opt.registration)
+        reg = register(cloud, reference, opt.registration_options())
     else:
         reg = Registration("ok", hypothesis="none (--no-register)")
     out["registration"] = reg.to_dict()
@@ -200,9 +204,9 @@ def mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions,
     if not opt.register:
         reg = Registration("ok")
     else:
-        reg = register(xyz, samples, opt.registration, init=init) if init is not None else None
+        reg = register(xyz, samples, opt.registration_options(), init=init) if init is not None else None
         if reg is None or reg.status != "ok":
-            reg = register(xyz, samples, opt.registration)
+            reg = register(xyz, samples, opt.registration_options())
     res: dict = {"registration_gt": reg.to_dict(), "status_gt": reg.status, "reason_gt": reg.reason}
     if reg.status == "ok":
         d = mesh_distances(apply_transform(xyz, reg.transform), mesh)

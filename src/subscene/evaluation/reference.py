@@ -126,12 +126,25 @@ def _pcd(xyz: np.ndarray):
     return p
 
 
+PLANE_SAMPLE = 50_000
+"""points the plane RANSAC scores its hypotheses on; its inliers are then taken from all"""
+
+
 def _fit_plane(xyz: np.ndarray, dist: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     import open3d as o3d
 
+    # A plane holding a few percent of the cloud holds as many percent of a random subset,
+    # so the subset ranks the hypotheses as the whole cloud would; on 500 K points Open3D's
+    # 2000 iterations over the whole cloud took 5 s per candidate plane.
+    sample = xyz
+    if len(xyz) > PLANE_SAMPLE:
+        sample = xyz[np.random.default_rng(seed).choice(len(xyz), PLANE_SAMPLE, replace=False)]
     o3d.utility.random.seed(seed)
-    model, inliers = _pcd(xyz).segment_plane(distance_threshold=dist, ransac_n=3, num_iterations=2000)
-    inl = np.asarray(inliers, dtype=np.int64)
+    model, _ = _pcd(sample).segment_plane(distance_threshold=dist, ransac_n=3, num_iterations=2000)
+    model = np.asarray(model, dtype=np.float64)
+    inl = np.flatnonzero(np.abs(xyz @ model[:3] + model[3]) <= dist * np.linalg.norm(model[:3]))
+    if len(inl) < 3:
+        return model, inl
     # least-squares refit on the inliers: RANSAC's 3-point plane is tilted by noise
     c = xyz[inl].mean(0)
     _, _, vt = np.linalg.svd(xyz[inl] - c, full_matrices=False)
