@@ -39,7 +39,8 @@ from scipy.spatial import cKDTree
 
 import subscene
 from subscene.core.plyio import read_ply, write_ply
-from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize, thread_count
+from subscene.core.threads import thread_count
+from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
 
 CC_MODEL = {"none": None, "ls": "LS", "quadric": "HF"}
 INSTALL_HINT = ("CloudCompare is not installed (no 'CloudCompare' on PATH): install Debian's "

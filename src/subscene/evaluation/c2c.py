@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -55,6 +54,7 @@ from subscene.core.errors import ConfigError, InputError, SubsceneError
 from subscene.core.jsonio import json_safe, write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply
+from subscene.core.threads import thread_count
 
 logger = logging.getLogger(__name__)
 
@@ -92,16 +92,6 @@ class C2COptions:
         if self.radius is None and self.k < MIN_SIZE[self.model]:
             raise ConfigError(f"c2c model {self.model!r} (--model) needs k >= {MIN_SIZE[self.model]} "
                               f"(--k), got {self.k}")
-
-
-def thread_count(threads: int) -> int:
-    """``threads``, or the cores this process may run on when it is 0."""
-    if threads > 0:
-        return threads
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _as_points(a: np.ndarray, name: str) -> np.ndarray:

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -33,6 +35,7 @@ from scipy.spatial import cKDTree
 from subscene.core.colmap_io import opencv_camera, project_points
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.options import opt, validate
+from subscene.core.threads import thread_count
 
 logger = logging.getLogger(__name__)
 
@@ -235,6 +238,7 @@ class _Images:
                  occluders: Path | None = None) -> None:
         self.images, self.masks, self.opts = images, masks, opts
         self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()  # stereo pairs run on several threads
         self._occluders: np.ndarray | None = None
         if occluders is not None:
             occ = cv2.imread(str(occluders), cv2.IMREAD_GRAYSCALE)
@@ -244,10 +248,12 @@ class _Images:
             self._occluders = occ > 0
 
     def get(self, view: _View) -> tuple[np.ndarray, np.ndarray]:
-        if view.name not in self._cache:
-            img = _load(self.images / view.name, view)
-            self._cache[view.name] = (img, _valid_mask(img, self._mask(view), view, self.opts))
-        return self._cache[view.name]
+        with self._lock:
+            if view.name not in self._cache:
+                img = _load(self.images / view.name, view)
+                self._cache[view.name] = (img, _valid_mask(img, self._mask(view), view,
+                                                           self.opts))
+            return self._cache[view.name]
 
     def outline(self, view: _View) -> np.ndarray:
         """Pixels that may hold the object: not black, inside the COLMAP mask, widened by
@@ -507,22 +513,25 @@ def _triangulate(pair: _StereoPair, img: _RectifiedImages, m: _Matches) -> _Pair
 
 def _match_pairs(views: list[_View], pairs: list[tuple[int, int]], images: _Images,
                  sparse: _Sparse, opts: DensifyOptions) -> list[_PairCloud]:
-    """Phase 2: one triangulated cloud per pair that rectifies and matches."""
-    clouds = []
-    for i, j in pairs:
-        pair = _plan_pair(views[i], views[j], sparse)
+    """Phase 2: one triangulated cloud per pair that rectifies and matches.
+
+    OpenCV's eight-path SGBM runs on one core, so the pairs run on ``opts.threads`` threads
+    (OpenCV lets go of the GIL); the clouds keep the order of ``pairs``."""
+    def one(ij: tuple[int, int]) -> _PairCloud | None:
+        pair = _plan_pair(views[ij[0]], views[ij[1]], sparse)
         if pair is None:
-            continue
+            return None
         try:
             img = _rectify_images(pair, images)
             matches = _match_lr(img, pair, opts)
         except cv2.error as exc:
             logger.warning("CPU stereo: pair %s-%s failed (%s); skipped", pair.left.name,
                            pair.right.name, str(exc).strip().splitlines()[-1])
-            continue
-        if matches is not None:
-            clouds.append(_triangulate(pair, img, matches))
-    return clouds
+            return None
+        return None if matches is None else _triangulate(pair, img, matches)
+
+    with ThreadPoolExecutor(thread_count(opts.threads)) as pool:
+        return [c for c in pool.map(one, pairs) if c is not None]
 
 
 # --------------------------------------------------------------------------- phase 3: fuse
@@ -574,8 +583,8 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
     (a silhouette check over every registered view, not only the pair's neighbours)."""
     if opts.carve_views == 0 or len(xyz) == 0:
         return xyz, rgb
-    misses = np.zeros(len(xyz), np.int32)
-    for v in views:
+    def missed(v: _View) -> np.ndarray:
+        """Indices of the points that land on background in view ``v``."""
         background = images.carved(v)
         uv, z = project_points(xyz, v.R, v.t, v.K, v.dist)
         H, W = background.shape
@@ -583,7 +592,13 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
             u = np.rint(uv[:, 0])
             w = np.rint(uv[:, 1])
             idx = np.flatnonzero((z > 1e-9) & (u >= 0) & (u < W) & (w >= 0) & (w < H))
-        misses[idx[background[w[idx].astype(np.int64), u[idx].astype(np.int64)]]] += 1
+        return idx[background[w[idx].astype(np.int64), u[idx].astype(np.int64)]]
+
+    misses = np.zeros(len(xyz), np.int32)
+    # numpy lets go of the GIL on these whole-array steps, so views run on threads
+    with ThreadPoolExecutor(thread_count(opts.threads)) as pool:
+        for idx in pool.map(missed, views):
+            misses[idx] += 1
     keep = misses < opts.carve_views
     logger.info("CPU stereo: outline check drops %d of %d points", int((~keep).sum()), len(xyz))
     return xyz[keep], rgb[keep]
