@@ -144,6 +144,28 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return s, R, mu_d - s * R @ mu_s
 
 
+def assert_same_model(a: Path, b: Path, cloud: str, min_common: int) -> None:
+    """Two reconstructions agree up to a similarity (the gauge a mapping's start fixes): the
+    same registered cameras, centres and ``cloud`` points within 1e-3 of the extent."""
+    from scipy.spatial import cKDTree
+
+    with (a / "cameras.csv").open() as fa, (b / "cameras.csv").open() as fb:
+        first = {r["image"]: r for r in csv.DictReader(fa)}
+        again = {r["image"]: r for r in csv.DictReader(fb)}
+    common = sorted(set(first) & set(again))
+    assert len(common) >= min_common
+    centre = [f"c{k}_world" for k in "xyz"]
+    ca = np.array([[float(first[n][k]) for k in centre] for n in common])
+    cb = np.array([[float(again[n][k]) for k in centre] for n in common])
+    scale, rot, shift = umeyama(cb, ca)
+    extent = float(np.linalg.norm(ca.max(0) - ca.min(0)))
+    assert np.abs(cb @ rot.T * scale + shift - ca).max() < 1e-3 * extent
+    da, db_ = read_ply(a / cloud)[0], read_ply(b / cloud)[0]
+    assert abs(len(da) - len(db_)) <= 0.02 * len(da)
+    moved = db_ @ rot.T * scale + shift
+    assert np.median(cKDTree(da).query(moved)[0]) < 1e-3 * extent
+
+
 def gt_alignment(scene: Path, cameras_csv: Path) -> tuple[float, np.ndarray, np.ndarray, float]:
     """SfM -> object frame (mm) from camera centres; also the mean camera-centre residual."""
     poses = {f"{fr['frame']:06d}.jpg": np.array(fr["objects"]["1"])
@@ -228,7 +250,6 @@ def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     change which images are registered and where, beyond any gauge."""
     import sqlite3
 
-    from scipy.spatial import cKDTree
 
     out = tmp_path / "again"
     db = tmp_path / "db" / "database.db"
@@ -237,21 +258,7 @@ def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     with sqlite3.connect(db) as con:
         ids = con.execute("SELECT name FROM images ORDER BY image_id").fetchall()
     assert [n for (n,) in ids] == sorted(p.name for p in (scene / "images").iterdir())
-    with (incremental / "cameras.csv").open() as a, (out / "cameras.csv").open() as b:
-        first = {r["image"]: r for r in csv.DictReader(a)}
-        again = {r["image"]: r for r in csv.DictReader(b)}
-    common = sorted(set(first) & set(again))
-    assert len(common) >= 19
-    centre = [f"c{k}_world" for k in "xyz"]
-    ca = np.array([[float(first[n][k]) for k in centre] for n in common])
-    cb = np.array([[float(again[n][k]) for k in centre] for n in common])
-    scale, rot, shift = umeyama(cb, ca)
-    extent = float(np.linalg.norm(ca.max(0) - ca.min(0)))
-    assert np.abs(cb @ rot.T * scale + shift - ca).max() < 1e-3 * extent
-    da, db_ = read_ply(incremental / "cloud.ply")[0], read_ply(out / "cloud.ply")[0]
-    assert abs(len(da) - len(db_)) <= 0.02 * len(da)
-    moved = db_ @ rot.T * scale + shift
-    assert np.median(cKDTree(da).query(moved)[0]) < 1e-3 * extent
+    assert_same_model(incremental, out, "cloud.ply", min_common=19)
 
 
 def test_engines_share_one_extraction_and_matching(scene, tmp_path):
@@ -267,8 +274,8 @@ def test_engines_share_one_extraction_and_matching(scene, tmp_path):
     assert second["features"] == "reused" and second["status"] == "ok"
     assert "extract" not in second["seconds"] and "match" not in second["seconds"]
     reconstruct(scene / "images", tmp_path / "alone", dataclasses.replace(glo, database=None))
-    assert (tmp_path / "alone" / "sparse.ply").read_bytes() == (
-        tmp_path / "glo" / "sparse.ply").read_bytes()
+    # GLOMAP's threads sum in any order: byte-equal models only on most runs
+    assert_same_model(tmp_path / "alone", tmp_path / "glo", "sparse.ply", min_common=19)
     # other extraction settings: other features, so the database is built again
     reconstruct(scene / "images", tmp_path / "other",
                 dataclasses.replace(glo, colmap=("sift.peak_threshold=0.01",)))
