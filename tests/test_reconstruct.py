@@ -315,8 +315,8 @@ def test_raw_and_masked_runs_share_one_extraction(scene, tmp_path):
     assert _keypoints(tmp_path / "shared.db") == masked
     unmasked = _keypoints(features)
     assert sum(map(len, masked.values())) < sum(map(len, unmasked.values()))  # masks dropped some
-    assert (tmp_path / "shared" / "sparse.ply").read_bytes() == (
-        tmp_path / "own" / "sparse.ply").read_bytes()
+    # same keypoints, so the same model up to what two threads may reorder
+    assert_same_model(tmp_path / "own", tmp_path / "shared", "sparse.ply", min_common=19)
 
 
 def _keypoint_arrays(db: Path) -> dict[str, tuple[np.ndarray, int]]:
