@@ -22,8 +22,6 @@ from subscene.reconstruction.reconstruct import (
     ReconStatus,
     ReconstructOptions,
     _colmap_settings,
-    drop_occluded_keypoints,
-    keypoint_scales,
     load_intrinsics,
     reconstruct,
 )
@@ -317,76 +315,6 @@ def test_raw_and_masked_runs_share_one_extraction(scene, tmp_path):
     assert sum(map(len, masked.values())) < sum(map(len, unmasked.values()))  # masks dropped some
     # same keypoints, so the same model up to what two threads may reorder
     assert_same_model(tmp_path / "own", tmp_path / "shared", "sparse.ply", min_common=19)
-
-
-def _keypoint_arrays(db: Path) -> dict[str, tuple[np.ndarray, int]]:
-    """name -> (keypoints, descriptor rows)."""
-    import sqlite3
-
-    with sqlite3.connect(db) as con:
-        rows = con.execute("SELECT i.name, k.rows, k.cols, k.data, d.rows FROM images i JOIN "
-                           "keypoints k USING (image_id) JOIN descriptors d USING (image_id)"
-                           ).fetchall()
-    return {name: (np.frombuffer(data, np.float32).reshape(n, c), d_rows)
-            for name, n, c, data, d_rows in rows}
-
-
-def test_keypoints_whose_window_reaches_a_static_occluder_are_dropped(scene, tmp_path):
-    """A pillar through the object: keypoints whose descriptor window reaches it describe
-    its edge, which stays put while the object turns; they go, and the others stay."""
-    features = tmp_path / "features.db"
-    reconstruct(scene / "images", tmp_path / "raw",
-                ReconstructOptions(engine="incremental", dense="none", features=features))
-    names = sorted(q.name for q in (scene / "images").iterdir())
-    height, width = cv2.imread(str(scene / "images" / names[0])).shape[:2]
-    x0, x1 = width // 2 - 8, width // 2 + 8
-    occ = np.zeros((height, width), np.uint8)
-    occ[:, x0:x1] = 255
-    cv2.imwrite(str(tmp_path / "occluders.png"), occ)
-    # the object on both sides of the pillar in every row: all of it hides the object
-    masks = tmp_path / "masks"
-    masks.mkdir()
-    for name in names:
-        cv2.imwrite(str(masks / f"{name}.png"), 255 - occ)
-    db = tmp_path / "filtered.db"
-    db.write_bytes(features.read_bytes())
-    kept, total = drop_occluded_keypoints(db, tmp_path / "occluders.png", scene / "images",
-                                          masks)
-    before, after = _keypoint_arrays(features), _keypoint_arrays(db)
-    assert 0 < total - kept < 0.5 * total and total == sum(len(k) for k, _ in before.values())
-
-    def gap(kp: np.ndarray) -> np.ndarray:  # pixels from the keypoint's pixel to the pillar
-        x = np.floor(kp[:, 0])
-        return np.where(x < x0, x0 - x, np.where(x >= x1, x - x1 + 1, 0))
-
-    for name, (kp, n_desc) in after.items():
-        assert n_desc == len(kp)
-        old = before[name][0]
-        # the window's half side is 6 scales (4 bins of 3); the order of the others is kept
-        assert np.array_equal(kp, old[gap(old) > 6.0 * keypoint_scales(old)]), name
-    # static pixels beside the object (background its box always covers) hide nothing
-    edge = np.zeros_like(occ)
-    edge[:, :16] = 255
-    cv2.imwrite(str(tmp_path / "edge.png"), edge)
-    for name in names:
-        cv2.imwrite(str(masks / f"{name}.png"), 255 - edge)
-    beside = tmp_path / "beside.db"
-    beside.write_bytes(features.read_bytes())
-    assert drop_occluded_keypoints(beside, tmp_path / "edge.png", scene / "images",
-                                   masks) == (total, total)
-    for name in names:
-        cv2.imwrite(str(masks / f"{name}.png"), 255 - occ)
-    # the run keeps its model with them gone, and its matched database records the occluders
-    opts = ReconstructOptions(engine="incremental", dense="none", features=features,
-                              database=tmp_path / "shared.db",
-                              occluders=tmp_path / "occluders.png")
-    reconstruct(scene / "images", tmp_path / "told", opts, masks=masks)
-    told = json.loads((tmp_path / "told" / "status.json").read_text())
-    assert told["status"] == "ok" and told["features"] == "built"
-    assert _keypoints(tmp_path / "shared.db") == _keypoints(db)
-    reconstruct(scene / "images", tmp_path / "plain", dataclasses.replace(opts, occluders=None),
-                masks=masks)
-    assert json.loads((tmp_path / "plain" / "status.json").read_text())["features"] == "built"
 
 
 def test_incremental_cloud_lies_on_the_ground_truth_surface(incremental, scene):

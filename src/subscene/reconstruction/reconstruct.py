@@ -40,7 +40,7 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import json_safe, read_json, write_json
 from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
-from subscene.reconstruction.densify import DensifyOptions, densify, occluded
+from subscene.reconstruction.densify import DensifyOptions, densify
 from subscene.reconstruction.incremental import incremental_passes
 
 logger = logging.getLogger(__name__)
@@ -83,10 +83,8 @@ class ReconstructOptions:
     "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
     intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
     occluders: Path | None = None
-    """occluders.png of `subscene mask` (static pixels inside the object's box): keypoints
-    whose descriptor window reaches one are dropped before matching (they describe the
-    occluder's edge, which does not move with the object), and the CPU stereo's outline check
-    does not count a view where one of them hides the object"""
+    """occluders.png of `subscene mask` (static pixels inside the object's box): the CPU
+    stereo's outline check does not count a view where one of them hides the object"""
     max_features: int | None = opt(None, min=1)
     """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
     it applies the mask)"""
@@ -503,11 +501,9 @@ class _PhaseError(Exception):
 
 def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colmap,
                        matcher: str, single_camera: bool, seconds: dict[str, float],
-                       features: Path | None = None, masks: Path | None = None,
-                       occluders: Path | None = None) -> str:
-    """Extract (or take the shared ``features``), drop the keypoints on ``occluders``' edges
-    and match into ``db`` -> how the features came: "own", or "built" / "reused" (the shared
-    ones)."""
+                       features: Path | None = None, masks: Path | None = None) -> str:
+    """Extract (or take the shared ``features``) and match into ``db`` -> how the features
+    came: "own", or "built" / "reused" (the shared ones)."""
     t = time.perf_counter()
     logger.info("extracting SIFT features from %d images", len(names))
     try:
@@ -516,10 +512,6 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
             how = "own"
         else:
             how = _shared_features(db, features, images, names, settings, single_camera, masks)
-        if occluders is not None:
-            kept, total = drop_occluded_keypoints(db, occluders, images, masks)
-            logger.info("%d of %d keypoints keep their descriptor window off the static "
-                        "occluders", kept, total)
     except (RuntimeError, ValueError) as exc:
         raise _PhaseError("extract") from exc
     seconds["extract"] = round(time.perf_counter() - t, 3)
@@ -606,49 +598,6 @@ def _without_masks(reader: Any) -> Any:
     return copy
 
 
-def _filter_keypoints(db: Path, keep_of: Any) -> tuple[int, int]:
-    """Keep, per image of ``db``, the keypoints (and their descriptors) where
-    ``keep_of(name, keypoints)`` is True -> (kept, total). ``keypoints`` is COLMAP's float32
-    array: x, y and the affine shape (a11, a12, a21, a22) or scale and orientation."""
-    import sqlite3
-
-    kept = total = 0
-    with contextlib.closing(sqlite3.connect(db)) as con:
-        rows = con.execute("SELECT i.image_id, i.name, k.rows, k.cols, k.data, d.rows, d.data"
-                           " FROM images i JOIN keypoints k USING (image_id)"
-                           " JOIN descriptors d USING (image_id)").fetchall()
-        for image_id, name, k_rows, k_cols, k_data, d_rows, d_data in rows:
-            if k_rows != d_rows:
-                raise RuntimeError(f"{db}: image {name} has {k_rows} keypoints but "
-                                   f"{d_rows} descriptors")
-            if k_rows == 0:
-                continue
-            kp = np.frombuffer(k_data, np.float32).reshape(k_rows, k_cols)
-            # bytes per descriptor row, whatever the descriptor type
-            desc = np.frombuffer(d_data, np.uint8).reshape(d_rows, -1)
-            keep = np.asarray(keep_of(name, kp), bool)
-            kept += int(keep.sum())
-            total += k_rows
-            con.execute("UPDATE keypoints SET rows = ?, data = ? WHERE image_id = ?",
-                        (int(keep.sum()), np.ascontiguousarray(kp[keep]).tobytes(), image_id))
-            con.execute("UPDATE descriptors SET rows = ?, data = ? WHERE image_id = ?",
-                        (int(keep.sum()), np.ascontiguousarray(desc[keep]).tobytes(), image_id))
-        con.commit()
-    return kept, total
-
-
-def _pixel_values(image: np.ndarray, kp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``image`` at each keypoint's truncated pixel (COLMAP's mask lookup) -> (values, inside);
-    values are 0 off the image."""
-    x = np.floor(kp[:, 0]).astype(np.int64)
-    y = np.floor(kp[:, 1]).astype(np.int64)
-    h, w = image.shape[:2]
-    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    values = np.zeros(len(kp), image.dtype)
-    values[inside] = image[y[inside], x[inside]]
-    return values, inside
-
-
 def apply_masks(db: Path, masks: Path) -> tuple[int, int]:
     """Drop the keypoints (and their descriptors) of every image of ``db`` that lie where its
     mask ``masks/<image>.png`` is 0 -> (kept, total).
@@ -657,78 +606,40 @@ def apply_masks(db: Path, masks: Path) -> tuple[int, int]:
     truncated pixel coordinates and drops it where the mask is 0 or off the image, so this
     gives the keypoints a masked extraction gives, in the same order.
     """
-    def keep_of(name: str, kp: np.ndarray) -> np.ndarray:
-        mask_path = masks / f"{name}.png"
-        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-        if mask is None:
-            raise InputError(f"cannot read mask {mask_path} for image {name}")
-        values, inside = _pixel_values(mask, kp)
-        return inside & (values > 0)
+    import sqlite3
 
-    return _filter_keypoints(db, keep_of)
-
-
-# Half the side of a SIFT descriptor's window in keypoint scales: 4 bins of 3 scales each.
-DESCRIPTOR_RADIUS = 6.0
-
-
-def keypoint_scales(kp: np.ndarray) -> np.ndarray:
-    """Each keypoint's scale (the SIFT sigma) from COLMAP's 2, 4 or 6 keypoint columns."""
-    if kp.shape[1] >= 6:  # x, y, a11, a12, a21, a22: the first column of A has the scale
-        return np.hypot(kp[:, 2], kp[:, 4])
-    if kp.shape[1] == 4:  # x, y, scale, orientation
-        return np.abs(kp[:, 2])
-    return np.ones(len(kp), np.float32)
-
-
-def drop_occluded_keypoints(db: Path, occluders: Path, images: Path,
-                            masks: Path | None = None,
-                            black_threshold: int = DensifyOptions.black_threshold
-                            ) -> tuple[int, int]:
-    """Drop the keypoints whose descriptor window reaches a static occluder where it hides
-    the object -> (kept, total).
-
-    Where a static occluder (the multi scene's pillar) cuts through the object, its edge
-    meets the object's texture in corners that SIFT finds in every view at the same image
-    place. Their descriptors describe the occluder's edge, match across views that the
-    object has turned between, and pull its poses toward a camera that does not move; the
-    mask removes the occluder's pixels, not these keypoints beside them. Only occluder pixels
-    with the object on both sides in their row or column count (:func:`densify.occluded`):
-    plain background that the box always covers lies beside the object, not across it. The
-    object is the mask (``masks/<image>.png``) or, without masks, the image's non-black pixels.
-    """
-    occ = cv2.imread(str(occluders), cv2.IMREAD_GRAYSCALE)
-    if occ is None:
-        raise InputError(f"cannot read the occluder image {occluders}; it is written by "
-                         "`subscene mask`, run it again")
-
-    def keep_of(name: str, kp: np.ndarray) -> np.ndarray:
-        if not occ.any():
-            return np.ones(len(kp), bool)
-        if masks is not None:
-            outline = cv2.imread(str(masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
-            if outline is None:
-                raise InputError(f"cannot read mask {masks / f'{name}.png'} for image {name}")
-            outline = outline > 0
-        else:
-            img = cv2.imread(str(images / name), cv2.IMREAD_COLOR)
-            if img is None:
-                raise InputError(f"cannot read image {images / name}")
-            outline = img.max(axis=2) > black_threshold
-        if outline.shape != occ.shape:
-            raise InputError(f"{occluders} is {occ.shape[1]}x{occ.shape[0]} but image {name} "
-                             f"is {outline.shape[1]}x{outline.shape[0]}; were they made from "
-                             "the same video? run `subscene mask` again")
-        hiding = occluded(outline, occ > 0)
-        if not hiding.any():
-            return np.ones(len(kp), bool)
-        # distance of every pixel to the nearest occluder pixel that hides the object
-        distance = cv2.distanceTransform(np.where(hiding, 0, 255).astype(np.uint8),
-                                         cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        d, inside = _pixel_values(distance, kp)
-        return ~inside | (d > DESCRIPTOR_RADIUS * keypoint_scales(kp))
-
-    return _filter_keypoints(db, keep_of)
+    kept = total = 0
+    with contextlib.closing(sqlite3.connect(db)) as con:
+        rows = con.execute("SELECT i.image_id, i.name, k.rows, k.cols, k.data, d.rows, d.data"
+                           " FROM images i JOIN keypoints k USING (image_id)"
+                           " JOIN descriptors d USING (image_id)").fetchall()
+        for image_id, name, k_rows, k_cols, k_data, d_rows, d_data in rows:
+            mask_path = masks / f"{name}.png"
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+            if mask is None:
+                raise InputError(f"cannot read mask {mask_path} for image {name}")
+            if k_rows != d_rows:
+                raise RuntimeError(f"{db}: image {name} has {k_rows} keypoints but "
+                                   f"{d_rows} descriptors")
+            if k_rows == 0:
+                continue
+            kp = np.frombuffer(k_data, np.float32).reshape(k_rows, k_cols)
+            # bytes per descriptor row, whatever the descriptor type
+            desc = np.frombuffer(d_data, np.uint8).reshape(d_rows, -1)
+            x = np.floor(kp[:, 0]).astype(np.int64)
+            y = np.floor(kp[:, 1]).astype(np.int64)
+            h, w = mask.shape
+            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            keep = np.zeros(k_rows, bool)
+            keep[inside] = mask[y[inside], x[inside]] > 0
+            kept += int(keep.sum())
+            total += k_rows
+            con.execute("UPDATE keypoints SET rows = ?, data = ? WHERE image_id = ?",
+                        (int(keep.sum()), np.ascontiguousarray(kp[keep]).tobytes(), image_id))
+            con.execute("UPDATE descriptors SET rows = ?, data = ? WHERE image_id = ?",
+                        (int(keep.sum()), np.ascontiguousarray(desc[keep]).tobytes(), image_id))
+        con.commit()
+    return kept, total
 
 
 def _plain_settings(obj: Any) -> Any:
@@ -740,13 +651,12 @@ def _plain_settings(obj: Any) -> Any:
 
 
 def _database_key(images: Path, names: list[str], masks: Path | None, settings: _Colmap,
-                  matcher: str, single_camera: bool, occluders: Path | None = None) -> str:
-    """What the matched database depends on: image, mask and occluder bytes, every extraction
-    and matching setting (threads aside: the result does not depend on them) and pycolmap."""
+                  matcher: str, single_camera: bool) -> str:
+    """What the matched database depends on: image and mask bytes, every extraction and
+    matching setting (threads aside: the result does not depend on them) and pycolmap."""
     import pycolmap
 
     h = _hash_images(images, names, masks)
-    h.update(b"occluders\0" + (Path(occluders).read_bytes() if occluders is not None else b""))
 
     used = [settings.reader, settings.extraction, settings.matching, settings.verification,
             settings.exhaustive if matcher == "exhaustive" else settings.sequential]
@@ -758,8 +668,7 @@ def _database_key(images: Path, names: list[str], masks: Path | None, settings: 
 def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
                      settings: _Colmap, matcher: str, single_camera: bool,
                      masks: Path | None, seconds: dict[str, float],
-                     features: Path | None = None, occluders: Path | None = None
-                     ) -> tuple[str, str | None]:
+                     features: Path | None = None) -> tuple[str, str | None]:
     """Copy ``shared`` to ``db`` when it was made from the same inputs, else build it there.
 
     The runs of one frame set (incremental and global engine) match the same features; a
@@ -767,7 +676,7 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
     Returns "reused" or "built", and how the features came when it was built (see
     :func:`_extract_and_match`).
     """
-    key = _database_key(images, names, masks, settings, matcher, single_camera, occluders)
+    key = _database_key(images, names, masks, settings, matcher, single_camera)
     with _keyed_cache(shared, key) as fresh:
         if fresh:
             t = time.perf_counter()
@@ -776,7 +685,7 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
             logger.info("reusing the matched database %s", shared)
             return "reused", None
         how = _extract_and_match(db, images, names, settings, matcher, single_camera, seconds,
-                                 features, masks, occluders)
+                                 features, masks)
         with atomic_path(shared) as tmp:
             shutil.copyfile(db, tmp)
         return "built", how
@@ -796,12 +705,12 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             if opts.database is None:
                 result.extraction = _extract_and_match(db, images, names, settings, matcher,
                                                        single_camera, seconds, opts.features,
-                                                       masks, opts.occluders)
+                                                       masks)
                 result.features = "built"
             else:
                 result.features, result.extraction = _shared_database(
                     db, Path(opts.database), images, names, settings, matcher, single_camera,
-                    masks, seconds, opts.features, opts.occluders)
+                    masks, seconds, opts.features)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
             models, result.map_attempts = _map_with_retries(
