@@ -250,7 +250,6 @@ def test_rerun_gives_the_same_model(incremental, scene, tmp_path):
     change which images are registered and where, beyond any gauge."""
     import sqlite3
 
-
     out = tmp_path / "again"
     db = tmp_path / "db" / "database.db"
     reconstruct(scene / "images", out,

@@ -204,9 +204,10 @@ def mesh_metrics(xyz: np.ndarray, mesh: Path, opt: EvaluateOptions,
     if not opt.register:
         reg = Registration("ok")
     else:
-        reg = register(xyz, samples, opt.registration_options(), init=init) if init is not None else None
+        options = opt.registration_options()
+        reg = register(xyz, samples, options, init=init) if init is not None else None
         if reg is None or reg.status != "ok":
-            reg = register(xyz, samples, opt.registration_options())
+            reg = register(xyz, samples, options)
     res: dict = {"registration_gt": reg.to_dict(), "status_gt": reg.status, "reason_gt": reg.reason}
     if reg.status == "ok":
         d = mesh_distances(apply_transform(xyz, reg.transform), mesh)

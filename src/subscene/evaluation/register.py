@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from subscene.core.options import opt, validate
+from subscene.core.threads import thread_count
 
 logger = logging.getLogger(__name__)
 
@@ -47,7 +48,7 @@ class RegisterOptions:
     seed: int = opt(0, min=0)
     """RANSAC seed (results are deterministic for a given seed)"""
     threads: int = opt(-1, min=-1, cli=False)
-    """threads of the KD-tree queries (the stage's --threads); -1: all cores"""
+    """threads of the KD-tree queries (the stage's --threads); 0 or -1: all cores"""
 
     def __post_init__(self) -> None:
         validate(self, "registration")
@@ -240,7 +241,7 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     for name, t0 in hyps:
         res = _icp(src_d, tgt_d, t0, 3 * voxel, 20)
         t = snap_transform(np.asarray(res.transformation))
-        fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel, opt.threads)
+        fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel, thread_count(opt.threads))
         score = (fit + cov) / 2
         if best is None or score > best[0] + 1e-9 or (abs(score - best[0]) <= 1e-9 and rmse < best[3]):
             best = (score, name, t, rmse)
@@ -277,7 +278,8 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
 
     t = snap_transform(t)
     threshold = voxel
-    fit, cov, rmse = _two_way(_pcd(source), _pcd(target), t, threshold, opt.threads)
+    fit, cov, rmse = _two_way(_pcd(source), _pcd(target), t, threshold,
+                              thread_count(opt.threads))
     status, reason = "ok", ""
     if max(fit, cov) < opt.min_fitness:
         status = "NA"

@@ -249,11 +249,15 @@ class _Images:
 
     def get(self, view: _View) -> tuple[np.ndarray, np.ndarray]:
         with self._lock:
-            if view.name not in self._cache:
-                img = _load(self.images / view.name, view)
-                self._cache[view.name] = (img, _valid_mask(img, self._mask(view), view,
-                                                           self.opts))
-            return self._cache[view.name]
+            hit = self._cache.get(view.name)
+        if hit is None:
+            # decoded outside the lock, so that pairs of other images need not wait; two
+            # threads loading one image get the same arrays and keep the first
+            img = _load(self.images / view.name, view)
+            loaded = (img, _valid_mask(img, self._mask(view), view, self.opts))
+            with self._lock:
+                hit = self._cache.setdefault(view.name, loaded)
+        return hit
 
     def outline(self, view: _View) -> np.ndarray:
         """Pixels that may hold the object: not black, inside the COLMAP mask, widened by
