@@ -13,10 +13,12 @@ synth:
   fps: 30
 
 # The detector of `detect.backend: trained`: a CNN taught by the controlled videos of the sample
-# sheet (one class per subject), on the CPU; the demo's takes about 9 min on 2 cores.
+# sheet (one class per subject), on the CPU; the demo's takes 5-10 min on 2 cores.
 train_detector:
-  steps: 800           # optimiser steps of `batch` composite images
-  time_limit: 600      # seconds; training stops at whichever budget runs out first
+  steps: 450           # demo: optimiser steps of `batch` composite images (stage default 800)
+  time_limit: 0        # demo: no time limit (stage default 600 s): the step count alone decides, so a
+                       # rerun trains the same detector; with a limit the model (and every mask after
+                       # it) depends on the machine's speed that day
   batch: 16
   input_size: [320, 240]   # network input width, height (frames are letterboxed into it)
   seed: 0

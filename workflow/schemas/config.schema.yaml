@@ -32,8 +32,8 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      steps: {type: integer, minimum: 1, default: 800}
-      time_limit: {type: number, minimum: 0, default: 600}
+      steps: {type: integer, minimum: 1, default: 450}
+      time_limit: {type: number, minimum: 0, default: 0}
       batch: {type: integer, minimum: 1, default: 16}
       input_size:
         type: array
