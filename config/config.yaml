@@ -56,6 +56,9 @@ mask:
   pad: 0.1
   refine: static       # demo: fixed camera, so drop pixels that match the background (stage default
                        # none, the paper's plain box) | grabcut
+  adaptive: 0.5        # add frames between neighbouring samples that share under this share of the
+                       # median verified SIFT matches (the banana seen end-on, the truck behind the
+                       # pillar); 0 = uniform samples only
 
 reconstruct:
   engines: [incremental, global]

@@ -13,6 +13,8 @@ from test_video import moving_square
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import write_mot
 from subscene.objects.mask import MaskOptions, sample_and_mask, sample_frames
+from subscene.objects.views import added_frames
+from subscene.synth import SynthOptions, generate
 
 
 def _video(path: Path, n: int = 30, size=(160, 120)) -> list[tuple[int, int, int, int]]:
@@ -241,3 +243,43 @@ def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
     assert kept["truck"][0] / kept["truck"][1] > 0.98, kept
     marked = cv2.imread(str(res.occluders), cv2.IMREAD_GRAYSCALE) > 0
     assert marked[pillar & box & (ids == 0)].mean() > 0.7 and not marked[ids == 1].any()
+
+
+def test_added_frames_fill_the_weak_gaps_only():
+    samples = [1, 5, 9, 13, 17, 21]
+    frames = np.arange(1, 22)
+    # gap 9-13 shares a fifth of the median: its middle frame
+    assert added_frames(samples, frames, [100, 100, 20, 100, 100], 0.5) == [11]
+    assert added_frames(samples, frames, [100, 100, 60, 100, 100], 0.5) == []
+    assert added_frames(samples, frames, [100, 100, 20, 100, 100], 0.0) == []
+    # a gap the object is not tracked in keeps its two samples
+    tracked = np.r_[1:10, 13:22]  # 9 and 13 tracked, 10-12 not
+    assert added_frames(samples, tracked, [100, 100, 20, 100, 100], 0.5) == []
+    assert added_frames(samples, frames, [5, 30, 10, 20, 100], 1.0) == [3, 11]
+
+
+def test_adaptive_sampling_adds_views_where_the_banana_is_seen_end_on(tmp_path):
+    """Neighbouring views of a thin object seen end-on share few features: frames go there."""
+    scene = generate("uncontrolled", tmp_path / "scene",
+                     SynthOptions(objects=("banana",), width=320, height=240, frames=48))
+    uniform = sample_and_mask(scene.video, scene.gt_txt, 1, tmp_path / "uniform",
+                              MaskOptions(n_samples=16, adaptive=0.0))
+    adaptive = sample_and_mask(scene.video, scene.gt_txt, 1, tmp_path / "adaptive",
+                               MaskOptions(n_samples=16, adaptive=0.5))
+    base, both = pd.read_csv(uniform.frames_csv), pd.read_csv(adaptive.frames_csv)
+    assert not base["added"].any() and len(base) == 16
+    added = both[both["added"] == 1]
+    assert 1 <= len(added) <= 8
+    # one frame inside a gap, never two side by side
+    assert not set(added["frame"] + 1) & set(added["frame"])
+    assert both[both["added"] == 0]["frame"].tolist() == base["frame"].tolist()
+    # end-on: the banana's box is at its narrowest there
+    assert added["width"].mean() < 0.75 * base["width"].mean()
+    for sub, suffix in (("images", ""), ("masks", ".png"), ("raw", "")):
+        names = sorted(p.name for p in (tmp_path / "adaptive" / sub).iterdir())
+        assert names == sorted(f"{n}{suffix}" for n in both["image"])
+    # the uniform samples are the same views, masked alike
+    for name in base["image"]:
+        a = cv2.imread(str(uniform.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
+        b = cv2.imread(str(adaptive.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
+        assert np.array_equal(a, b)

@@ -13,6 +13,7 @@ rule mask:
         samples=config["mask"]["samples"],
         pad=config["mask"]["pad"],
         refine=config["mask"]["refine"],
+        adaptive=config["mask"]["adaptive"],
     conda:
         CONDA_ENV
     log:
@@ -26,4 +27,4 @@ rule mask:
     shell:
         "{SUBSCENE} mask {input.video:q} --tracks {input.merged:q} --id {params.track_id:q}"
         " --out {output:q} --samples {params.samples:q} --pad {params.pad:q}"
-        " --refine {params.refine:q} > {log:q} 2>&1"
+        " --refine {params.refine:q} --adaptive {params.adaptive:q} > {log:q} 2>&1"

@@ -76,6 +76,7 @@ properties:
       samples: {type: integer, minimum: 2}
       pad: {type: number, minimum: 0, maximum: 2}
       refine: {enum: [none, static, grabcut]}
+      adaptive: {type: number, minimum: 0, maximum: 1, default: 0.5}
     required: [samples, pad, refine]
   reconstruct:
     type: object

@@ -1,6 +1,7 @@
 """Sampling and masking (paper §3): one static subscene per merged object.
 
-``subscene mask`` samples N frames uniformly over one object's lifetime and writes them
+``subscene mask`` samples N frames uniformly over one object's lifetime (adding frames where
+neighbouring views share few features, :mod:`subscene.objects.views`) and writes them
 three ways, all with the same names (``{frame:06d}.jpg``): ``images/`` black outside the
 padded box (the paper's subscene), ``masks/`` COLMAP masks (0 = ignore) and ``raw/`` the
 untouched frames, so the raw, blackened and COLMAP-mask variants see exactly the same views.
@@ -14,6 +15,7 @@ import argparse
 import logging
 import warnings
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import cv2
@@ -25,6 +27,13 @@ from subscene.core.errors import InputError
 from subscene.core.mot import read_mot
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.video import iter_frames, probe
+from subscene.objects.views import (
+    Features,
+    added_frames,
+    sample_frames,
+    shared_matches,
+    view_features,
+)
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +58,11 @@ class MaskOptions:
     background_samples: int = opt(60, min=3)
     """static: frames spread over the video to learn the background from (fewer for very
     large frames, to bound memory)"""
+    adaptive: float = opt(0.5, min=0.0, max=1.0)
+    """add views where neighbouring samples share few features: between two samples whose
+    verified SIFT matches number under this share of the median over all neighbouring
+    samples, the tracked frame in the middle is added (a thin object seen end-on, an object
+    behind an occluder); 0: uniform sampling only"""
     jpeg_quality: int = opt(95, min=1, max=100)
     """JPEG quality of the written images"""
 
@@ -64,15 +78,6 @@ class MaskResult:
     frames_csv: Path
     occluders: Path
     n_images: int
-
-
-def sample_frames(frames: np.ndarray, n: int) -> np.ndarray:
-    """``n`` frames spread uniformly over the sorted ``frames`` (all of them when fewer)."""
-    frames = np.unique(np.asarray(frames, dtype=int))
-    if len(frames) <= n:
-        return frames
-    idx = np.round(np.linspace(0, len(frames) - 1, n)).astype(int)
-    return frames[np.unique(idx)]
 
 
 Box = tuple[int, int, int, int]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive
@@ -272,13 +277,126 @@ def _union(boxes: list[Box]) -> Box:
     return int(a[:, 0].min()), int(a[:, 1].min()), int(a[:, 2].max()), int(a[:, 3].max())
 
 
+def _plan_view(frame: int, by_frame: pd.DataFrame, options: MaskOptions, width: int,
+               height: int) -> _View:
+    tracked = by_frame.loc[frame, ["left", "top", "width", "height"]].to_numpy(float)
+    box = padded_box(tracked, options.pad, width, height)
+    margin = VIEW_MARGIN
+    if options.refine == "grabcut":
+        margin = max(VIEW_MARGIN, int(GRABCUT_CONTEXT * max(box[2] - box[0], box[3] - box[1])))
+    return _View(frame, tracked, box, _grow(box, margin, width, height))
+
+
+def _decode(video: str | Path, views: dict[int, _View], raw: Path, params: list[int],
+            static: bool, threshold: float, background: tuple[Box, int, int] | None
+            ) -> dict[int, np.ndarray]:
+    """One pass over ``video``: each view's crop (its frame written to ``raw``), with the
+    static refinement its still pixels, and, given ``background`` = (region, step, most),
+    crops of the region every step frames -> {frame: crop}."""
+    samples: dict[int, np.ndarray] = {}
+    step = background[1] if background else 0
+    last = max(views) + (STILL_GAP if static else 0)
+    recent: dict[int, np.ndarray] = {}  # the last STILL_GAP frames, for the still test
+    for idx, frame in iter_frames(video):
+        if static:
+            recent[idx] = frame
+            recent.pop(idx - STILL_GAP - 1, None)
+            earlier = views.get(idx - STILL_GAP)
+            if earlier is not None and earlier.crop is not None:
+                x0, y0, x1, y1 = earlier.crop_box
+                earlier.still = still_pixels(earlier.crop, earlier.before,
+                                             frame[y0:y1, x0:x1], threshold)
+                earlier.before = None
+        view = views.get(idx)
+        if view is not None and static and idx - STILL_GAP in recent:
+            x0, y0, x1, y1 = view.crop_box
+            view.before = recent[idx - STILL_GAP][y0:y1, x0:x1].copy()
+        if view is not None:
+            name = f"{idx:06d}.jpg"
+            if not cv2.imwrite(str(raw / name), frame, params):
+                raise InputError(f"could not write {raw.parent.name}/raw/{name}")
+            cx0, cy0, cx1, cy1 = view.crop_box
+            view.crop = frame[cy0:cy1, cx0:cx1].copy()
+        if background is not None:
+            (rx0, ry0, rx1, ry1), _, most = background
+            if (idx - 1) % step == 0:
+                samples[idx] = frame[ry0:ry1, rx0:rx1].copy()
+                if len(samples) >= 2 * most:
+                    # The video is longer than its header said: thin the samples out evenly.
+                    step *= 2
+                    samples = {f: s for f, s in samples.items() if (f - 1) % step == 0}
+        elif idx >= last:
+            break
+    return samples
+
+
+@dataclass
+class _Background:
+    """The static refinement's model of the region the object's boxes span."""
+
+    region: Box
+    image: np.ndarray
+    known: np.ndarray
+    occluder: np.ndarray
+
+
+def _mask_view(view: _View, options: MaskOptions, bg: _Background | None, width: int,
+               height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mask, masked image), frame-sized, of one decoded view."""
+    crop = view.crop
+    assert crop is not None
+    cx0, cy0, cx1, cy1 = view.crop_box
+    box = _shift(view.box, (cx0, cy0))
+    if bg is not None:
+        rx0, ry0 = bg.region[:2]
+        sub = (slice(cy0 - ry0, cy1 - ry0), slice(cx0 - rx0, cx1 - rx0))
+        if view.still is None:  # the video ends within STILL_GAP frames of it
+            view.still = still_pixels(crop, view.before, None, options.static_threshold)
+        local = static_mask(crop, bg.image[sub], bg.known[sub], view.still, box,
+                            options.static_threshold, bg.occluder[sub])
+    else:
+        inner = view.tracked - np.array([cx0, cy0, 0, 0], float)
+        local = box_mask(crop, box, options.refine, inner)
+    mask = np.zeros((height, width), np.uint8)
+    mask[cy0:cy1, cx0:cx1] = local
+    masked = np.zeros((height, width, 3), np.uint8)
+    masked[cy0:cy1, cx0:cx1] = np.where(local[..., None] > 0, crop, 0)
+    view.crop = view.before = view.still = None
+    return mask, masked
+
+
+def _write_views(views: list[_View], tmp: Path, out: Path, options: MaskOptions,
+                 bg: _Background | None, size: tuple[int, int], added: bool,
+                 features: dict[int, Features] | None) -> list[dict]:
+    """Mask and write ``views`` -> their frames.csv rows; with ``features``, the SIFT
+    features of each masked view go there (to find the gaps of :func:`added_frames`)."""
+    params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
+    records = []
+    for i, view in enumerate(views):
+        mask, masked = _mask_view(view, options, bg, *size)
+        if features is not None:
+            features[view.frame] = view_features(masked, mask)
+        name = f"{view.frame:06d}.jpg"
+        if not cv2.imwrite(str(tmp / "images" / name), masked, params):
+            raise InputError(f"could not write {out / 'images' / name}")
+        cv2.imwrite(str(tmp / "masks" / f"{name}.png"), mask)
+        records.append({"frame": view.frame, "image": name, "left": view.box[0],
+                        "top": view.box[1], "width": view.box[2] - view.box[0],
+                        "height": view.box[3] - view.box[1], "added": int(added)})
+        if (i + 1) % 50 == 0:
+            log.info("  %d/%d frames written", i + 1, len(views))
+    return records
+
+
 def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: str | Path,
                     options: MaskOptions) -> MaskResult:
     """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track.
 
     One pass over the video, holding only crops: each sampled view's box (written to ``raw/``
     as soon as it is decoded) and, for the static refinement, background samples of the
-    region the object's boxes span. Memory does not grow with the length of the video.
+    region the object's boxes span; a second pass decodes the frames added where neighbouring
+    views share few features (``options.adaptive``, :mod:`subscene.objects.views`). Memory
+    does not grow with the length of the video.
     """
     out = Path(out)
     tracks = read_mot(merged)
@@ -290,20 +408,15 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     # comes from decoding (phone files often claim a frame more than they hold).
     info = probe(video, exact=False)
     W, H = info.width, info.height
-    frames = sample_frames(rows["frame"].to_numpy(), options.n_samples)
+    tracked = rows["frame"].to_numpy()
+    frames = sample_frames(tracked, options.n_samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
     by_frame = rows.set_index("frame")
-    margin = VIEW_MARGIN
-    views: dict[int, _View] = {}
-    for f in frames:
-        tracked = by_frame.loc[int(f), ["left", "top", "width", "height"]].to_numpy(float)
-        box = padded_box(tracked, options.pad, W, H)
-        if options.refine == "grabcut":
-            margin = max(VIEW_MARGIN, int(GRABCUT_CONTEXT * max(box[2] - box[0], box[3] - box[1])))
-        views[int(f)] = _View(int(f), tracked, box, _grow(box, margin, W, H))
+    views = {int(f): _plan_view(int(f), by_frame, options, W, H) for f in frames}
 
     static = options.refine == "static"
-    region = _union([v.crop_box for v in views.values()])
+    # Every box of the track, so that a view added later lies inside the background too.
+    region = _union([_plan_view(int(f), by_frame, options, W, H).crop_box for f in tracked])
     rx0, ry0, rx1, ry1 = region
     bg_max = options.background_samples
     if static:
@@ -311,89 +424,49 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
         bg_max = int(np.clip(BACKGROUND_BUDGET // max(per_sample, 1), MIN_BACKGROUND_SAMPLES,
                              options.background_samples))
     step = max(1, -(-info.n_frames // bg_max))
-    samples: dict[int, np.ndarray] = {}
-    last_view = max(views)
-    records = []
+    params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
     with atomic_path(out) as tmp:
         for sub in ("images", "masks", "raw"):
             (tmp / sub).mkdir(parents=True)
-        params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
-        recent: dict[int, np.ndarray] = {}  # the last STILL_GAP frames, for the still test
-        for idx, frame in iter_frames(video):
-            if static:
-                recent[idx] = frame
-                recent.pop(idx - STILL_GAP - 1, None)
-                earlier = views.get(idx - STILL_GAP)
-                if earlier is not None and earlier.crop is not None:
-                    x0, y0, x1, y1 = earlier.crop_box
-                    earlier.still = still_pixels(earlier.crop, earlier.before,
-                                                 frame[y0:y1, x0:x1], options.static_threshold)
-                    earlier.before = None
-            view = views.get(idx)
-            if view is not None and static and idx - STILL_GAP in recent:
-                x0, y0, x1, y1 = view.crop_box
-                view.before = recent[idx - STILL_GAP][y0:y1, x0:x1].copy()
-            if view is not None:
-                name = f"{idx:06d}.jpg"
-                if not cv2.imwrite(str(tmp / "raw" / name), frame, params):
-                    raise InputError(f"could not write {out / 'raw' / name}")
-                cx0, cy0, cx1, cy1 = view.crop_box
-                view.crop = frame[cy0:cy1, cx0:cx1].copy()
-            if static and (idx - 1) % step == 0:
-                samples[idx] = frame[ry0:ry1, rx0:rx1].copy()
-                if len(samples) >= 2 * bg_max:
-                    # The video is longer than its header said: thin the samples out evenly.
-                    step *= 2
-                    samples = {f: s for f, s in samples.items() if (f - 1) % step == 0}
-            if not static and idx >= last_view:
-                break
+        samples = _decode(video, views, tmp / "raw", params, static, options.static_threshold,
+                          (region, step, bg_max) if static else None)
         lost = sorted(f for f, v in views.items() if v.crop is None)
         if lost:
             raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but "
                              f"{video} has no such frames; were the tracks made from another video?")
-        background = known = occluder = None
+        bg = None
         if static:
             keep = sample_frames(np.array(sorted(samples)), bg_max)
             samples = {int(f): samples[int(f)] for f in keep}
             log.info("estimating the static background from %d frames", len(samples))
             # Tight boxes: the padding is mostly background, and its pixels must be learnt.
-            background, known, occluder = static_background(
-                samples, tracks, 0.0, region, (W, H), options.static_threshold)
+            bg = _Background(region, *static_background(
+                samples, tracks, 0.0, region, (W, H), options.static_threshold))
             del samples
-        for i, view in enumerate(views[f] for f in sorted(views)):
-            crop = view.crop
-            assert crop is not None
-            cx0, cy0, cx1, cy1 = view.crop_box
-            box = _shift(view.box, (cx0, cy0))
-            if background is not None and known is not None and occluder is not None:
-                sub = (slice(cy0 - ry0, cy1 - ry0), slice(cx0 - rx0, cx1 - rx0))
-                if view.still is None:  # the video ends within STILL_GAP frames of it
-                    view.still = still_pixels(crop, view.before, None, options.static_threshold)
-                local = static_mask(crop, background[sub], known[sub], view.still, box,
-                                    options.static_threshold, occluder[sub])
-            else:
-                inner = view.tracked - np.array([cx0, cy0, 0, 0], float)
-                local = box_mask(crop, box, options.refine, inner)
-            mask = np.zeros((H, W), np.uint8)
-            mask[cy0:cy1, cx0:cx1] = local
-            masked = np.zeros((H, W, 3), np.uint8)
-            masked[cy0:cy1, cx0:cx1] = np.where(local[..., None] > 0, crop, 0)
-            view.crop = view.before = view.still = None
-            name = f"{view.frame:06d}.jpg"
-            if not cv2.imwrite(str(tmp / "images" / name), masked, params):
-                raise InputError(f"could not write {out / 'images' / name}")
-            cv2.imwrite(str(tmp / "masks" / f"{name}.png"), mask)
-            records.append({"frame": view.frame, "image": name, "left": view.box[0],
-                            "top": view.box[1], "width": view.box[2] - view.box[0],
-                            "height": view.box[3] - view.box[1]})
-            if (i + 1) % 50 == 0:
-                log.info("  %d/%d frames written", i + 1, len(views))
+        features: dict[int, Features] | None = {} if options.adaptive > 0 else None
+        records = _write_views([views[f] for f in sorted(views)], tmp, out, options, bg, (W, H),
+                               False, features)
+        if features is not None:
+            order = sorted(views)
+            matches = [shared_matches(features[a], features[b]) for a, b in pairwise(order)]
+            extra = added_frames(order, tracked, matches, options.adaptive)
+            log.info("neighbouring views share %s verified matches (median %.0f); %s",
+                     f"{min(matches)}-{max(matches)}" if matches else "no",
+                     float(np.median(matches)) if matches else 0.0,
+                     f"adding {len(extra)} frames where they share under "
+                     f"{options.adaptive:g} of it: {extra}" if extra else "no frames added")
+            if extra:
+                more = {f: _plan_view(f, by_frame, options, W, H) for f in extra}
+                _decode(video, more, tmp / "raw", params, static, options.static_threshold, None)
+                records += _write_views([more[f] for f in extra], tmp, out, options, bg, (W, H),
+                                        True, None)
+        records.sort(key=lambda r: r["frame"])
         pd.DataFrame(records).to_csv(tmp / "frames.csv", index=False)
         # Densification's outline check must not count a view in which a static occluder
         # hides the object as one that sees background there (the multi scene's pillar).
         occluders = np.zeros((H, W), np.uint8)
-        if occluder is not None:
-            occluders[ry0:ry1, rx0:rx1] = np.where(occluder, 255, 0)
+        if bg is not None:
+            occluders[ry0:ry1, rx0:rx1] = np.where(bg.occluder, 255, 0)
         if not cv2.imwrite(str(tmp / OCCLUDERS), occluders):
             raise InputError(f"could not write {out / OCCLUDERS}")
     return MaskResult(images=out / "images", masks=out / "masks", raw=out / "raw",

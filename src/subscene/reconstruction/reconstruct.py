@@ -63,10 +63,10 @@ class ReconstructOptions:
     matcher: str = opt("auto", choices=MATCHERS)
     """exhaustive, sequential (video order, by file name), or auto: exhaustive up to
     --exhaustive-max-images images, sequential beyond"""
-    exhaustive_max_images: int = opt(60, min=2)
+    exhaustive_max_images: int = opt(100, min=2)
     """with matcher auto, the largest set matched exhaustively (a 360° turntable video needs
     its last frames matched to its first, which sequential matching without a vocabulary tree
-    does not do)"""
+    does not do; 60 samples plus the frames `subscene mask --adaptive` adds stay under it)"""
     sequential_overlap: int = opt(10, min=1, flag="--overlap")
     """sequential matching: each image is matched to this many following images, plus images
     at quadratic offsets (1, 2, 4, 8, ...)"""
