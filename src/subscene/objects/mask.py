@@ -330,6 +330,14 @@ def _decode(video: str | Path, views: dict[int, _View], raw: Path, params: list[
     return samples
 
 
+def _check_decoded(views: dict[int, _View], merged: str | Path, track_id: int,
+                   video: str | Path) -> None:
+    lost = sorted(f for f, v in views.items() if v.crop is None)
+    if lost:
+        raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but "
+                         f"{video} has no such frames; were the tracks made from another video?")
+
+
 @dataclass
 class _Background:
     """The static refinement's model of the region the object's boxes span."""
@@ -430,10 +438,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             (tmp / sub).mkdir(parents=True)
         samples = _decode(video, views, tmp / "raw", params, static, options.static_threshold,
                           (region, step, bg_max) if static else None)
-        lost = sorted(f for f, v in views.items() if v.crop is None)
-        if lost:
-            raise InputError(f"{merged}: id {track_id} is tracked on frames {lost[:5]} but "
-                             f"{video} has no such frames; were the tracks made from another video?")
+        _check_decoded(views, merged, track_id, video)
         bg = None
         if static:
             keep = sample_frames(np.array(sorted(samples)), bg_max)
@@ -458,6 +463,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             if extra:
                 more = {f: _plan_view(f, by_frame, options, W, H) for f in extra}
                 _decode(video, more, tmp / "raw", params, static, options.static_threshold, None)
+                _check_decoded(more, merged, track_id, video)
                 records += _write_views([more[f] for f in extra], tmp, out, options, bg, (W, H),
                                         True, None)
         records.sort(key=lambda r: r["frame"])
