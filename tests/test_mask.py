@@ -283,3 +283,13 @@ def test_adaptive_sampling_adds_views_where_the_banana_is_seen_end_on(tmp_path):
         a = cv2.imread(str(uniform.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
         b = cv2.imread(str(adaptive.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
         assert np.array_equal(a, b)
+
+
+def test_tracks_on_frames_the_video_lacks_are_a_clear_error(tmp_path):
+    video = tmp_path / "v.mp4"
+    boxes = _video(video, n=6)
+    boxes += [boxes[-1]] * 4  # the tracks claim frames 7-10 too
+    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    with pytest.raises(InputError, match=r"tracked on frames \[.*10\] .*no such frames"):
+        sample_and_mask(video, merged, 7, tmp_path / "obj", MaskOptions(n_samples=3))
+    assert not (tmp_path / "obj").exists()
