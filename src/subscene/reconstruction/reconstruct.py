@@ -42,6 +42,7 @@ from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import DensifyOptions, densify
 from subscene.reconstruction.incremental import incremental_passes
+from subscene.reconstruction.isolate import ChildCrashed, run_forked
 
 logger = logging.getLogger(__name__)
 
@@ -415,6 +416,34 @@ def _match(db: Path, matcher: str, settings: _Colmap) -> None:
                                   verification_options=settings.verification, device=_device())
 
 
+# RANSAC seeds tried when pycolmap crashes while verifying matches (see isolate.py)
+MATCH_TRIES = 3
+
+
+def _match_guarded(db: Path, matcher: str, settings: _Colmap) -> None:
+    """Match in a child process; when pycolmap crashes there, match again from the
+    unmatched features with the next RANSAC seed (the crash depends on the sample drawn)."""
+    unmatched = db.with_name(db.name + ".unmatched")
+    shutil.copyfile(db, unmatched)
+    ransac = settings.verification.ransac
+    seed = ransac.random_seed
+    try:
+        for attempt in range(MATCH_TRIES):
+            ransac.random_seed = seed + attempt
+            try:
+                run_forked("pycolmap matching", _match, db, matcher, settings)
+                return
+            except ChildCrashed as exc:
+                if exc.signal_name is None or attempt == MATCH_TRIES - 1:
+                    raise
+                logger.warning("%s with RANSAC seed %d; matching again with seed %d", exc,
+                               ransac.random_seed, ransac.random_seed + 1)
+                shutil.copyfile(unmatched, db)
+    finally:
+        ransac.random_seed = seed
+        unmatched.unlink(missing_ok=True)
+
+
 def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions, settings: _Colmap,
          seed: int, fixed_intrinsics: bool) -> dict:
     import pycolmap
@@ -518,7 +547,7 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
     t = time.perf_counter()
     logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
     try:
-        _match(db, matcher, settings)
+        _match_guarded(db, matcher, settings)
     except (RuntimeError, ValueError) as exc:
         raise _PhaseError("match") from exc
     seconds["match"] = round(time.perf_counter() - t, 3)
