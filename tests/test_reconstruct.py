@@ -593,3 +593,40 @@ def test_generated_truck_with_known_intrinsics_and_masks(tmp_path):
     d = cKDTree(surface).query(cloud_in_object_frame(out, "sparse.ply", files.root))[0]
     # truck is 71 mm long; the COLMAP masks kept the turntable's features out
     assert np.median(d) < 0.6 and np.mean(d < 1.0) > 0.9
+
+
+class _FakeModel:
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def num_reg_images(self) -> int:
+        return self.n
+
+
+@pytest.mark.parametrize("engine, tries", [("global", 2), ("incremental", 1)])
+def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, monkeypatch, engine,
+                                                             tries):
+    """GLOMAP's random start can collapse (no model at all); the next seed may map the set.
+    An incremental mapping without a model found no initial pair: no second seed."""
+    from subscene.reconstruction import reconstruct as rc
+
+    seeds: list[int] = []
+
+    def fake_map(db, images, out, opts, settings, seed, fixed):
+        seeds.append(seed)
+        return {} if seed == 0 else {0: _FakeModel(10)}
+
+    monkeypatch.setattr(rc, "_map", fake_map)
+    opts = ReconstructOptions(engine=engine)
+    models, attempts = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts, None,
+                                            False, 10)
+    assert attempts == tries and seeds == list(range(tries))
+    assert (models[0].num_reg_images() == 10) if engine == "global" else models == {}
+
+    seeds.clear()
+    monkeypatch.setattr(rc, "_map", lambda *a: seeds.append(a[5]) or {})
+    (tmp_path / "m2").mkdir()
+    models, attempts = rc._map_with_retries(tmp_path / "db2", tmp_path, tmp_path / "m2",
+                                            opts, None, False, 10)
+    # two empty global tries in a row: the set does not map, stop
+    assert models == {} and attempts == tries

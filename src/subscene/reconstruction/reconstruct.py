@@ -490,7 +490,7 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
     keeps depends on RANSAC draws; a few more tries on the same matches are cheap when they
     help. A try that finds no larger model than the best so far ends the retries, and so
     does a first try that registers under a quarter of the views (failing mappings are the
-    slowest jobs of a run).
+    slowest jobs of a run), except a global mapping that found no model at all.
     """
     best_models: dict = {}
     best_n = -1
@@ -503,7 +503,14 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
                     attempt + 1, n, n_images)
         if n >= 0.9 * n_images:
             return models, attempt + 1
-        if n < 0.25 * n_images:
+        if not models and opts.engine == "global":
+            # GLOMAP starts global positioning from random positions and can collapse there
+            # (bundle adjustment then drops every track: no model), depending on the seed: the
+            # demo banana's and multi truck's masked_colmap sets failed at seed 0 and mapped at
+            # seed 1. Another seed is worth a try; two empty tries in a row end the tries below.
+            logger.info("global mapping attempt %d found no model; trying another seed",
+                        attempt + 1)
+        elif n < 0.25 * n_images:
             # A split turntable model keeps about half the views in each part; a quarter or
             # less means the views do not connect, and another seed will not join them.
             logger.info("mapping attempt %d registers under a quarter of the images; the "
