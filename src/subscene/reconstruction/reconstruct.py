@@ -458,14 +458,22 @@ def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions, sett
             # COLMAP's runtime cap counts from its own Run(); our pass loop would bypass it
             return pycolmap.incremental_mapping(db, images, model_dir, options=pipeline)
         return incremental_passes(db, images, pipeline)
+    # Calibration writes its focal lengths and relative poses into the database: every
+    # attempt starts from its own copy of the matched one, so that a retry with another seed
+    # is a fresh try, not a calibration of calibrated pairs.
+    own = model_dir / "database.db"
+    shutil.copyfile(db, own)
     if not fixed_intrinsics:
         # GLOMAP relies on focal-length priors; without them, estimate focal lengths from the
         # fundamental matrices first (COLMAP's view_graph_calibrator).
         calib = pycolmap.ViewGraphCalibrationOptions()
         calib.random_seed = seed
-        if not pycolmap.calibrate_view_graph(db, calib):
+        if not pycolmap.calibrate_view_graph(own, calib):
             logger.warning("view-graph calibration failed; global mapping uses default focals")
-    return pycolmap.global_mapping(db, images, model_dir, options=pipeline)
+    try:
+        return pycolmap.global_mapping(own, images, model_dir, options=pipeline)
+    finally:
+        own.unlink(missing_ok=True)
 
 
 @dataclass
