@@ -374,11 +374,11 @@ def _mask_view(view: _View, options: MaskOptions, bg: _Background | None, width:
 
 
 def _write_views(views: list[_View], tmp: Path, out: Path, options: MaskOptions,
-                 bg: _Background | None, size: tuple[int, int], added: bool,
+                 bg: _Background | None, size: tuple[int, int], params: list[int], added: bool,
                  features: dict[int, Features] | None) -> list[dict]:
-    """Mask and write ``views`` -> their frames.csv rows; with ``features``, the SIFT
-    features of each masked view go there (to find the gaps of :func:`added_frames`)."""
-    params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
+    """Mask and write ``views`` -> their frames.csv rows (``params``: the JPEG settings);
+    with ``features``, the SIFT features of each masked view go there (to find the gaps of
+    :func:`added_frames`)."""
     records = []
     for i, view in enumerate(views):
         mask, masked = _mask_view(view, options, bg, *size)
@@ -420,11 +420,12 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     frames = sample_frames(tracked, options.n_samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
     by_frame = rows.set_index("frame")
-    views = {int(f): _plan_view(int(f), by_frame, options, W, H) for f in frames}
-
+    # Every tracked frame is planned: an added view can be any of them, and the background
+    # region spans all their boxes so that an added view lies inside it too.
+    planned = {int(f): _plan_view(int(f), by_frame, options, W, H) for f in tracked}
+    views = {int(f): planned[int(f)] for f in frames}
     static = options.refine == "static"
-    # Every box of the track, so that a view added later lies inside the background too.
-    region = _union([_plan_view(int(f), by_frame, options, W, H).crop_box for f in tracked])
+    region = _union([v.crop_box for v in planned.values()])
     rx0, ry0, rx1, ry1 = region
     bg_max = options.background_samples
     if static:
@@ -450,7 +451,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
             del samples
         features: dict[int, Features] | None = {} if options.adaptive > 0 else None
         records = _write_views([views[f] for f in sorted(views)], tmp, out, options, bg, (W, H),
-                               False, features)
+                               params, False, features)
         if features is not None:
             order = sorted(views)
             matches = [shared_matches(features[a], features[b]) for a, b in pairwise(order)]
@@ -461,11 +462,11 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
                      f"adding {len(extra)} frames where they share under "
                      f"{options.adaptive:g} of it: {extra}" if extra else "no frames added")
             if extra:
-                more = {f: _plan_view(f, by_frame, options, W, H) for f in extra}
+                more = {f: planned[f] for f in extra}
                 _decode(video, more, tmp / "raw", params, static, options.static_threshold, None)
                 _check_decoded(more, merged, track_id, video)
                 records += _write_views([more[f] for f in extra], tmp, out, options, bg, (W, H),
-                                        True, None)
+                                        params, True, None)
         records.sort(key=lambda r: r["frame"])
         pd.DataFrame(records).to_csv(tmp / "frames.csv", index=False)
         # Densification's outline check must not count a view in which a static occluder
