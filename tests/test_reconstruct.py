@@ -596,11 +596,14 @@ def test_generated_truck_with_known_intrinsics_and_masks(tmp_path):
 
 
 class _FakeModel:
-    def __init__(self, n: int) -> None:
-        self.n = n
+    def __init__(self, n: int, outside: float | None = None) -> None:
+        self.n, self.outside = n, outside
 
     def num_reg_images(self) -> int:
         return self.n
+
+    def num_points3D(self) -> int:
+        return 100
 
 
 @pytest.mark.parametrize("engine, tries", [("global", 2), ("incremental", 1)])
@@ -618,15 +621,61 @@ def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, monkeypat
 
     monkeypatch.setattr(rc, "_map", fake_map)
     opts = ReconstructOptions(engine=engine)
-    models, attempts = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts, None,
-                                            False, 10)
+    models, attempts, _ = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts, None,
+                                               False, 10)
     assert attempts == tries and seeds == list(range(tries))
     assert (models[0].num_reg_images() == 10) if engine == "global" else models == {}
 
     seeds.clear()
     monkeypatch.setattr(rc, "_map", lambda *a: seeds.append(a[5]) or {})
     (tmp_path / "m2").mkdir()
-    models, attempts = rc._map_with_retries(tmp_path / "db2", tmp_path, tmp_path / "m2",
-                                            opts, None, False, 10)
+    models, attempts, _ = rc._map_with_retries(tmp_path / "db2", tmp_path, tmp_path / "m2",
+                                               opts, None, False, 10)
     # two empty global tries in a row: the set does not map, stop
     assert models == {} and attempts == tries
+
+
+@pytest.mark.parametrize("engine", ["global", "incremental"])
+def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, monkeypatch, engine):
+    """Every view registered but the cameras wrong (GLOMAP's folded banana): another seed,
+    and the model that agrees with the outlines is kept; when none does, the least wrong."""
+    from subscene.reconstruction import reconstruct as rc
+
+    outside = {0: 0.9, 1: 0.04, 2: 0.5}
+    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, outside[a[5]])})
+    opts = ReconstructOptions(engine=engine)
+    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts,
+                                                   None, False, 10, lambda m: m.outside)
+    assert attempts == 2 and share == 0.04 and models[0].outside == 0.04
+
+    outside.update({1: 0.3})
+    (tmp_path / "m2").mkdir()
+    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m2",
+                                                   opts, None, False, 10, lambda m: m.outside)
+    assert attempts == 3 and share == 0.3 and models[0].outside == 0.3
+
+
+def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incremental, scene,
+                                                                         tmp_path):
+    import pycolmap
+
+    from subscene.reconstruction.densify import outside_outline
+
+    status = json.loads((incremental / "status.json").read_text())
+    rec = pycolmap.Reconstruction(str(incremental / "sparse"))
+    assert status["outside_outline"] == pytest.approx(outside_outline(rec, scene / "images"))
+    assert status["outside_outline"] < 0.1
+    # the points pushed sideways by half the box: most land on background in some view
+    xyz = np.array([p.xyz for p in rec.points3D.values()])
+    shift = np.array([0.5 * np.ptp(xyz[:, 0]), 0.0, 0.0])
+    for p in rec.points3D.values():
+        p.xyz = p.xyz + shift
+    assert outside_outline(rec, scene / "images") > 0.5
+    # frames that were not cut out have no outline to check against
+    uncut = tmp_path / "uncut"
+    uncut.mkdir()
+    for f in sorted((scene / "images").glob("*.jpg")):
+        img = cv2.imread(str(f))
+        img[img.max(axis=2) <= 10] = (90, 120, 150)
+        cv2.imwrite(str(uncut / f.name), img)
+    assert outside_outline(rec, uncut) is None

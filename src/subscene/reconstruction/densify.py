@@ -581,12 +581,9 @@ def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: Densi
     return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
 
 
-def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images,
-           opts: DensifyOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Drop points that land outside the object's outline in ``carve_views`` or more views
-    (a silhouette check over every registered view, not only the pair's neighbours)."""
-    if opts.carve_views == 0 or len(xyz) == 0:
-        return xyz, rgb
+def _outline_misses(xyz: np.ndarray, views: list[_View], images: _Images, threads: int
+                    ) -> np.ndarray:
+    """For each point, the number of views in which it lands on background."""
     def missed(v: _View) -> np.ndarray:
         """Indices of the points that land on background in view ``v``."""
         background = images.carved(v)
@@ -600,12 +597,49 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
 
     misses = np.zeros(len(xyz), np.int32)
     # numpy lets go of the GIL on these whole-array steps, so views run on threads
-    with ThreadPoolExecutor(thread_count(opts.threads)) as pool:
+    with ThreadPoolExecutor(thread_count(threads)) as pool:
         for idx in pool.map(missed, views):
             misses[idx] += 1
-    keep = misses < opts.carve_views
+    return misses
+
+
+def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images,
+           opts: DensifyOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Drop points that land outside the object's outline in ``carve_views`` or more views
+    (a silhouette check over every registered view, not only the pair's neighbours)."""
+    if opts.carve_views == 0 or len(xyz) == 0:
+        return xyz, rgb
+    keep = _outline_misses(xyz, views, images, opts.threads) < opts.carve_views
     logger.info("CPU stereo: outline check drops %d of %d points", int((~keep).sum()), len(xyz))
     return xyz[keep], rgb[keep]
+
+
+# A view whose background is under this share of its pixels has no outline to check against
+# (an uncut frame: the raw variant, a controlled video without masks).
+MIN_BACKGROUND_SHARE = 0.01
+
+
+def outside_outline(rec, images: Path, masks: Path | None = None,
+                    options: DensifyOptions | None = None, occluders: Path | None = None
+                    ) -> float | None:
+    """Share of the model's sparse points that land on background (outside the object's
+    outline, not behind an occluder) in at least one registered view; None when the views
+    show no background to check against (frames that were not cut out).
+
+    Every point of the object projects inside its silhouette in every view, whichever side
+    faces the camera, so a correct model keeps this near zero; one whose cameras are wrong
+    (GLOMAP collapsed into a mirrored or folded solution) puts its points on background in the
+    views it got wrong. Cheap: the sparse points, one image read per view.
+    """
+    opts = options or DensifyOptions()
+    xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
+    if len(xyz) == 0:
+        return None
+    views = _views(rec, opts.max_image_size)
+    source = _Images(images, masks, opts, occluders)
+    if not any(source.carved(v).mean() >= MIN_BACKGROUND_SHARE for v in views):
+        return None
+    return float((_outline_misses(xyz, views, source, opts.threads) >= 1).mean())
 
 
 def drop_dark_points(xyz: np.ndarray, rgb: np.ndarray, max_value: int

@@ -20,7 +20,7 @@ import logging
 import math
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -40,7 +40,7 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import json_safe, read_json, write_json
 from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
-from subscene.reconstruction.densify import DensifyOptions, densify
+from subscene.reconstruction.densify import DensifyOptions, densify, outside_outline
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
 
@@ -486,31 +486,64 @@ class _Sfm:
     extraction: str | None = None
     n_models: int | None = None
     map_attempts: int | None = None
+    outside_outline: float | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
 
+# A model whose sparse points land on background in some view more often than this has wrong
+# cameras. On the demo's cut-out views (60-view run, every ok model) correct models put
+# 1-10 % there (pose error at the outline, mask padding); GLOMAP's folded banana and multi
+# truck models 71-100 %, and the incremental models 0.5 mm or more off the true mesh 27-30 %.
+MAX_OUTSIDE_OUTLINE = 0.2
+
+
+def _largest(models: dict) -> Any:
+    return max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()),
+               default=None)
+
+
 def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions,
-                      settings: _Colmap, fixed_intrinsics: bool, n_images: int
-                      ) -> tuple[dict, int]:
-    """Map again with other seeds while the largest model misses views -> (models, attempts).
+                      settings: _Colmap, fixed_intrinsics: bool, n_images: int,
+                      judge: Callable[[Any], float | None] | None = None
+                      ) -> tuple[dict, int, float | None]:
+    """Map again with other seeds while the largest model misses views or contradicts the
+    object's outline -> (models, attempts, the chosen model's share of points outside it).
 
     Incremental mapping on a turntable sometimes splits into two models, and which views it
     keeps depends on RANSAC draws; a few more tries on the same matches are cheap when they
     help. A try that finds no larger model than the best so far ends the retries, and so
     does a first try that registers under a quarter of the views (failing mappings are the
     slowest jobs of a run), except a global mapping that found no model at all.
+
+    ``judge`` (a model -> the share of its sparse points outside the object's outline, or
+    None where the views are not cut out) catches a model that registers every view with
+    wrong cameras; another seed is tried then, and the most consistent model is kept.
     """
-    best_models: dict = {}
+    best: tuple[tuple, dict, float | None] | None = None
     best_n = -1
     for attempt in range(opts.map_attempts):
         out = model_dir / f"attempt{attempt}"
         out.mkdir()
         models = _map(db, images, out, opts, settings, opts.seed + attempt, fixed_intrinsics)
-        n = max((m.num_reg_images() for m in models.values()), default=0)
-        logger.info("mapping attempt %d: largest model registers %d of %d images",
-                    attempt + 1, n, n_images)
+        largest = _largest(models)
+        n = largest.num_reg_images() if largest is not None else 0
+        outside = judge(largest) if judge is not None and largest is not None else None
+        wrong = outside is not None and outside > MAX_OUTSIDE_OUTLINE
+        logger.info("mapping attempt %d: largest model registers %d of %d images%s",
+                    attempt + 1, n, n_images, "" if outside is None else
+                    f", {100 * outside:.0f} % of its sparse points outside the outline")
+        key = (not wrong, n, -(outside or 0.0))
+        if best is None or key > best[0]:
+            best = (key, models, outside)
+        if wrong:
+            # GLOMAP's global positioning starts from random positions and can settle in a
+            # folded solution (the demo banana's end-on views mirrored), and incremental
+            # mapping can register a view on the wrong side: another seed, not another pass.
+            logger.info("mapping attempt %d: the model's cameras contradict the object's "
+                        "outline; trying another seed", attempt + 1)
+            continue
         if n >= 0.9 * n_images:
-            return models, attempt + 1
+            return models, attempt + 1, outside
         if not models and opts.engine == "global":
             # GLOMAP starts global positioning from random positions and can collapse there
             # (bundle adjustment then drops every track: no model), depending on the seed: the
@@ -523,16 +556,16 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
             # less means the views do not connect, and another seed will not join them.
             logger.info("mapping attempt %d registers under a quarter of the images; the "
                         "views do not connect, no further attempts", attempt + 1)
-            return models if n > best_n else best_models, attempt + 1
+            return best[1], attempt + 1, best[2]
         if attempt > 0 and n <= best_n:
             # another seed found no larger model: the views do not connect (not an unlucky
             # split), and a failing mapping is the slowest job of a run; stop here
             logger.info("mapping attempt %d found no larger model; no further attempts",
                         attempt + 1)
-            return best_models, attempt + 1
-        if n > best_n:
-            best_models, best_n = models, n
-    return best_models, opts.map_attempts
+            return best[1], attempt + 1, best[2]
+        best_n = max(best_n, n)
+    assert best is not None  # map_attempts >= 1
+    return best[1], opts.map_attempts, best[2]
 
 
 class _PhaseError(Exception):
@@ -757,8 +790,13 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                     masks, seconds, opts.features)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
-            models, result.map_attempts = _map_with_retries(
-                db, images, model_dir, opts, settings, fixed_intrinsics, len(names))
+            dense_opts = replace(opts.densify, threads=opts.threads)
+
+            def judge(model: Any) -> float | None:
+                return outside_outline(model, images, masks, dense_opts, opts.occluders)
+
+            models, result.map_attempts, result.outside_outline = _map_with_retries(
+                db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
             seconds["map"] = round(time.perf_counter() - t, 3)
     except _PhaseError as exc:
         result.reason = f"{exc.phase} failed: {exc.__cause__}"
@@ -775,8 +813,13 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                    "--intrinsics or --engine incremental")
         result.reason = f"{opts.engine} mapping found no model ({why})"
         return result
-    result.model = max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
+    result.model = _largest(models)
     result.n_models = len(models)
+    if result.outside_outline is not None and result.outside_outline > MAX_OUTSIDE_OUTLINE:
+        logger.warning("%.0f %% of the model's sparse points land outside the object's outline "
+                       "in some view after %d tries: its cameras are probably wrong (try the "
+                       "other engine, or more views with `subscene mask --samples`)",
+                       100 * result.outside_outline, result.map_attempts)
     logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
                 len(models), result.model.num_reg_images(), len(names), seconds["map"])
     return result
@@ -889,6 +932,9 @@ class ReconStatus:
     n_registered: int = 0
     n_models: int | None = None
     map_attempts: int | None = None
+    outside_outline: float | None = None
+    """share of the model's sparse points that land on background in some view (a correct
+    model keeps it near zero); null where the views are not cut out (raw frames)"""
     n_cameras: int | None = None
     n_points_sparse: int = 0
     n_points: int = 0
@@ -1004,6 +1050,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.seconds.update(sfm.seconds)
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
+        status.outside_outline = sfm.outside_outline
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
         if rec is not None:
