@@ -51,8 +51,11 @@ objects:
   exclude: [person]    # never reconstruct IDs of these classes (a hand holding the object); [] = none
 
 mask:
-  samples: 60          # demo: views per object (stage default 40; the paper used 200). At 40 (9 deg
-                       # apart) the banana's end-on views share too few features and its model splits
+  samples: 40          # demo: views per object of the uncontrolled and multi videos (the stage default;
+                       # the paper used 200); `adaptive` adds frames where neighbours share few
+                       # features (the banana seen end-on)
+  controlled_samples: 60  # demo: views per object of the controlled videos, whose clouds are the
+                       # references: at 40 GLOMAP folds the banana's end-on views there (every seed)
   pad: 0.1
   refine: static       # demo: fixed camera, so drop pixels that match the background (stage default
                        # none, the paper's plain box) | grabcut

@@ -25,6 +25,7 @@ FIELD_NAMES = {
 }
 # Keys that choose what the workflow runs rather than a stage option.
 WORKFLOW_KEYS = {("reconstruct", "engines"), ("reconstruct", "known_intrinsics"),
+                 ("mask", "controlled_samples"),
                  ("reconstruct", "extra")}
 STAGE_SECTIONS = ("detect", "track", "merge", "objects", "mask", "reconstruct", "scale", "evaluate")
 

@@ -654,6 +654,13 @@ def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, monkeypa
                                                    opts, None, False, 10, lambda m: m.outside)
     assert attempts == 3 and share == 0.3 and models[0].outside == 0.3
 
+    # a wrong model is kept over a later try that found none (GLOMAP's multi truck)
+    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, 0.9)} if a[5] == 0 else {})
+    (tmp_path / "m3").mkdir()
+    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m3",
+                                                   opts, None, False, 10, lambda m: m.outside)
+    assert share == 0.9 and models[0].n == 10
+
 
 def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incremental, scene,
                                                                          tmp_path):

@@ -186,6 +186,14 @@ def measurements_file(video):
     return f"{g}/measurements.json" if g else ""
 
 
+def mask_samples(video):
+    """Views per object: controlled videos give the references, which may get more."""
+    more = config["mask"].get("controlled_samples")
+    if SAMPLES[video]["role"] == "controlled" and more is not None:
+        return more
+    return config["mask"]["samples"]
+
+
 def variants(video):
     if SAMPLES[video]["role"] == "controlled":
         return ["controlled"]

@@ -10,7 +10,7 @@ rule mask:
         directory("results/{video}/objects/{object}"),
     params:
         track_id=lambda wc: wc.object.removeprefix("id"),
-        samples=config["mask"]["samples"],
+        samples=lambda wc: mask_samples(wc.video),
         pad=config["mask"]["pad"],
         refine=config["mask"]["refine"],
         adaptive=config["mask"]["adaptive"],

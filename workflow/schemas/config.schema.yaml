@@ -74,6 +74,10 @@ properties:
     additionalProperties: false
     properties:
       samples: {type: integer, minimum: 2}
+      controlled_samples:
+        description: "views per object of a controlled video (the reference clouds); null = samples"
+        type: [integer, "null"]
+        minimum: 2
       pad: {type: number, minimum: 0, maximum: 2}
       refine: {enum: [none, static, grabcut]}
       adaptive: {type: number, minimum: 0, maximum: 1, default: 0.5}

@@ -532,7 +532,8 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
         logger.info("mapping attempt %d: largest model registers %d of %d images%s",
                     attempt + 1, n, n_images, "" if outside is None else
                     f", {100 * outside:.0f} % of its sparse points outside the outline")
-        key = (not wrong, n, -(outside or 0.0))
+        # an empty try is no better than a wrong model: it must not displace one
+        key = (n > 0 and not wrong, n, -(outside or 0.0))
         if best is None or key > best[0]:
             best = (key, models, outside)
         if wrong:
