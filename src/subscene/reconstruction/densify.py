@@ -614,9 +614,10 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
     return xyz[keep], rgb[keep]
 
 
-# A view whose background is under this share of its pixels has no outline to check against
-# (an uncut frame: the raw variant, a controlled video without masks).
-MIN_BACKGROUND_SHARE = 0.01
+# Views are cut out when background fills at least this share of the median one: the demo's
+# masked views 74-97 %, controlled videos (black backdrop) 52-85 %, raw frames 0.5-2 % (the
+# black turntable: no outline to check against).
+MIN_BACKGROUND_SHARE = 0.25
 
 
 def outside_outline(rec, images: Path, masks: Path | None = None,
@@ -624,7 +625,7 @@ def outside_outline(rec, images: Path, masks: Path | None = None,
                     ) -> float | None:
     """Share of the model's sparse points that land on background (outside the object's
     outline, not behind an occluder) in at least one registered view; None when the views
-    show no background to check against (frames that were not cut out).
+    are not cut out (background under ``MIN_BACKGROUND_SHARE`` of the median view).
 
     Every point of the object projects inside its silhouette in every view, whichever side
     faces the camera, so a correct model keeps this near zero; one whose cameras are wrong
@@ -637,7 +638,7 @@ def outside_outline(rec, images: Path, masks: Path | None = None,
         return None
     views = _views(rec, opts.max_image_size)
     source = _Images(images, masks, opts, occluders)
-    if not any(source.carved(v).mean() >= MIN_BACKGROUND_SHARE for v in views):
+    if float(np.median([source.carved(v).mean() for v in views])) < MIN_BACKGROUND_SHARE:
         return None
     return float((_outline_misses(xyz, views, source, opts.threads) >= 1).mean())
 

@@ -491,10 +491,10 @@ class _Sfm:
 
 
 # A model whose sparse points land on background in some view more often than this has wrong
-# cameras. On the demo's cut-out views (60-view run, every ok model) correct models put
-# 1-10 % there (pose error at the outline, mask padding); GLOMAP's folded banana and multi
-# truck models 71-100 %, and the incremental models 0.5 mm or more off the true mesh 27-30 %.
-MAX_OUTSIDE_OUTLINE = 0.2
+# cameras. On the demo's cut-out views correct models put 1-10 % there (pose error at the
+# outline, mask padding), the thin banana's 16-21 %; GLOMAP's folded banana and multi truck
+# models 38-100 %, and the incremental models 0.4-0.5 mm off the true mesh 27-30 %.
+MAX_OUTSIDE_OUTLINE = 0.25
 
 
 def _largest(models: dict) -> Any:
