@@ -670,8 +670,8 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
 
     status = json.loads((incremental / "status.json").read_text())
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
-    assert status["outside_outline"] == pytest.approx(outside_outline(rec, scene / "images"))
-    assert status["outside_outline"] < 0.1
+    assert status["sparse_outside_fraction"] == pytest.approx(outside_outline(rec, scene / "images"))
+    assert status["sparse_outside_fraction"] < 0.1
     # the points pushed sideways by half the box: most land on background in some view
     xyz = np.array([p.xyz for p in rec.points3D.values()])
     shift = np.array([0.5 * np.ptp(xyz[:, 0]), 0.0, 0.0])

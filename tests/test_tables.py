@@ -44,7 +44,8 @@ def _recon(d: Path, engine: str, n_points: int, status: str = "ok", reason: str 
         "n_points_sparse": n_points // 10, "dense": "cpu-stereo",
         "camera_model": "SIMPLE_RADIAL" if engine == "incremental" else "OPENCV",
         "intrinsics": intr if status == "ok" else {}, "mean_reprojection_error": 0.7,
-        "dense_stereo": {"outside_fraction": 0.04} if status == "ok" else None})
+        "dense_stereo": {"outside_fraction": 0.04} if status == "ok" else None,
+        "sparse_outside_fraction": 0.03 if status == "ok" else None})
 
 
 def _cameras(d: Path, n: int = 24) -> Path:
@@ -217,9 +218,10 @@ def test_reconstruction_csv_has_every_cloud_with_na_reasons(built) -> None:
     assert ok["mean_gt"] == pytest.approx(1.18) and ok["scale_factor"] == 25.0
     assert ok["o2s"] == pytest.approx(N_REF / 215_000)
     # the consistency figures stand beside ok
-    assert (ok["outside_fraction"], ok["near_fraction"], ok["coverage_fraction"]) == (
-        0.04, 0.97, 0.88)
+    assert (ok["outside_fraction"], ok["sparse_outside_fraction"], ok["near_fraction"],
+            ok["coverage_fraction"]) == (0.04, 0.03, 0.97, 0.88)
     assert math.isnan(failed["outside_fraction"]) and math.isnan(failed["near_fraction"])
+    assert math.isnan(failed["sparse_outside_fraction"])
     ref = key.loc[("truck", "incremental", "reference", "controlled")]
     assert ref["n_points"] == N_REF  # the reference cloud is the cleaned one
     # NA is written literally so a spreadsheet reader sees it

@@ -486,7 +486,7 @@ class _Sfm:
     extraction: str | None = None
     n_models: int | None = None
     map_attempts: int | None = None
-    outside_outline: float | None = None
+    sparse_outside_fraction: float | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -796,7 +796,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             def judge(model: Any) -> float | None:
                 return outside_outline(model, images, masks, dense_opts, opts.occluders)
 
-            models, result.map_attempts, result.outside_outline = _map_with_retries(
+            models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
                 db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
             seconds["map"] = round(time.perf_counter() - t, 3)
     except _PhaseError as exc:
@@ -816,11 +816,12 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
         return result
     result.model = _largest(models)
     result.n_models = len(models)
-    if result.outside_outline is not None and result.outside_outline > MAX_OUTSIDE_OUTLINE:
+    outside = result.sparse_outside_fraction
+    if outside is not None and outside > MAX_OUTSIDE_OUTLINE:
         logger.warning("%.0f %% of the model's sparse points land outside the object's outline "
                        "in some view after %d tries: its cameras are probably wrong (try the "
                        "other engine, or more views with `subscene mask --samples`)",
-                       100 * result.outside_outline, result.map_attempts)
+                       100 * outside, result.map_attempts)
     logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
                 len(models), result.model.num_reg_images(), len(names), seconds["map"])
     return result
@@ -933,7 +934,7 @@ class ReconStatus:
     n_registered: int = 0
     n_models: int | None = None
     map_attempts: int | None = None
-    outside_outline: float | None = None
+    sparse_outside_fraction: float | None = None
     """share of the model's sparse points that land on background in some view (a correct
     model keeps it near zero); null where the views are not cut out (raw frames)"""
     n_cameras: int | None = None
@@ -1051,7 +1052,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.seconds.update(sfm.seconds)
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
-        status.outside_outline = sfm.outside_outline
+        status.sparse_outside_fraction = sfm.sparse_outside_fraction
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
         if rec is not None:

@@ -262,6 +262,7 @@ def _metrics(recon: dict, recon_raw: dict, ev: dict, gt: dict, scl: dict, cln: d
         "mean_reprojection_error": num(recon.get("mean_reprojection_error")),
         # consistency beside ok: registered views alone let a smeared model pass
         "outside_fraction": num((recon.get("dense_stereo") or {}).get("outside_fraction")),
+        "sparse_outside_fraction": num(recon.get("sparse_outside_fraction")),
         "near_fraction": num(ev.get("near_fraction")),
         "coverage_fraction": num(ev.get("coverage_fraction")),
         "n_reference": n_reference,
