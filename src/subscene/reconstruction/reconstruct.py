@@ -106,9 +106,10 @@ class ReconstructOptions:
     seed: int = opt(0, min=0)
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
     map_attempts: int = opt(3, min=1)
-    """mapping tries (other seeds) while the largest model registers < 90% of the images;
-    a try that registers no more images than the best one so far, or under a quarter of
-    them (nothing to join: the views do not connect), stops the tries"""
+    """mapping tries (other seeds) while the largest model registers < 90% of the images or
+    puts over a quarter of its points outside the object's outline (cut-out views); a try
+    that registers no more images than the best one so far, or under a quarter of them
+    (nothing to join: the views do not connect), stops the tries"""
     database: Path | None = None
     """matched feature database shared by the runs on one frame set (e.g. both engines):
     reused when it was made from the same images, masks and extraction/matching settings,
