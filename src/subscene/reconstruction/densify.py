@@ -238,6 +238,7 @@ class _Images:
                  occluders: Path | None = None) -> None:
         self.images, self.masks, self.opts = images, masks, opts
         self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._carved: dict[str, np.ndarray] = {}
         self._lock = threading.Lock()  # stereo pairs run on several threads
         self._occluders: np.ndarray | None = None
         if occluders is not None:
@@ -271,15 +272,23 @@ class _Images:
         return valid > 0
 
     def carved(self, view: _View) -> np.ndarray:
-        """Pixels that show background: outside the outline and not hidden by an occluder."""
+        """Pixels that show background: outside the outline and not hidden by an occluder.
+        Kept per view: :func:`outside_outline` asks for each view twice."""
+        with self._lock:
+            hit = self._carved.get(view.name)
+        if hit is not None:
+            return hit
         outline = self.outline(view)
         if self._occluders is None:
-            return ~outline
-        occ = self._occluders
-        if occ.shape[::-1] != view.size:
-            occ = cv2.resize(occ.astype(np.uint8), view.size,
-                             interpolation=cv2.INTER_NEAREST) > 0
-        return ~outline & ~occluded(outline, occ)
+            background = ~outline
+        else:
+            occ = self._occluders
+            if occ.shape[::-1] != view.size:
+                occ = cv2.resize(occ.astype(np.uint8), view.size,
+                                 interpolation=cv2.INTER_NEAREST) > 0
+            background = ~outline & ~occluded(outline, occ)
+        with self._lock:
+            return self._carved.setdefault(view.name, background)
 
     def _mask(self, view: _View) -> Path | None:
         return self.masks / f"{view.name}.png" if self.masks is not None else None

@@ -126,6 +126,10 @@ class ReconstructOptions:
     densify: DensifyOptions = opt(factory=DensifyOptions, cli=False)
     """CPU stereo settings (--dense-* options)"""
 
+    def dense_options(self) -> DensifyOptions:
+        """The CPU stereo settings, on this stage's threads."""
+        return replace(self.densify, threads=self.threads)
+
     def __post_init__(self) -> None:
         validate(self, "reconstruct")
         if self.threads == 0:
@@ -792,10 +796,9 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                     masks, seconds, opts.features)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
-            dense_opts = replace(opts.densify, threads=opts.threads)
-
             def judge(model: Any) -> float | None:
-                return outside_outline(model, images, masks, dense_opts, opts.occluders)
+                return outside_outline(model, images, masks, opts.dense_options(),
+                                       opts.occluders)
 
             models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
                 db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
@@ -885,8 +888,7 @@ def _run_dense(mode: str, rec, model_dir: Path, images: Path, masks: Path | None
         except Exception as exc:  # noqa: BLE001 - any MVS failure falls back to CPU stereo
             logger.warning("CUDA MVS failed (%s); falling back to CPU stereo", exc)
     try:
-        cloud = densify(rec, images, masks, replace(opts.densify, threads=opts.threads),
-                        opts.occluders)
+        cloud = densify(rec, images, masks, opts.dense_options(), opts.occluders)
     except Exception as exc:  # noqa: BLE001 - the sparse model is still a result worth keeping
         logger.warning("CPU densification failed (%s); cloud.ply is sparse", exc)
         return replace(sparse, error=f"{type(exc).__name__}: {exc}")
