@@ -686,3 +686,36 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
         img[img.max(axis=2) <= 10] = (90, 120, 150)
         cv2.imwrite(str(uncut / f.name), img)
     assert outside_outline(rec, uncut) is None
+
+
+def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_path,
+                                                                   monkeypatch):
+    """Raw frames of a turntable: the object turns in front of a textured wall that never
+    moves. Its matches stand still in every pair, so mapping (minutes of tries ending in a
+    smeared model or none) is not run; the object alone on black maps as before."""
+    from subscene.reconstruction import reconstruct as rc
+
+    wall = cv2.resize(_texture(np.random.default_rng(7)), (320, 240))
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for img_path in sorted((scene / "images").iterdir()):
+        img = cv2.imread(str(img_path))
+        mask = cv2.imread(str(scene / "masks" / f"{img_path.name}.png"), cv2.IMREAD_GRAYSCALE)
+        img[mask == 0] = wall[mask == 0]
+        cv2.imwrite(str(raw / img_path.name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    mapped: list[int] = []
+    monkeypatch.setattr(rc, "_map", lambda *a: mapped.append(a[5]) or {})
+    out = tmp_path / "recon"
+    res = reconstruct(raw, out, ReconstructOptions(engine="global"))
+    status = json.loads((out / "status.json").read_text())
+    assert res.status == "NA" and mapped == [] and status["map_attempts"] is None
+    assert status["stationary_fraction"] > 0.5
+    assert "stand still" in res.reason and "--max-stationary" in res.reason
+    # the option is the way out: with 1 the same set goes to the mapper
+    reconstruct(raw, tmp_path / "again", ReconstructOptions(engine="global", max_stationary=1.0))
+    assert mapped
+
+
+def test_cut_out_views_have_few_stationary_matches(incremental):
+    status = json.loads((incremental / "status.json").read_text())
+    assert status["stationary_fraction"] < 0.2

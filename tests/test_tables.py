@@ -45,7 +45,8 @@ def _recon(d: Path, engine: str, n_points: int, status: str = "ok", reason: str 
         "camera_model": "SIMPLE_RADIAL" if engine == "incremental" else "OPENCV",
         "intrinsics": intr if status == "ok" else {}, "mean_reprojection_error": 0.7,
         "dense_stereo": {"outside_fraction": 0.04} if status == "ok" else None,
-        "sparse_outside_fraction": 0.03 if status == "ok" else None})
+        "sparse_outside_fraction": 0.03 if status == "ok" else None,
+        "stationary_fraction": 0.02 if status == "ok" else 0.97})
 
 
 def _cameras(d: Path, n: int = 24) -> Path:
@@ -222,6 +223,8 @@ def test_reconstruction_csv_has_every_cloud_with_na_reasons(built) -> None:
             ok["coverage_fraction"]) == (0.04, 0.03, 0.97, 0.88)
     assert math.isnan(failed["outside_fraction"]) and math.isnan(failed["near_fraction"])
     assert math.isnan(failed["sparse_outside_fraction"])
+    # why a set was NA before mapping stays in its row
+    assert (ok["stationary_fraction"], failed["stationary_fraction"]) == (0.02, 0.97)
     ref = key.loc[("truck", "incremental", "reference", "controlled")]
     assert ref["n_points"] == N_REF  # the reference cloud is the cleaned one
     # NA is written literally so a spreadsheet reader sees it

@@ -43,6 +43,7 @@ from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import DensifyOptions, densify, outside_outline
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
+from subscene.reconstruction.stationary import stationary_share
 
 logger = logging.getLogger(__name__)
 
@@ -76,6 +77,11 @@ class ReconstructOptions:
     off by default, like the SfM defaults the paper used): with a fixed camera (turntable),
     background left inside the object's box stays put while the object turns, and those
     matches tie the object's motion to the background"""
+    max_stationary: float = opt(0.5, min=0.0, max=1.0)
+    """a frame set whose verified matches mostly stand still (more than this share move at most
+    COLMAP's stationary_matches_max_error, 4 px) is NA before mapping: a fixed camera saw a
+    static background and a moving object, two motions no SfM engine can map as one (the
+    demo's raw frames: 89-99.6 %, its cut-out and controlled views: 1-14 %); 1: map anyway"""
     camera_model: str = opt("SIMPLE_RADIAL", choices=CAMERA_MODELS)
     """COLMAP camera model, one camera shared by all images; focal length and distortion are
     estimated (unknown intrinsics, as in the paper)"""
@@ -492,6 +498,7 @@ class _Sfm:
     n_models: int | None = None
     map_attempts: int | None = None
     sparse_outside_fraction: float | None = None
+    stationary_fraction: float | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -794,8 +801,19 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                 result.features, result.extraction = _shared_database(
                     db, Path(opts.database), images, names, settings, matcher, single_camera,
                     masks, seconds, opts.features)
+            still = stationary_share(db, settings.verification.stationary_matches_max_error)
+            result.stationary_fraction = still
+            if still is not None and still > opts.max_stationary:
+                result.reason = (
+                    f"{100 * still:.0f} % of the verified matches stand still between their "
+                    "images: the camera did not move relative to most of what it saw (a fixed "
+                    "camera, a static background and a moving object), which SfM cannot map; "
+                    "reconstruct the object's cut-out views (the masked variants), or give "
+                    "--filter-stationary, or --max-stationary 1 to map anyway")
+                return result
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
+
             def judge(model: Any) -> float | None:
                 return outside_outline(model, images, masks, opts.dense_options(),
                                        opts.occluders)
@@ -937,6 +955,9 @@ class ReconStatus:
     n_registered: int = 0
     n_models: int | None = None
     map_attempts: int | None = None
+    stationary_fraction: float | None = None
+    """share of the verified matches that stand still between their two images (<= 4 px);
+    above --max-stationary the set is NA before mapping; null: SfM did not run"""
     sparse_outside_fraction: float | None = None
     """share of the model's sparse points that land on background in some view (a correct
     model keeps it near zero); null where the views are not cut out (raw frames)"""
@@ -1056,6 +1077,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
         status.sparse_outside_fraction = sfm.sparse_outside_fraction
+        status.stationary_fraction = sfm.stationary_fraction
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
         if rec is not None:

@@ -263,6 +263,8 @@ def _metrics(recon: dict, recon_raw: dict, ev: dict, gt: dict, scl: dict, cln: d
         # consistency beside ok: registered views alone let a smeared model pass
         "outside_fraction": num((recon.get("dense_stereo") or {}).get("outside_fraction")),
         "sparse_outside_fraction": num(recon.get("sparse_outside_fraction")),
+        # what made a set NA before mapping: kept, like n_registered, when it failed
+        "stationary_fraction": num(recon_raw.get("stationary_fraction")),
         "near_fraction": num(ev.get("near_fraction")),
         "coverage_fraction": num(ev.get("coverage_fraction")),
         "n_reference": n_reference,

@@ -57,8 +57,8 @@ RECONSTRUCTION_COLUMNS = [
     # beyond the brief's list, still useful to a reader of the CSV
     "failed_stage", "n_points_sparse", "n_reference", "median", "p95", "max", "units",
     "registration_fitness", "registration_rmse", "mean_reprojection_error",
-    "outside_fraction", "sparse_outside_fraction", "near_fraction", "coverage_fraction", "matcher",
-    "camera_model", "n_noisy", "n_clean",
+    "outside_fraction", "sparse_outside_fraction", "stationary_fraction", "near_fraction",
+    "coverage_fraction", "matcher", "camera_model", "n_noisy", "n_clean",
 ]
 
 COUNT_COLUMNS = ("n_points", "n_points_sparse", "n_reference", "n_registered", "n_images",
