@@ -711,6 +711,9 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
     assert res.status == "NA" and mapped == [] and status["map_attempts"] is None
     assert status["stationary_fraction"] > 0.5
     assert "stand still" in res.reason and "--max-stationary" in res.reason
+    # told from a sample of the pairs: the other pairs of the set are never matched
+    assert "40 sampled image pairs" in res.reason
+    assert "probe" in status["seconds"] and "match" not in status["seconds"]
     # the option is the way out: with 1 the same set goes to the mapper
     reconstruct(raw, tmp_path / "again", ReconstructOptions(engine="global", max_stationary=1.0))
     assert mapped
@@ -719,3 +722,28 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
 def test_cut_out_views_have_few_stationary_matches(incremental):
     status = json.loads((incremental / "status.json").read_text())
     assert status["stationary_fraction"] < 0.2
+
+
+def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene, tmp_path):
+    """The stationary probe matches 40 pairs before the rest: the matched database must be
+    the one matching all pairs at once gives, pair for pair."""
+    import pycolmap
+
+    from subscene.reconstruction import reconstruct as rc
+
+    names = rc.list_images(scene / "images")
+    settings = rc._colmap_settings(ReconstructOptions(), None, None)
+    geometries = []
+    for max_stationary in (1.0, 0.5):
+        db = tmp_path / f"{max_stationary}.db"
+        seconds: dict[str, float] = {}
+        rc._extract_and_match(db, scene / "images", names, settings, "exhaustive", True,
+                              seconds, max_stationary=max_stationary)
+        assert ("probe" in seconds) == (max_stationary < 1)
+        database = pycolmap.Database.open(db)
+        ids, found = database.read_two_view_geometries()
+        geometries.append({int(i): (int(g.config), g.inlier_matches.tobytes())
+                           for i, g in zip(ids, found, strict=True)})
+        database.close()
+    assert len(geometries[0]) > 150  # of the 190 pairs: most of them, not the 40 sampled
+    assert geometries[0] == geometries[1]

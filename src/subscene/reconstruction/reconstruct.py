@@ -43,7 +43,7 @@ from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import DensifyOptions, densify, outside_outline
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
-from subscene.reconstruction.stationary import stationary_share
+from subscene.reconstruction.stationary import sample_pairs, stationary_share
 
 logger = logging.getLogger(__name__)
 
@@ -79,9 +79,10 @@ class ReconstructOptions:
     matches tie the object's motion to the background"""
     max_stationary: float = opt(0.5, min=0.0, max=1.0)
     """a frame set whose verified matches mostly stand still (more than this share move at most
-    COLMAP's stationary_matches_max_error, 4 px) is NA before mapping: a fixed camera saw a
-    static background and a moving object, two motions no SfM engine can map as one (the
-    demo's raw frames: 89-99.6 %, its cut-out and controlled views: 1-14 %); 1: map anyway"""
+    COLMAP's stationary_matches_max_error, 4 px) is NA before mapping, and with exhaustive
+    matching as soon as 40 sampled pairs show it: a fixed camera saw a static background and a
+    moving object, two motions no SfM engine can map as one (the demo's raw frames:
+    89-99.6 %, its cut-out and controlled views: 1-14 %); 1: map anyway"""
     camera_model: str = opt("SIMPLE_RADIAL", choices=CAMERA_MODELS)
     """COLMAP camera model, one camera shared by all images; focal length and distortion are
     estimated (unknown intrinsics, as in the paper)"""
@@ -414,10 +415,17 @@ def _extract(db: Path, images: Path, names: list[str], settings: _Colmap,
                               extraction_options=settings.extraction, device=_device())
 
 
-def _match(db: Path, matcher: str, settings: _Colmap) -> None:
+def _match(db: Path, matcher: str, settings: _Colmap, pairs: Path | None = None) -> None:
+    """Match ``db`` by ``matcher``, or only the image pairs listed in ``pairs`` (one
+    "name1 name2" per line; a later matching skips the pairs already matched)."""
     import pycolmap
 
-    if matcher == "exhaustive":
+    if pairs is not None:
+        pycolmap.match_image_pairs(
+            db, matching_options=settings.matching,
+            pairing_options=pycolmap.ImportedPairingOptions(match_list_path=str(pairs)),
+            verification_options=settings.verification, device=_device())
+    elif matcher == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=settings.matching,
                                   pairing_options=settings.exhaustive,
                                   verification_options=settings.verification, device=_device())
@@ -431,7 +439,8 @@ def _match(db: Path, matcher: str, settings: _Colmap) -> None:
 MATCH_TRIES = 3
 
 
-def _match_guarded(db: Path, matcher: str, settings: _Colmap) -> None:
+def _match_guarded(db: Path, matcher: str, settings: _Colmap, pairs: Path | None = None
+                   ) -> None:
     """Match in a child process; when pycolmap crashes there, match again from the
     unmatched features with the next RANSAC seed (the crash depends on the sample drawn)."""
     unmatched = db.with_name(db.name + ".unmatched")
@@ -442,7 +451,7 @@ def _match_guarded(db: Path, matcher: str, settings: _Colmap) -> None:
         for attempt in range(MATCH_TRIES):
             ransac.random_seed = seed + attempt
             try:
-                run_forked("pycolmap matching", _match, db, matcher, settings)
+                run_forked("pycolmap matching", _match, db, matcher, settings, pairs)
                 return
             except ChildCrashed as exc:
                 if exc.signal_name is None or attempt == MATCH_TRIES - 1:
@@ -581,6 +590,42 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
     return best[1], opts.map_attempts, best[2]
 
 
+class _Stationary(Exception):
+    """The frame set's verified matches mostly stand still (see stationary.py)."""
+
+    def __init__(self, share: float, pairs: int | None = None) -> None:
+        super().__init__(share)
+        self.share, self.pairs = share, pairs
+
+    def reason(self) -> str:
+        where = "" if self.pairs is None else f" of {self.pairs} sampled image pairs"
+        return (f"{100 * self.share:.0f} % of the verified matches{where} stand still between "
+                "their images: the camera did not move relative to most of what it saw (a fixed "
+                "camera, a static background and a moving object), which SfM cannot map; "
+                "reconstruct the object's cut-out views (the masked variants), or give "
+                "--filter-stationary, or --max-stationary 1 to map anyway")
+
+
+# image pairs matched first to tell a stationary set before matching all of its pairs
+PROBE_PAIRS = 40
+
+
+def _probe_stationary(db: Path, names: list[str], settings: _Colmap, max_stationary: float,
+                      seconds: dict[str, float]) -> None:
+    """Match a sample of the exhaustive pairs and raise _Stationary when their matches already
+    stand still beyond ``max_stationary``: a raw turntable set then skips the rest of its
+    matching (the demo's 780-1 275 raw pairs against 40). The pairs stay matched."""
+    t = time.perf_counter()
+    sample = sample_pairs(names, PROBE_PAIRS, settings.verification.ransac.random_seed)
+    listing = db.with_name("probe_pairs.txt")
+    listing.write_text("".join(f"{a} {b}\n" for a, b in sample))
+    _match_guarded(db, "exhaustive", settings, listing)
+    still = stationary_share(db, settings.verification.stationary_matches_max_error)
+    seconds["probe"] = round(time.perf_counter() - t, 3)
+    if still is not None and still > max_stationary:
+        raise _Stationary(still, len(sample))
+
+
 class _PhaseError(Exception):
     """pycolmap failed in ``phase`` (the cause is the pycolmap exception)."""
 
@@ -591,9 +636,11 @@ class _PhaseError(Exception):
 
 def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colmap,
                        matcher: str, single_camera: bool, seconds: dict[str, float],
-                       features: Path | None = None, masks: Path | None = None) -> str:
+                       features: Path | None = None, masks: Path | None = None,
+                       max_stationary: float = 1.0) -> str:
     """Extract (or take the shared ``features``) and match into ``db`` -> how the features
-    came: "own", or "built" / "reused" (the shared ones)."""
+    came: "own", or "built" / "reused" (the shared ones). Raises _Stationary when a sample
+    of the exhaustive pairs stands still beyond ``max_stationary``."""
     t = time.perf_counter()
     logger.info("extracting SIFT features from %d images", len(names))
     try:
@@ -608,6 +655,8 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
     t = time.perf_counter()
     logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
     try:
+        if matcher == "exhaustive" and max_stationary < 1.0:
+            _probe_stationary(db, names, settings, max_stationary, seconds)
         _match_guarded(db, matcher, settings)
     except (RuntimeError, ValueError) as exc:
         raise _PhaseError("match") from exc
@@ -758,7 +807,8 @@ def _database_key(images: Path, names: list[str], masks: Path | None, settings: 
 def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
                      settings: _Colmap, matcher: str, single_camera: bool,
                      masks: Path | None, seconds: dict[str, float],
-                     features: Path | None = None) -> tuple[str, str | None]:
+                     features: Path | None = None, max_stationary: float = 1.0
+                     ) -> tuple[str, str | None]:
     """Copy ``shared`` to ``db`` when it was made from the same inputs, else build it there.
 
     The runs of one frame set (incremental and global engine) match the same features; a
@@ -775,7 +825,7 @@ def _shared_database(db: Path, shared: Path, images: Path, names: list[str],
             logger.info("reusing the matched database %s", shared)
             return "reused", None
         how = _extract_and_match(db, images, names, settings, matcher, single_camera, seconds,
-                                 features, masks)
+                                 features, masks, max_stationary)
         with atomic_path(shared) as tmp:
             shutil.copyfile(db, tmp)
         return "built", how
@@ -795,22 +845,16 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             if opts.database is None:
                 result.extraction = _extract_and_match(db, images, names, settings, matcher,
                                                        single_camera, seconds, opts.features,
-                                                       masks)
+                                                       masks, opts.max_stationary)
                 result.features = "built"
             else:
                 result.features, result.extraction = _shared_database(
                     db, Path(opts.database), images, names, settings, matcher, single_camera,
-                    masks, seconds, opts.features)
+                    masks, seconds, opts.features, opts.max_stationary)
             still = stationary_share(db, settings.verification.stationary_matches_max_error)
             result.stationary_fraction = still
             if still is not None and still > opts.max_stationary:
-                result.reason = (
-                    f"{100 * still:.0f} % of the verified matches stand still between their "
-                    "images: the camera did not move relative to most of what it saw (a fixed "
-                    "camera, a static background and a moving object), which SfM cannot map; "
-                    "reconstruct the object's cut-out views (the masked variants), or give "
-                    "--filter-stationary, or --max-stationary 1 to map anyway")
-                return result
+                raise _Stationary(still)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
 
@@ -821,6 +865,9 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
                 db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
             seconds["map"] = round(time.perf_counter() - t, 3)
+    except _Stationary as exc:
+        result.stationary_fraction, result.reason = exc.share, exc.reason()
+        return result
     except _PhaseError as exc:
         result.reason = f"{exc.phase} failed: {exc.__cause__}"
         return result
@@ -957,7 +1004,8 @@ class ReconStatus:
     map_attempts: int | None = None
     stationary_fraction: float | None = None
     """share of the verified matches that stand still between their two images (<= 4 px);
-    above --max-stationary the set is NA before mapping; null: SfM did not run"""
+    above --max-stationary the set is NA before mapping, told from 40 sampled pairs before
+    the rest are matched (exhaustive matching); null: SfM did not run"""
     sparse_outside_fraction: float | None = None
     """share of the model's sparse points that land on background in some view (a correct
     model keeps it near zero); null where the views are not cut out (raw frames)"""
@@ -976,7 +1024,7 @@ class ReconStatus:
     mean_track_length: float | None = None
     units: str = UNITS_SFM
     seconds: dict[str, float] = field(default_factory=dict)
-    """extract, match, copy_database, map, export, densify, total (the steps that ran)"""
+    """extract, probe, match, copy_database, map, export, densify, total (the steps that ran)"""
 
     def write(self, path: Path) -> Path:
         return write_json(path, asdict(self))

@@ -44,3 +44,13 @@ def stationary_share(db: Path, max_error_px: float) -> float | None:
     finally:
         database.close()
     return still / total if total else None
+
+
+def sample_pairs(names: list[str], k: int, seed: int) -> list[tuple[str, str]]:
+    """``k`` of the image pairs that exhaustive matching would match (all of them when there
+    are fewer), drawn evenly at random with ``seed``, in name order."""
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    if len(pairs) <= k:
+        return pairs
+    rng = np.random.default_rng(max(seed, 0))
+    return [pairs[i] for i in sorted(rng.choice(len(pairs), size=k, replace=False))]
