@@ -726,7 +726,7 @@ def test_cut_out_views_have_few_stationary_matches(incremental):
 
 def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene, tmp_path):
     """The stationary probe matches 40 pairs before the rest: the matched database must be
-    the one matching all pairs at once gives, pair for pair."""
+    the one matching all pairs at once gives, pair for pair and in the same order."""
     import pycolmap
 
     from subscene.reconstruction import reconstruct as rc
@@ -742,8 +742,8 @@ def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene,
         assert ("probe" in seconds) == (max_stationary < 1)
         database = pycolmap.Database.open(db)
         ids, found = database.read_two_view_geometries()
-        geometries.append({int(i): (int(g.config), g.inlier_matches.tobytes())
-                           for i, g in zip(ids, found, strict=True)})
+        geometries.append([(int(i), int(g.config), g.inlier_matches.tobytes())
+                           for i, g in zip(ids, found, strict=True)])
         database.close()
     assert len(geometries[0]) > 150  # of the 190 pairs: most of them, not the 40 sampled
     assert geometries[0] == geometries[1]
