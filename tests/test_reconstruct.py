@@ -661,6 +661,15 @@ def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, monkeypa
                                                    opts, None, False, 10, lambda m: m.outside)
     assert share == 0.9 and models[0].n == 10
 
+    # ... and over a fragment of two views that fits its outlines (the multi truck's third
+    # incremental seed): that fragment would be NA, the least wrong full model is a cloud
+    tries = {0: _FakeModel(10, 0.73), 1: _FakeModel(10, 0.57), 2: _FakeModel(2, 0.03)}
+    monkeypatch.setattr(rc, "_map", lambda *a: {0: tries[a[5]]})
+    (tmp_path / "m4").mkdir()
+    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m4",
+                                                   opts, None, False, 10, lambda m: m.outside)
+    assert attempts == 3 and share == 0.57 and models[0].n == 10
+
 
 def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incremental, scene,
                                                                          tmp_path):

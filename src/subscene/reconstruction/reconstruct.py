@@ -553,8 +553,10 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
         logger.info("mapping attempt %d: largest model registers %d of %d images%s",
                     attempt + 1, n, n_images, "" if outside is None else
                     f", {100 * outside:.0f} % of its sparse points outside the outline")
-        # an empty try is no better than a wrong model: it must not displace one
-        key = (n > 0 and not wrong, n, -(outside or 0.0))
+        # An empty try is no better than a wrong model, and neither is a fragment of a few
+        # views that fits its outlines (the multi truck's third seed: 2 of 51 views, 3 %):
+        # it would be NA. Only a model with half the views or more can displace a wrong one.
+        key = (n >= 0.5 * n_images and not wrong, n, -(outside or 0.0))
         if best is None or key > best[0]:
             best = (key, models, outside)
         if wrong:
