@@ -40,7 +40,7 @@ def test_matching_that_crashes_runs_again_with_the_next_seed(tmp_path, monkeypat
     db = tmp_path / "database.db"
     db.write_text("features")
 
-    def fake_match(path: Path, matcher: str, settings) -> None:
+    def fake_match(path: Path, matcher: str, settings, pairs: Path | None = None) -> None:
         seed = settings.verification.ransac.random_seed
         # a crashed try may leave half-written matches: the next starts from the features
         assert path.read_text() == "features"
@@ -57,7 +57,7 @@ def test_matching_that_crashes_runs_again_with_the_next_seed(tmp_path, monkeypat
     assert settings.verification.ransac.random_seed == 0  # the settings are left as given
     assert sorted(p.name for p in tmp_path.iterdir()) == ["database.db"]
 
-    def always(path: Path, matcher: str, settings) -> None:
+    def always(path: Path, matcher: str, settings, pairs: Path | None = None) -> None:
         _segfault()
 
     monkeypatch.setattr(rc, "_match", always)
