@@ -723,6 +723,14 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
     # told from a sample of the pairs: the other pairs of the set are never matched
     assert "40 sampled image pairs" in res.reason
     assert "probe" in status["seconds"] and "match" not in status["seconds"]
+    # names with spaces cannot go into COLMAP's pair list: all pairs are matched, then checked
+    spaced = tmp_path / "spaced"
+    spaced.mkdir()
+    for img_path in sorted(raw.iterdir()):
+        (spaced / f"view {img_path.name}").write_bytes(img_path.read_bytes())
+    res = reconstruct(spaced, tmp_path / "spaced_recon", ReconstructOptions(engine="global"))
+    assert res.status == "NA" and "stand still" in res.reason and "sampled" not in res.reason
+    assert mapped == []
     # the option is the way out: with 1 the same set goes to the mapper
     reconstruct(raw, tmp_path / "again", ReconstructOptions(engine="global", max_stationary=1.0))
     assert mapped

@@ -657,7 +657,9 @@ def _extract_and_match(db: Path, images: Path, names: list[str], settings: _Colm
     t = time.perf_counter()
     logger.info("%s matching (%.1f s extraction)", matcher, seconds["extract"])
     try:
-        if matcher == "exhaustive" and max_stationary < 1.0:
+        # COLMAP's pair list is split at spaces: names with one get the check after matching
+        if (matcher == "exhaustive" and max_stationary < 1.0
+                and not any(" " in name for name in names)):
             _probe_stationary(db, names, settings, max_stationary, seconds)
         _match_guarded(db, matcher, settings)
     except (RuntimeError, ValueError) as exc:
