@@ -764,3 +764,23 @@ def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene,
         database.close()
     assert len(geometries[0]) > 150  # of the 190 pairs: most of them, not the 40 sampled
     assert geometries[0] == geometries[1]
+
+
+def test_incremental_mapping_is_repeatable_on_one_database(scene, tmp_path):
+    """Two threads let COLMAP's incremental mapping come out slightly different on the same
+    matches (the demo truck's reference 31.8 or 33.6 mm wide); it maps on one thread, and
+    a rerun on the same database gives the same model byte for byte."""
+    from subscene.reconstruction import reconstruct as rc
+
+    for engine, threads in (("incremental", 1), ("global", 2)):
+        settings = rc._colmap_settings(ReconstructOptions(engine=engine, threads=2), None, None)
+        assert settings.pipeline.num_threads == threads
+    db = tmp_path / "db" / "database.db"
+    models = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        reconstruct(scene / "images", out, ReconstructOptions(engine="incremental", dense="none",
+                                                              threads=2, database=db))
+        models.append([(out / "sparse" / f).read_bytes()
+                       for f in ("cameras.bin", "images.bin", "points3D.bin")])
+    assert models[0] == models[1]

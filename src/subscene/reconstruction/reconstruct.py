@@ -108,8 +108,9 @@ class ReconstructOptions:
     """stop incremental mapping after this long and keep what it has (a struggling mapper on
     a bad subscene can take many minutes); none: no limit"""
     threads: int = opt(-1, min=-1)
-    """CPU threads for feature extraction, matching, mapping and CPU stereo; -1: all cores
-    (give the workflow rule's threads so that parallel jobs do not oversubscribe the machine)"""
+    """CPU threads for feature extraction, matching, global mapping and CPU stereo (incremental
+    mapping runs on one, where it is repeatable); -1: all cores (give the workflow rule's
+    threads so that parallel jobs do not oversubscribe the machine)"""
     seed: int = opt(0, min=0)
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
     map_attempts: int = opt(3, min=1)
@@ -320,7 +321,11 @@ def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] |
             ba.refine_focal_length = False
             ba.refine_principal_point = False
             ba.refine_extra_params = False
-    pipeline.num_threads = opts.threads
+    # Incremental mapping on two threads is not repeatable bit for bit (the demo's controlled
+    # truck: 4406 or 4407 points on one matched database, and a reference 31.8 or 33.6 mm
+    # wide downstream); on one it is, at 0-17 % more mapping time (truck 10.0 -> 10.2 s,
+    # broccoli 21.5 -> 25.3 s).
+    pipeline.num_threads = 1 if opts.engine == "incremental" else opts.threads
     settings = _Colmap(reader, extraction, matching, verification, sequential,
                        pycolmap.ExhaustivePairingOptions(), pipeline)
     for item in opts.colmap:
