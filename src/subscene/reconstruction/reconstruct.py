@@ -613,6 +613,16 @@ class _Stationary(Exception):
                 "--filter-stationary, or --max-stationary 1 to map anyway")
 
 
+def _stationary_or_raise(db: Path, settings: _Colmap, max_stationary: float,
+                         sampled: int | None = None) -> float | None:
+    """The share of ``db``'s verified matches that stand still; raise _Stationary above
+    ``max_stationary`` (``sampled``: how many pairs ``db`` holds, when it is a sample)."""
+    still = stationary_share(db, settings.verification.stationary_matches_max_error)
+    if still is not None and still > max_stationary:
+        raise _Stationary(still, sampled)
+    return still
+
+
 # image pairs matched first to tell a stationary set before matching all of its pairs
 PROBE_PAIRS = 40
 
@@ -627,10 +637,10 @@ def _probe_stationary(db: Path, names: list[str], settings: _Colmap, max_station
     listing = db.with_name("probe_pairs.txt")
     listing.write_text("".join(f"{a} {b}\n" for a, b in sample))
     _match_guarded(db, "exhaustive", settings, listing)
-    still = stationary_share(db, settings.verification.stationary_matches_max_error)
-    seconds["probe"] = round(time.perf_counter() - t, 3)
-    if still is not None and still > max_stationary:
-        raise _Stationary(still, len(sample))
+    try:
+        _stationary_or_raise(db, settings, max_stationary, len(sample))
+    finally:
+        seconds["probe"] = round(time.perf_counter() - t, 3)
 
 
 class _PhaseError(Exception):
@@ -860,10 +870,8 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                 result.features, result.extraction = _shared_database(
                     db, Path(opts.database), images, names, settings, matcher, single_camera,
                     masks, seconds, opts.features, opts.max_stationary)
-            still = stationary_share(db, settings.verification.stationary_matches_max_error)
-            result.stationary_fraction = still
-            if still is not None and still > opts.max_stationary:
-                raise _Stationary(still)
+            result.stationary_fraction = _stationary_or_raise(db, settings,
+                                                              opts.max_stationary)
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
 
