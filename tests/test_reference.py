@@ -199,6 +199,36 @@ def test_dimensions_of_rotated_box_with_strays() -> None:
     assert (o["length"], o["width"], o["height"]) == pytest.approx((71, 31, 26), abs=0.3)
 
 
+def test_dimensions_of_a_box_turned_a_few_degrees_against_the_cloud_axes() -> None:
+    """The footprint's raster pulls edge orientations towards its own rows and columns: the
+    demo truck, turned 9 degrees, read 0.5 degrees and measured 33.6 of its 31 mm wide."""
+    rng = np.random.default_rng(3)
+    box = _box_points((71, 31, 26), 60000, rng)
+    for angle in (2.5, 9, 47, 81, 88.5):
+        spin = Rotation.from_euler("z", angle, degrees=True).as_matrix()
+        d = dimensions(box @ spin.T, up=np.array([0, 0, 1.0]))
+        assert d["method"].endswith("outline")
+        assert (d["length"], d["width"]) == pytest.approx((71, 31), abs=0.1), angle
+
+
+def test_a_round_footprint_is_measured_as_a_caliper_reads_it() -> None:
+    """A bumpy disc has no sides to align a box with; its longest extent and the extent
+    across it are what a caliper reads, whichever way the disc is turned."""
+    rng = np.random.default_rng(6)
+    phi = rng.uniform(0, 2 * np.pi, 40000)
+    radius = 45 * (1 + 0.04 * np.cos(7 * phi) + 0.02 * np.cos(3 * phi))
+    z = rng.uniform(0, 60, len(phi))
+    disc = np.column_stack([radius * np.cos(phi), radius * np.sin(phi), z])
+    turns = np.radians(np.arange(0, 180, 0.05))
+    widest = np.ptp(disc[:, :2] @ np.stack([np.cos(turns), np.sin(turns)]), axis=0).max()
+    for angle in (0, 20, 61):
+        spin = Rotation.from_euler("z", angle, degrees=True).as_matrix()
+        d = dimensions(disc @ spin.T, up=np.array([0, 0, 1.0]))
+        assert d["method"].endswith("caliper") and d["edge_contrast"] < 3
+        assert d["length"] == pytest.approx(widest, abs=0.5)
+        assert widest - 8 < d["width"] <= d["length"]
+
+
 def test_dimensions_of_a_cross_with_a_thin_fin() -> None:
     """An airplane's footprint is a cross: the minimum-area rectangle lies diagonally and
     measured 79 x 77 mm of 91 x 93; fixed percentiles cut the tail fin (22 of 27 mm high)."""

@@ -3,7 +3,8 @@
 The object stands on a turntable, so the meaningful box is upright: height along the up axis
 (the turntable normal; the smallest-variance axis when unknown), length and width along the
 dominant direction of the footprint's outline (a box's sides; an airplane's fuselage and
-wings, where the minimum-area rectangle would lie diagonally). Extents skip isolated stray
+wings, where the minimum-area rectangle would lie diagonally), or for a round footprint
+without sides along its longest extent, as a caliper reads it. Extents skip isolated stray
 points at either end but keep thin parts (a tail fin, wing tips), which fixed percentiles cut.
 """
 
@@ -22,9 +23,19 @@ def _basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return e1, np.cross(u, e1), u
 
 
-def _edge_angle(g: np.ndarray, cells: int = 200, bins: int = 90) -> float:
-    """Dominant direction (mod 90°) of the footprint's outline, from the rasterised footprint's
-    gradient orientations: a box's sides, an airplane's wings and fuselage share it."""
+#: Rotations of the footprint raster whose edge histograms are summed: a raster's own rows and
+#: columns pull the gradient orientations towards 0 and 90 degrees (a box turned 9 degrees
+#: against the cloud's axes read 0.5 degrees, 2.4 mm too wide); turned by several offsets and
+#: turned back, that pull spreads over every angle while the outline's sides add up.
+EDGE_ROTATIONS = 8
+#: Peak of the edge histogram over its median below which the outline has no sides (a
+#: broccoli: 1.6; a banana 5.9, an airplane 7.3-7.6, the truck and the car 16-27).
+MIN_EDGE_CONTRAST = 3.0
+
+
+def _edge_histogram(g: np.ndarray, cells: int = 200, bins: int = 360) -> np.ndarray:
+    """Gradient-magnitude-weighted orientations (mod 90 degrees) of the rasterised footprint's
+    outline, in ``bins`` bins over [0, 90)."""
     import cv2
 
     lo = g.min(0)
@@ -33,13 +44,34 @@ def _edge_angle(g: np.ndarray, cells: int = 200, bins: int = 90) -> float:
     occ = np.zeros(tuple(ij.max(0) + 4), np.float32)
     occ[ij[:, 0], ij[:, 1]] = 1.0
     occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    # holes inside a sparsely sampled footprint would add edges of every orientation: only
+    # what the outside cannot reach counts (the raster's border is empty by its margin)
+    outside = np.zeros((occ.shape[0] + 2, occ.shape[1] + 2), np.uint8)
+    cv2.floodFill(occ.astype(np.uint8), outside, (0, 0), 1)
+    occ = 1.0 - outside[1:-1, 1:-1].astype(np.float32)
     occ = cv2.GaussianBlur(occ, (5, 5), 1.0)
     d0 = cv2.Sobel(occ, cv2.CV_32F, 0, 1)  # along the first footprint axis (array rows)
     d1 = cv2.Sobel(occ, cv2.CV_32F, 1, 0)
     ang = np.mod(np.arctan2(d1, d0).ravel(), np.pi / 2)
     hist, _ = np.histogram(ang, bins=bins, range=(0, np.pi / 2), weights=np.hypot(d0, d1).ravel())
-    smooth = np.convolve(np.r_[hist[-2:], hist, hist[:2]], np.ones(5) / 5, "valid")
-    return (int(np.argmax(smooth)) + 0.5) * (np.pi / 2) / bins
+    return hist
+
+
+def _edge_angle(g: np.ndarray, bins: int = 360) -> tuple[float, float]:
+    """Dominant direction (mod 90 degrees) of the footprint's outline and its contrast (peak
+    over median of the smoothed histogram): a box's sides, an airplane's wings and fuselage
+    share one direction; a round footprint has none."""
+    total = np.zeros(bins)
+    for k in range(EDGE_ROTATIONS):
+        phi = k * (np.pi / 2) / EDGE_ROTATIONS
+        c, s = np.cos(phi), np.sin(phi)
+        turned = g @ np.array([[c, s], [-s, c]])  # every edge turned by +phi
+        total += np.roll(_edge_histogram(turned, bins=bins), -round(k * bins / EDGE_ROTATIONS))
+    w = bins // 36  # +-1.25 degrees
+    smooth = np.convolve(np.r_[total[-w:], total, total[:w]], np.ones(2 * w + 1) / (2 * w + 1),
+                         "valid")
+    angle = (int(np.argmax(smooth)) + 0.5) * (np.pi / 2) / bins
+    return angle, float(smooth.max() / max(float(np.median(smooth)), 1e-12))
 
 
 def _rect_area(g: np.ndarray, theta: float) -> float:
@@ -48,16 +80,26 @@ def _rect_area(g: np.ndarray, theta: float) -> float:
     return float(np.ptp(g @ a1) * np.ptp(g @ a2))
 
 
-def _footprint_axes(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Box axes of the footprint: the outline's dominant direction, refined to the smallest
-    rectangle within ±6° of it. The global minimum-area rectangle is not used: for a cross
-    (an airplane) it lies diagonally and measures 79 x 77 mm of a 91 x 93 mm object."""
-    theta0 = _edge_angle(g)
+def _footprint_axes(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, float]:
+    """Box axes of the footprint, how they were found, and the outline's edge contrast.
+
+    With sides, the outline's dominant direction, refined to the smallest rectangle within
+    +-6 degrees of it. The global minimum-area rectangle is not used: for a cross (an
+    airplane) it lies diagonally and measures 79 x 77 mm of a 91 x 93 mm object. Without
+    sides (a round footprint), a caliper's reading: the longest extent, and the extent across
+    it; the smallest rectangle of a bumpy disc measured the demo broccoli 84.8 of its 90 mm."""
     sample = g if len(g) <= 20000 else g[np.random.default_rng(0).choice(len(g), 20000, replace=False)]
-    cands = theta0 + np.radians(np.arange(-6.0, 6.01, 0.25))
-    theta = float(min(cands, key=lambda t: _rect_area(sample, t)))
+    theta0, contrast = _edge_angle(g)
+    if contrast >= MIN_EDGE_CONTRAST:
+        cands = theta0 + np.radians(np.arange(-6.0, 6.001, 0.1))
+        theta = float(min(cands, key=lambda t: _rect_area(sample, t)))
+        how = "outline"
+    else:
+        cands = np.radians(np.arange(0.0, 180.0, 0.25))
+        theta = float(max(cands, key=lambda t: np.ptp(sample @ [np.cos(t), np.sin(t)])))
+        how = "caliper"
     a1 = np.array([np.cos(theta), np.sin(theta)])
-    return a1, np.array([-a1[1], a1[0]])
+    return a1, np.array([-a1[1], a1[0]]), how, contrast
 
 
 def robust_extent(values: np.ndarray, neighbours: int = 5, gap_fraction: float = 0.01) -> float:
@@ -143,7 +185,7 @@ def dimensions(xyz: np.ndarray, up: np.ndarray | None = None) -> dict:
     # orientation from the footprint without its most remote stray points
     r = np.linalg.norm(g - np.median(g, 0), axis=1)
     core = g[r <= np.percentile(r, 99.5)]
-    a1, a2 = _footprint_axes(core)
+    a1, a2, how, contrast = _footprint_axes(core)
     ext = [robust_extent(g @ a) for a in (a1, a2)]
     order = np.argsort(ext)[::-1]
     axes2 = [a1, a2]
@@ -151,7 +193,8 @@ def dimensions(xyz: np.ndarray, up: np.ndarray | None = None) -> dict:
     width_axis = axes2[order[1]][0] * e1 + axes2[order[1]][1] * e2
     return {
         "length": ext[order[0]], "width": ext[order[1]], "height": height,
-        "method": "upright box along the footprint's outline", "up": u.tolist(),
+        "method": f"upright box, footprint axes by {how}", "edge_contrast": contrast,
+        "up": u.tolist(),
         "up_from": up_from, "length_axis": length_axis.tolist(),
         "width_axis": width_axis.tolist(),
     }
