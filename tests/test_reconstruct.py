@@ -697,6 +697,35 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
     assert outside_outline(rec, uncut) is None
 
 
+def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(incremental, scene):
+    """Incremental mapping put two of the multi truck's 51 views 33-36 degrees off; CPU
+    stereo paired them with their neighbours. Such a view sees the object on background in
+    its own image; the others do not, and a correct model loses none."""
+    import pycolmap
+    from scipy.spatial.transform import Rotation
+
+    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.densify import outside_outline, view_outside_shares
+
+    rec = pycolmap.Reconstruction(str(incremental / "sparse"))
+    shares = view_outside_shares(rec, scene / "images")
+    assert rc._drop_views_against_outline(rec, shares, False) == []
+    n = rec.num_reg_images()
+    victim = rec.images[sorted(rec.reg_image_ids())[n // 2]]
+    centre = np.median([p.xyz for p in rec.points3D.values()], axis=0)
+    turn = Rotation.from_euler("xz", [30, 30], degrees=True).as_matrix()
+    # the view's camera tilted and rolled 30 degrees about the object: world -> turned world -> camera
+    world_turn = pycolmap.Rigid3d(pycolmap.Rotation3d(turn), centre - turn @ centre)
+    frame = rec.frames[victim.frame_id]
+    frame.rig_from_world = frame.rig_from_world * world_turn
+    shares = view_outside_shares(rec, scene / "images")
+    others = [s for i, s in shares.items() if i != victim.image_id]
+    assert shares[victim.image_id] > 0.2 > max(others)
+    assert rc._drop_views_against_outline(rec, shares, False) == [victim.name]
+    assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
+    assert outside_outline(rec, scene / "images") < 0.1
+
+
 def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_path,
                                                                    monkeypatch):
     """Raw frames of a turntable: the object turns in front of a textured wall that never

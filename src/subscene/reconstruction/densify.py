@@ -590,11 +590,11 @@ def _consistent_points(clouds: list[_PairCloud], centre: np.ndarray, opts: Densi
     return np.concatenate(kept_xyz), np.concatenate(kept_rgb)
 
 
-def _outline_misses(xyz: np.ndarray, views: list[_View], images: _Images, threads: int
-                    ) -> np.ndarray:
-    """For each point, the number of views in which it lands on background."""
-    def missed(v: _View) -> np.ndarray:
-        """Indices of the points that land on background in view ``v``."""
+def _missed_by_view(xyz: np.ndarray, views: list[_View], images: _Images, threads: int
+                    ) -> list[tuple[np.ndarray, int]]:
+    """For each view, the indices of the points that land on background in it, and how many
+    points land in its frame in front of it."""
+    def missed(v: _View) -> tuple[np.ndarray, int]:
         background = images.carved(v)
         uv, z = project_points(xyz, v.R, v.t, v.K, v.dist)
         H, W = background.shape
@@ -602,13 +602,19 @@ def _outline_misses(xyz: np.ndarray, views: list[_View], images: _Images, thread
             u = np.rint(uv[:, 0])
             w = np.rint(uv[:, 1])
             idx = np.flatnonzero((z > 1e-9) & (u >= 0) & (u < W) & (w >= 0) & (w < H))
-        return idx[background[w[idx].astype(np.int64), u[idx].astype(np.int64)]]
+        return idx[background[w[idx].astype(np.int64), u[idx].astype(np.int64)]], len(idx)
 
-    misses = np.zeros(len(xyz), np.int32)
     # numpy lets go of the GIL on these whole-array steps, so views run on threads
     with ThreadPoolExecutor(thread_count(threads)) as pool:
-        for idx in pool.map(missed, views):
-            misses[idx] += 1
+        return list(pool.map(missed, views))
+
+
+def _outline_misses(xyz: np.ndarray, views: list[_View], images: _Images, threads: int
+                    ) -> np.ndarray:
+    """For each point, the number of views in which it lands on background."""
+    misses = np.zeros(len(xyz), np.int32)
+    for idx, _ in _missed_by_view(xyz, views, images, threads):
+        misses[idx] += 1
     return misses
 
 
@@ -629,6 +635,20 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
 MIN_BACKGROUND_SHARE = 0.25
 
 
+def _cut_out_views(rec, images: Path, masks: Path | None, opts: DensifyOptions,
+                   occluders: Path | None) -> tuple[np.ndarray, list[_View], _Images] | None:
+    """The model's sparse points, views and images for an outline check, or None when there
+    are no points or the views are not cut out."""
+    xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
+    if len(xyz) == 0:
+        return None
+    views = _views(rec, opts.max_image_size)
+    source = _Images(images, masks, opts, occluders)
+    if float(np.median([source.carved(v).mean() for v in views])) < MIN_BACKGROUND_SHARE:
+        return None
+    return xyz, views, source
+
+
 def outside_outline(rec, images: Path, masks: Path | None = None,
                     options: DensifyOptions | None = None, occluders: Path | None = None
                     ) -> float | None:
@@ -642,14 +662,27 @@ def outside_outline(rec, images: Path, masks: Path | None = None,
     views it got wrong. Cheap: the sparse points, one image read per view.
     """
     opts = options or DensifyOptions()
-    xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
-    if len(xyz) == 0:
+    check = _cut_out_views(rec, images, masks, opts, occluders)
+    if check is None:
         return None
-    views = _views(rec, opts.max_image_size)
-    source = _Images(images, masks, opts, occluders)
-    if float(np.median([source.carved(v).mean() for v in views])) < MIN_BACKGROUND_SHARE:
-        return None
+    xyz, views, source = check
     return float((_outline_misses(xyz, views, source, opts.threads) >= 1).mean())
+
+
+def view_outside_shares(rec, images: Path, masks: Path | None = None,
+                        options: DensifyOptions | None = None, occluders: Path | None = None
+                        ) -> dict[int, float] | None:
+    """Image id -> share of the sparse points in front of that view and in its frame that land
+    on background there; None as for :func:`outside_outline`. A view registered with a wrong
+    pose puts much of the object on background (the multi demo's truck: 0.56 for two views
+    33-36 degrees off, at most 0.09 for the others)."""
+    opts = options or DensifyOptions()
+    check = _cut_out_views(rec, images, masks, opts, occluders)
+    if check is None:
+        return None
+    xyz, views, source = check
+    missed = _missed_by_view(xyz, views, source, opts.threads)
+    return {v.image_id: len(idx) / max(n, 1) for v, (idx, n) in zip(views, missed, strict=True)}
 
 
 def drop_dark_points(xyz: np.ndarray, rgb: np.ndarray, max_value: int

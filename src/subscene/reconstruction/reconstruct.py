@@ -40,7 +40,12 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import json_safe, read_json, write_json
 from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
-from subscene.reconstruction.densify import DensifyOptions, densify, outside_outline
+from subscene.reconstruction.densify import (
+    DensifyOptions,
+    densify,
+    outside_outline,
+    view_outside_shares,
+)
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
 from subscene.reconstruction.stationary import sample_pairs, stationary_share
@@ -513,6 +518,7 @@ class _Sfm:
     map_attempts: int | None = None
     sparse_outside_fraction: float | None = None
     stationary_fraction: float | None = None
+    views_dropped: list[str] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -521,6 +527,45 @@ class _Sfm:
 # outline, mask padding), the thin banana's 16-21 %; GLOMAP's folded banana and multi truck
 # models 38-100 %, and the incremental models 0.4-0.5 mm off the true mesh 27-30 %.
 MAX_OUTSIDE_OUTLINE = 0.25
+
+
+# A registered view is taken out of the model when more of the sparse points land on
+# background in it than both of these: correct views of the demo put 1-9 % there (the median
+# view 1-4 %), views registered 33-90 degrees off 17-56 % (multi truck and car).
+MAX_VIEW_OUTSIDE = 0.05
+VIEW_OUTSIDE_RATIO = 4.0
+
+
+def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intrinsics: bool
+                                ) -> list[str]:
+    """Deregister the views whose pose contradicts their own outline, then bundle-adjust the
+    rest -> the names of the views dropped.
+
+    Incremental mapping can register a view or two on the wrong side of a small object
+    (the multi truck's frames 143 and 145, 33-36 degrees off among 49 views within 2); CPU
+    stereo then pairs them with their neighbours and smears the cloud. Another seed redoes
+    the whole mapping and may go wrong elsewhere; the views are simply left out. When many
+    views disagree the model itself is wrong, and this is left to the retries."""
+    import pycolmap
+
+    if not shares:
+        return []
+    limit = max(MAX_VIEW_OUTSIDE, VIEW_OUTSIDE_RATIO * float(np.median(list(shares.values()))))
+    bad = sorted(i for i, share in shares.items() if share > limit)
+    if not bad or len(bad) > len(shares) // 4:
+        return []
+    names = [model.images[i].name for i in bad]
+    for i in bad:
+        model.deregister_frame(model.images[i].frame_id)
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.ceres.solver_options.num_threads = 1  # repeatable, like incremental mapping
+    if fixed_intrinsics:
+        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+    pycolmap.bundle_adjustment(model, ba)
+    logger.info("dropped %d view(s) whose pose contradicts their outline (%s: %s of their "
+                "sparse points on background, limit %.0f %%)", len(bad), ", ".join(names),
+                ", ".join(f"{100 * shares[i]:.0f} %" for i in bad), 100 * limit)
+    return names
 
 
 def _largest(models: dict) -> Any:
@@ -552,8 +597,9 @@ def _map_with_retries(db: Path, images: Path, model_dir: Path, opts: Reconstruct
         out.mkdir()
         models = _map(db, images, out, opts, settings, opts.seed + attempt, fixed_intrinsics)
         largest = _largest(models)
-        n = largest.num_reg_images() if largest is not None else 0
+        # (the judge may take views out of the model: count them after it)
         outside = judge(largest) if judge is not None and largest is not None else None
+        n = largest.num_reg_images() if largest is not None else 0
         wrong = outside is not None and outside > MAX_OUTSIDE_OUTLINE
         logger.info("mapping attempt %d: largest model registers %d of %d images%s",
                     attempt + 1, n, n_images, "" if outside is None else
@@ -875,7 +921,15 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
 
+            dropped: dict[int, list[str]] = {}
+
             def judge(model: Any) -> float | None:
+                shares = view_outside_shares(model, images, masks, opts.dense_options(),
+                                             opts.occluders)
+                if shares is None:
+                    return None
+                dropped[id(model)] = _drop_views_against_outline(model, shares,
+                                                                 fixed_intrinsics)
                 return outside_outline(model, images, masks, opts.dense_options(),
                                        opts.occluders)
 
@@ -902,6 +956,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
         return result
     result.model = _largest(models)
     result.n_models = len(models)
+    result.views_dropped = dropped.get(id(result.model), [])
     outside = result.sparse_outside_fraction
     if outside is not None and outside > MAX_OUTSIDE_OUTLINE:
         logger.warning("%.0f %% of the model's sparse points land outside the object's outline "
@@ -1025,7 +1080,11 @@ class ReconStatus:
     the rest are matched (exhaustive matching); null: SfM did not run"""
     sparse_outside_fraction: float | None = None
     """share of the model's sparse points that land on background in some view (a correct
-    model keeps it near zero); null where the views are not cut out (raw frames)"""
+    model keeps it near zero), after views_dropped left; null where the views are not cut
+    out (raw frames)"""
+    views_dropped: list[str] = field(default_factory=list)
+    """registered views taken out of the model because their pose contradicts their own
+    outline (more of the sparse points on background there than 5 % and 4x the median view)"""
     n_cameras: int | None = None
     n_points_sparse: int = 0
     n_points: int = 0
@@ -1142,6 +1201,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
         status.sparse_outside_fraction = sfm.sparse_outside_fraction
+        status.views_dropped = sfm.views_dropped
         status.stationary_fraction = sfm.stationary_fraction
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
