@@ -91,6 +91,12 @@ def test_a_static_occluder_does_not_carve_the_object_behind_it(model, tmp_path):
     assert len(told.xyz) > 0.8 * len(uncarved.xyz)
     d = surface_distance(_to_object_frame(scene, out, told.xyz))
     assert np.median(d) < 0.8 and np.mean(d < 2.0) > 0.95
+    # the cut stands still while the object turns: stereo windows on it match the cut
+    # (here 0.29 % of the points over 2 mm off the surface with it, 0.14 % without)
+    on_cut = densify(rec, images, options=DensifyOptions(occluder_margin_px=0),
+                     occluders=tmp_path / "occluders.png")
+    d_cut = surface_distance(_to_object_frame(scene, out, on_cut.xyz))
+    assert np.mean(d > 2.0) < 0.7 * np.mean(d_cut > 2.0)
 
 
 def test_occluder_pixels_count_only_between_the_objects_own(tmp_path):

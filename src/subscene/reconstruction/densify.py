@@ -62,6 +62,10 @@ class DensifyOptions:
     """pixels whose channels are all at or below this are masked background (ignored)"""
     mask_erode_px: int = opt(2, min=0)
     """shrink the valid region so windows at the object's outline do not straddle the black"""
+    occluder_margin_px: int = opt(6, min=0)
+    """with occluders (the mask stage's occluders.png), also leave out of stereo the pixels
+    this close to a static occluder: a cut at a pillar stands still while the object turns
+    behind it, and windows that straddle it match the cut, not the object"""
     min_consistent: int = opt(2, min=1)
     """depth maps (the pair's own included) that must agree on a point to keep it"""
     depth_tolerance: float = opt(0.01, gt=0.0)
@@ -255,7 +259,13 @@ class _Images:
             # decoded outside the lock, so that pairs of other images need not wait; two
             # threads loading one image get the same arrays and keep the first
             img = _load(self.images / view.name, view)
-            loaded = (img, _valid_mask(img, self._mask(view), view, self.opts))
+            valid = _valid_mask(img, self._mask(view), view, self.opts)
+            margin = self.opts.occluder_margin_px
+            if self._occluders is not None and margin > 0:
+                near = cv2.dilate(self._occluders_at(view).astype(np.uint8),
+                                  np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
+                valid[near > 0] = 0
+            loaded = (img, valid)
             with self._lock:
                 hit = self._cache.setdefault(view.name, loaded)
         return hit
@@ -282,13 +292,18 @@ class _Images:
         if self._occluders is None:
             background = ~outline
         else:
-            occ = self._occluders
-            if occ.shape[::-1] != view.size:
-                occ = cv2.resize(occ.astype(np.uint8), view.size,
-                                 interpolation=cv2.INTER_NEAREST) > 0
-            background = ~outline & ~occluded(outline, occ)
+            background = ~outline & ~occluded(outline, self._occluders_at(view))
         with self._lock:
             return self._carved.setdefault(view.name, background)
+
+    def _occluders_at(self, view: _View) -> np.ndarray:
+        """The occluder pixels at the view's stereo resolution."""
+        assert self._occluders is not None
+        occ = self._occluders
+        if occ.shape[::-1] != view.size:
+            occ = cv2.resize(occ.astype(np.uint8), view.size,
+                             interpolation=cv2.INTER_NEAREST) > 0
+        return occ
 
     def _mask(self, view: _View) -> Path | None:
         return self.masks / f"{view.name}.png" if self.masks is not None else None

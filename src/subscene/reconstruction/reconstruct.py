@@ -96,8 +96,9 @@ class ReconstructOptions:
     "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
     intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
     occluders: Path | None = None
-    """occluders.png of `subscene mask` (static pixels inside the object's box): the CPU
-    stereo's outline check does not count a view where one of them hides the object"""
+    """occluders.png of `subscene mask` (static pixels inside the object's box): CPU stereo
+    leaves their edge out (--dense-occluder-margin-px), and its outline check does not count
+    a view where one of them hides the object"""
     max_features: int | None = opt(None, min=1)
     """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
     it applies the mask)"""
