@@ -328,9 +328,9 @@ def _colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] |
             ba.refine_principal_point = False
             ba.refine_extra_params = False
     # Incremental mapping on two threads is not repeatable bit for bit (the demo's controlled
-    # truck: 4406 or 4407 points on one matched database, and a reference 31.8 or 33.6 mm
-    # wide downstream); on one it is, at 0-17 % more mapping time (truck 10.0 -> 10.2 s,
-    # broccoli 21.5 -> 25.3 s).
+    # truck: 4406 or 4407 points on one matched database, and two different models
+    # downstream); on one it is, at 0-17 % more mapping time (truck 10.0 -> 10.2 s, broccoli
+    # 21.5 -> 25.3 s).
     pipeline.num_threads = 1 if opts.engine == "incremental" else opts.threads
     settings = _Colmap(reader, extraction, matching, verification, sequential,
                        pycolmap.ExhaustivePairingOptions(), pipeline)
