@@ -675,18 +675,19 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
                                                                          tmp_path):
     import pycolmap
 
-    from subscene.reconstruction.densify import outside_outline
+    from subscene.reconstruction.densify import outline_check
 
     status = json.loads((incremental / "status.json").read_text())
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
-    assert status["sparse_outside_fraction"] == pytest.approx(outside_outline(rec, scene / "images"))
+    assert status["sparse_outside_fraction"] == pytest.approx(
+        outline_check(rec, scene / "images").outside)
     assert status["sparse_outside_fraction"] < 0.1
     # the points pushed sideways by half the box: most land on background in some view
     xyz = np.array([p.xyz for p in rec.points3D.values()])
     shift = np.array([0.5 * np.ptp(xyz[:, 0]), 0.0, 0.0])
     for p in rec.points3D.values():
         p.xyz = p.xyz + shift
-    assert outside_outline(rec, scene / "images") > 0.5
+    assert outline_check(rec, scene / "images").outside > 0.5
     # frames that were not cut out have no outline to check against
     uncut = tmp_path / "uncut"
     uncut.mkdir()
@@ -694,7 +695,7 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
         img = cv2.imread(str(f))
         img[img.max(axis=2) <= 10] = (90, 120, 150)
         cv2.imwrite(str(uncut / f.name), img)
-    assert outside_outline(rec, uncut) is None
+    assert outline_check(rec, uncut) is None
 
 
 def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(incremental, scene):
@@ -705,10 +706,10 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     from scipy.spatial.transform import Rotation
 
     from subscene.reconstruction import reconstruct as rc
-    from subscene.reconstruction.densify import outside_outline, view_outside_shares
+    from subscene.reconstruction.densify import outline_check
 
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
-    shares = view_outside_shares(rec, scene / "images")
+    shares = outline_check(rec, scene / "images").view_shares
     assert rc._drop_views_against_outline(rec, shares, False) == []
     n = rec.num_reg_images()
     victim = rec.images[sorted(rec.reg_image_ids())[n // 2]]
@@ -718,12 +719,12 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     world_turn = pycolmap.Rigid3d(pycolmap.Rotation3d(turn), centre - turn @ centre)
     frame = rec.frames[victim.frame_id]
     frame.rig_from_world = frame.rig_from_world * world_turn
-    shares = view_outside_shares(rec, scene / "images")
+    shares = outline_check(rec, scene / "images").view_shares
     others = [s for i, s in shares.items() if i != victim.image_id]
     assert shares[victim.image_id] > 0.2 > max(others)
     assert rc._drop_views_against_outline(rec, shares, False) == [victim.name]
     assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
-    assert outside_outline(rec, scene / "images") < 0.1
+    assert outline_check(rec, scene / "images").outside < 0.1
 
 
 def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_path,

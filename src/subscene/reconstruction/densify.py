@@ -283,7 +283,7 @@ class _Images:
 
     def carved(self, view: _View) -> np.ndarray:
         """Pixels that show background: outside the outline and not hidden by an occluder.
-        Kept per view: :func:`outside_outline` asks for each view twice."""
+        Kept per view: :func:`outline_check` asks for each view twice."""
         with self._lock:
             hit = self._carved.get(view.name)
         if hit is not None:
@@ -624,13 +624,18 @@ def _missed_by_view(xyz: np.ndarray, views: list[_View], images: _Images, thread
         return list(pool.map(missed, views))
 
 
+def _count_misses(n_points: int, missed: list[tuple[np.ndarray, int]]) -> np.ndarray:
+    """For each point, the number of views in which it lands on background."""
+    misses = np.zeros(n_points, np.int32)
+    for idx, _ in missed:
+        misses[idx] += 1
+    return misses
+
+
 def _outline_misses(xyz: np.ndarray, views: list[_View], images: _Images, threads: int
                     ) -> np.ndarray:
     """For each point, the number of views in which it lands on background."""
-    misses = np.zeros(len(xyz), np.int32)
-    for idx, _ in _missed_by_view(xyz, views, images, threads):
-        misses[idx] += 1
-    return misses
+    return _count_misses(len(xyz), _missed_by_view(xyz, views, images, threads))
 
 
 def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images,
@@ -650,10 +655,33 @@ def _carve(xyz: np.ndarray, rgb: np.ndarray, views: list[_View], images: _Images
 MIN_BACKGROUND_SHARE = 0.25
 
 
-def _cut_out_views(rec, images: Path, masks: Path | None, opts: DensifyOptions,
-                   occluders: Path | None) -> tuple[np.ndarray, list[_View], _Images] | None:
-    """The model's sparse points, views and images for an outline check, or None when there
-    are no points or the views are not cut out."""
+@dataclass(frozen=True)
+class OutlineCheck:
+    """Where a model's sparse points land on background (outside the object's outline, not
+    behind an occluder) in its registered views."""
+
+    outside: float
+    """share of the points that land on background in at least one view"""
+    view_shares: dict[int, float]
+    """image id -> share of the points in front of that view and in its frame that land on
+    background there"""
+
+
+def outline_check(rec, images: Path, masks: Path | None = None,
+                  options: DensifyOptions | None = None, occluders: Path | None = None
+                  ) -> OutlineCheck | None:
+    """The model's outline check; None when it has no points or the views are not cut out
+    (background under ``MIN_BACKGROUND_SHARE`` of the median view).
+
+    Every point of the object projects inside its silhouette in every view, whichever side
+    faces the camera, so a correct model keeps ``outside`` near zero; one whose cameras are
+    wrong (GLOMAP collapsed into a mirrored or folded solution) puts its points on background
+    in the views it got wrong, and a single view registered with a wrong pose puts much of the
+    object on background in its own image (the multi demo's truck: 0.56 for two views 33-36
+    degrees off, at most 0.09 for the others). Cheap: the sparse points, one image read per
+    view.
+    """
+    opts = options or DensifyOptions()
     xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
     if len(xyz) == 0:
         return None
@@ -661,43 +689,11 @@ def _cut_out_views(rec, images: Path, masks: Path | None, opts: DensifyOptions,
     source = _Images(images, masks, opts, occluders)
     if float(np.median([source.carved(v).mean() for v in views])) < MIN_BACKGROUND_SHARE:
         return None
-    return xyz, views, source
-
-
-def outside_outline(rec, images: Path, masks: Path | None = None,
-                    options: DensifyOptions | None = None, occluders: Path | None = None
-                    ) -> float | None:
-    """Share of the model's sparse points that land on background (outside the object's
-    outline, not behind an occluder) in at least one registered view; None when the views
-    are not cut out (background under ``MIN_BACKGROUND_SHARE`` of the median view).
-
-    Every point of the object projects inside its silhouette in every view, whichever side
-    faces the camera, so a correct model keeps this near zero; one whose cameras are wrong
-    (GLOMAP collapsed into a mirrored or folded solution) puts its points on background in the
-    views it got wrong. Cheap: the sparse points, one image read per view.
-    """
-    opts = options or DensifyOptions()
-    check = _cut_out_views(rec, images, masks, opts, occluders)
-    if check is None:
-        return None
-    xyz, views, source = check
-    return float((_outline_misses(xyz, views, source, opts.threads) >= 1).mean())
-
-
-def view_outside_shares(rec, images: Path, masks: Path | None = None,
-                        options: DensifyOptions | None = None, occluders: Path | None = None
-                        ) -> dict[int, float] | None:
-    """Image id -> share of the sparse points in front of that view and in its frame that land
-    on background there; None as for :func:`outside_outline`. A view registered with a wrong
-    pose puts much of the object on background (the multi demo's truck: 0.56 for two views
-    33-36 degrees off, at most 0.09 for the others)."""
-    opts = options or DensifyOptions()
-    check = _cut_out_views(rec, images, masks, opts, occluders)
-    if check is None:
-        return None
-    xyz, views, source = check
     missed = _missed_by_view(xyz, views, source, opts.threads)
-    return {v.image_id: len(idx) / max(n, 1) for v, (idx, n) in zip(views, missed, strict=True)}
+    return OutlineCheck(
+        outside=float((_count_misses(len(xyz), missed) >= 1).mean()),
+        view_shares={v.image_id: len(idx) / max(n, 1)
+                     for v, (idx, n) in zip(views, missed, strict=True)})
 
 
 def drop_dark_points(xyz: np.ndarray, rgb: np.ndarray, max_value: int

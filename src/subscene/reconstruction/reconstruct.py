@@ -43,8 +43,7 @@ from subscene.core.plyio import write_ply
 from subscene.reconstruction.densify import (
     DensifyOptions,
     densify,
-    outside_outline,
-    view_outside_shares,
+    outline_check,
 )
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
@@ -925,14 +924,17 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             dropped: dict[int, list[str]] = {}
 
             def judge(model: Any) -> float | None:
-                shares = view_outside_shares(model, images, masks, opts.dense_options(),
-                                             opts.occluders)
-                if shares is None:
+                check = outline_check(model, images, masks, opts.dense_options(),
+                                      opts.occluders)
+                if check is None:
                     return None
-                dropped[id(model)] = _drop_views_against_outline(model, shares,
+                dropped[id(model)] = _drop_views_against_outline(model, check.view_shares,
                                                                  fixed_intrinsics)
-                return outside_outline(model, images, masks, opts.dense_options(),
-                                       opts.occluders)
+                if dropped[id(model)]:
+                    # bundle adjustment moved the points: check what is left
+                    check = outline_check(model, images, masks, opts.dense_options(),
+                                          opts.occluders)
+                return None if check is None else check.outside
 
             models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
                 db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
