@@ -208,6 +208,8 @@ def test_incremental_registers_all_views_and_writes_the_contract(incremental, sc
     assert status["engine"] == "incremental" and status["matcher"] == "exhaustive"
     assert status["n_images"] == 20 and status["n_registered"] >= 19
     assert status["dense"] == "cpu-stereo"
+    # the views are cut out: observations at the cut left the model before stereo
+    assert status["cut_observations"]["observations"] > 100
     for f in ("cameras.bin", "images.bin", "points3D.bin"):
         assert (incremental / "sparse" / f).is_file()
     sparse, _ = read_ply(incremental / "sparse.ply")
@@ -725,6 +727,54 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     assert rc._drop_views_against_outline(rec, shares, False) == [victim.name]
     assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
     assert outline_check(rec, scene / "images").outside < 0.1
+
+
+def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(scene, tmp_path):
+    """In a cut-out view, keypoints next to the black describe the outline, which slides over
+    a turning object: their observations reproject worse than the rest, and they pull the
+    camera (the multi truck's focal length 5 % short). The model is adjusted without them."""
+    import pycolmap
+
+    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.keypoints import near_cut
+
+    db = tmp_path / "features.db"
+    out = tmp_path / "recon"
+    reconstruct(scene / "images", out, ReconstructOptions(dense="none", cut_margin=0,
+                                                          database=db))
+    status = json.loads((out / "status.json").read_text())
+    assert status["cut_observations"] is None
+    rec = pycolmap.Reconstruction(str(out / "sparse"))
+    database = pycolmap.Database.open(db)
+    near = {i: near_cut(scene / "images" / im.name, database.read_keypoints(i), 2.0, 10)
+            for i, im in rec.images.items()}
+    database.close()
+
+    def errors() -> dict[bool, list[float]]:
+        out: dict[bool, list[float]] = {True: [], False: []}
+        for point in rec.points3D.values():
+            for el in point.track.elements:
+                image = rec.images[el.image_id]
+                xy = rec.cameras[image.camera_id].img_from_cam(image.cam_from_world() * point.xyz)
+                out[bool(near[el.image_id][el.point2D_idx])].append(
+                    float(np.linalg.norm(xy - image.points2D[el.point2D_idx].xy)))
+        return out
+
+    before = errors()
+    assert len(before[True]) > 100
+    assert np.mean(before[True]) > 1.5 * np.mean(before[False])
+    k1 = rec.cameras[1].params[3]
+    error = rec.compute_mean_reprojection_error()
+    removed = rc._adjust_without_cut(rec, db, scene / "images", 2.0, 10, False)
+    after = errors()
+    assert removed["observations"] == len(before[True]) and not after[True]
+    # a point left with one view goes, and it had at most that one away from the cut
+    assert removed["points"] > 0
+    assert len(before[False]) - removed["points"] <= len(after[False]) < len(before[False])
+    assert rec.compute_mean_reprojection_error() < error
+    # the renderer's camera has no distortion
+    assert abs(rec.cameras[1].params[3]) < abs(k1) / 2
+    assert rec.cameras[1].params[0] == pytest.approx(0.9 * 320, rel=0.005)
 
 
 def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_path,

@@ -17,6 +17,9 @@ def recon_args(wildcards, input):
         args += ["--masks", f"{input[0]}/masks"]
     if wildcards.variant in ("masked", "masked_colmap"):
         args += ["--occluders", f"{input[0]}/occluders.png"]
+    if wildcards.variant != "masked":
+        # only the masked views are cut out in black; elsewhere black is the scene's own
+        args += ["--cut-margin", "0"]
     g = gt_dir(wildcards.video)
     if config["reconstruct"]["known_intrinsics"] and g:
         args += ["--intrinsics", f"{g}/camera.json"]

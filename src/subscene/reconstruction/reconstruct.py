@@ -47,6 +47,7 @@ from subscene.reconstruction.densify import (
 )
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
+from subscene.reconstruction.keypoints import apply_masks, drop_cut_observations
 from subscene.reconstruction.stationary import sample_pairs, stationary_share
 
 logger = logging.getLogger(__name__)
@@ -101,6 +102,13 @@ class ReconstructOptions:
     max_features: int | None = opt(None, min=1)
     """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
     it applies the mask)"""
+    cut_margin: float = opt(2.0, min=0.0)
+    """after mapping, take the observations of keypoints closer than this many of their own
+    SIFT scales to black pixels (at or below --dense-black-threshold) out of the model and
+    adjust it again: in a cut-out view they describe the cut (the outline, a static
+    occluder's edge), not the object (see keypoints.py); 0: keep them (the workflow's frames
+    that are not cut out: raw, controlled, and masked_colmap, whose mask leaves the image
+    whole)"""
     max_image_size: int | None = opt(None, min=16)
     """downscale images for feature extraction to this longest side (keypoints stay in
     full-resolution pixels); none: full size"""
@@ -507,6 +515,14 @@ def _map(db: Path, images: Path, model_dir: Path, opts: ReconstructOptions, sett
 
 
 @dataclass
+class _Mended:
+    """What the mapping judge changed in one model."""
+
+    views_dropped: list[str] = field(default_factory=list)
+    cut_observations: dict[str, int] | None = None
+
+
+@dataclass
 class _Sfm:
     """What extraction, matching and mapping gave: the largest model, or None and why."""
 
@@ -519,6 +535,7 @@ class _Sfm:
     sparse_outside_fraction: float | None = None
     stationary_fraction: float | None = None
     views_dropped: list[str] = field(default_factory=list)
+    cut_observations: dict[str, int] | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -536,6 +553,30 @@ MAX_VIEW_OUTSIDE = 0.05
 VIEW_OUTSIDE_RATIO = 4.0
 
 
+def _adjust(model: Any, fixed_intrinsics: bool) -> None:
+    """Global bundle adjustment of ``model``, refining the intrinsics mapping refines."""
+    import pycolmap
+
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.ceres.solver_options.num_threads = 1  # repeatable, like incremental mapping
+    if fixed_intrinsics:
+        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+    pycolmap.bundle_adjustment(model, ba)
+
+
+def _adjust_without_cut(model: Any, db: Path, images: Path, margin: float,
+                        black_threshold: int, fixed_intrinsics: bool) -> dict[str, int]:
+    """Adjust the model again without its observations of keypoints near the cut ->
+    {"observations", "points"} taken out (see keypoints.py)."""
+    observations, points = drop_cut_observations(model, db, images, margin, black_threshold)
+    if observations:
+        _adjust(model, fixed_intrinsics)
+        logger.info("adjusted the model again without %d observations of keypoints within %.3g "
+                    "of their scales of the cut (%d points left with under two views)",
+                    observations, margin, points)
+    return {"observations": observations, "points": points}
+
+
 def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intrinsics: bool
                                 ) -> list[str]:
     """Deregister the views whose pose contradicts their own outline, then bundle-adjust the
@@ -546,8 +587,6 @@ def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intr
     stereo then pairs them with their neighbours and smears the cloud. Another seed redoes
     the whole mapping and may go wrong elsewhere; the views are simply left out. When many
     views disagree the model itself is wrong, and this is left to the retries."""
-    import pycolmap
-
     if not shares:
         return []
     limit = max(MAX_VIEW_OUTSIDE, VIEW_OUTSIDE_RATIO * float(np.median(list(shares.values()))))
@@ -557,11 +596,7 @@ def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intr
     names = [model.images[i].name for i in bad]
     for i in bad:
         model.deregister_frame(model.images[i].frame_id)
-    ba = pycolmap.BundleAdjustmentOptions()
-    ba.ceres.solver_options.num_threads = 1  # repeatable, like incremental mapping
-    if fixed_intrinsics:
-        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
-    pycolmap.bundle_adjustment(model, ba)
+    _adjust(model, fixed_intrinsics)
     logger.info("dropped %d view(s) whose pose contradicts their outline (%s: %s of their "
                 "sparse points on background, limit %.0f %%)", len(bad), ", ".join(names),
                 ", ".join(f"{100 * shares[i]:.0f} %" for i in bad), 100 * limit)
@@ -802,50 +837,6 @@ def _without_masks(reader: Any) -> Any:
     return copy
 
 
-def apply_masks(db: Path, masks: Path) -> tuple[int, int]:
-    """Drop the keypoints (and their descriptors) of every image of ``db`` that lie where its
-    mask ``masks/<image>.png`` is 0 -> (kept, total).
-
-    COLMAP's extractor does the same after detection: it looks the keypoint up at its
-    truncated pixel coordinates and drops it where the mask is 0 or off the image, so this
-    gives the keypoints a masked extraction gives, in the same order.
-    """
-    import sqlite3
-
-    kept = total = 0
-    with contextlib.closing(sqlite3.connect(db)) as con:
-        rows = con.execute("SELECT i.image_id, i.name, k.rows, k.cols, k.data, d.rows, d.data"
-                           " FROM images i JOIN keypoints k USING (image_id)"
-                           " JOIN descriptors d USING (image_id)").fetchall()
-        for image_id, name, k_rows, k_cols, k_data, d_rows, d_data in rows:
-            mask_path = masks / f"{name}.png"
-            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-            if mask is None:
-                raise InputError(f"cannot read mask {mask_path} for image {name}")
-            if k_rows != d_rows:
-                raise RuntimeError(f"{db}: image {name} has {k_rows} keypoints but "
-                                   f"{d_rows} descriptors")
-            if k_rows == 0:
-                continue
-            kp = np.frombuffer(k_data, np.float32).reshape(k_rows, k_cols)
-            # bytes per descriptor row, whatever the descriptor type
-            desc = np.frombuffer(d_data, np.uint8).reshape(d_rows, -1)
-            x = np.floor(kp[:, 0]).astype(np.int64)
-            y = np.floor(kp[:, 1]).astype(np.int64)
-            h, w = mask.shape
-            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            keep = np.zeros(k_rows, bool)
-            keep[inside] = mask[y[inside], x[inside]] > 0
-            kept += int(keep.sum())
-            total += k_rows
-            con.execute("UPDATE keypoints SET rows = ?, data = ? WHERE image_id = ?",
-                        (int(keep.sum()), np.ascontiguousarray(kp[keep]).tobytes(), image_id))
-            con.execute("UPDATE descriptors SET rows = ?, data = ? WHERE image_id = ?",
-                        (int(keep.sum()), np.ascontiguousarray(desc[keep]).tobytes(), image_id))
-        con.commit()
-    return kept, total
-
-
 def _plain_settings(obj: Any) -> Any:
     """Settings as plain JSON, without those the result does not depend on."""
     if isinstance(obj, dict):
@@ -921,16 +912,23 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             t = time.perf_counter()
             logger.info("%s mapping", opts.engine)
 
-            dropped: dict[int, list[str]] = {}
+            # what the judge changed in each model it saw, by id(model)
+            mended: dict[int, _Mended] = {}
 
             def judge(model: Any) -> float | None:
+                done = mended[id(model)] = _Mended()
+                if opts.cut_margin > 0:
+                    # first, so that the outline check sees the model without them
+                    done.cut_observations = _adjust_without_cut(
+                        model, db, images, opts.cut_margin, opts.densify.black_threshold,
+                        fixed_intrinsics)
                 check = outline_check(model, images, masks, opts.dense_options(),
                                       opts.occluders)
                 if check is None:
                     return None
-                dropped[id(model)] = _drop_views_against_outline(model, check.view_shares,
+                done.views_dropped = _drop_views_against_outline(model, check.view_shares,
                                                                  fixed_intrinsics)
-                if dropped[id(model)]:
+                if done.views_dropped:
                     # bundle adjustment moved the points: check what is left
                     check = outline_check(model, images, masks, opts.dense_options(),
                                           opts.occluders)
@@ -959,7 +957,8 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
         return result
     result.model = _largest(models)
     result.n_models = len(models)
-    result.views_dropped = dropped.get(id(result.model), [])
+    done = mended.get(id(result.model), _Mended())
+    result.views_dropped, result.cut_observations = done.views_dropped, done.cut_observations
     outside = result.sparse_outside_fraction
     if outside is not None and outside > MAX_OUTSIDE_OUTLINE:
         logger.warning("%.0f %% of the model's sparse points land outside the object's outline "
@@ -1088,6 +1087,9 @@ class ReconStatus:
     views_dropped: list[str] = field(default_factory=list)
     """registered views taken out of the model because their pose contradicts their own
     outline (more of the sparse points on background there than 5 % and 4x the median view)"""
+    cut_observations: dict[str, int] | None = None
+    """{"observations", "points"} taken out of the model's tracks because their keypoints
+    lie at the cut (--cut-margin) before it was adjusted again; null: not looked for"""
     n_cameras: int | None = None
     n_points_sparse: int = 0
     n_points: int = 0
@@ -1205,6 +1207,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
                                                                sfm.map_attempts)
         status.sparse_outside_fraction = sfm.sparse_outside_fraction
         status.views_dropped = sfm.views_dropped
+        status.cut_observations = sfm.cut_observations
         status.stationary_fraction = sfm.stationary_fraction
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
