@@ -712,7 +712,8 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
 
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
     shares = outline_check(rec, scene / "images").view_shares
-    assert rc._drop_views_against_outline(rec, shares, False) == []
+    settings = rc._colmap_settings(ReconstructOptions(), None, None)
+    assert rc._drop_views_against_outline(rec, shares, settings) == []
     n = rec.num_reg_images()
     victim = rec.images[sorted(rec.reg_image_ids())[n // 2]]
     centre = np.median([p.xyz for p in rec.points3D.values()], axis=0)
@@ -724,7 +725,7 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     shares = outline_check(rec, scene / "images").view_shares
     others = [s for i, s in shares.items() if i != victim.image_id]
     assert shares[victim.image_id] > 0.2 > max(others)
-    assert rc._drop_views_against_outline(rec, shares, False) == [victim.name]
+    assert rc._drop_views_against_outline(rec, shares, settings) == [victim.name]
     assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
     assert outline_check(rec, scene / "images").outside < 0.1
 
@@ -736,7 +737,7 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     import pycolmap
 
     from subscene.reconstruction import reconstruct as rc
-    from subscene.reconstruction.keypoints import near_cut
+    from subscene.reconstruction.keypoints import cut_keypoints
 
     db = tmp_path / "features.db"
     out = tmp_path / "recon"
@@ -745,10 +746,7 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     status = json.loads((out / "status.json").read_text())
     assert status["cut_observations"] is None
     rec = pycolmap.Reconstruction(str(out / "sparse"))
-    database = pycolmap.Database.open(db)
-    near = {i: near_cut(scene / "images" / im.name, database.read_keypoints(i), 2.0, 10)
-            for i, im in rec.images.items()}
-    database.close()
+    near = cut_keypoints(db, scene / "images", 2.0, 10)
 
     def errors() -> dict[bool, list[float]]:
         out: dict[bool, list[float]] = {True: [], False: []}
@@ -765,7 +763,8 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     assert np.mean(before[True]) > 1.5 * np.mean(before[False])
     k1 = rec.cameras[1].params[3]
     error = rec.compute_mean_reprojection_error()
-    removed = rc._adjust_without_cut(rec, db, scene / "images", 2.0, 10, False)
+    settings = rc._colmap_settings(ReconstructOptions(), None, None)
+    removed = rc._adjust_without_cut(rec, near, settings)
     after = errors()
     assert removed["observations"] == len(before[True]) and not after[True]
     # a point left with one view goes, and it had at most that one away from the cut

@@ -129,33 +129,37 @@ def near_cut(image: Path, kp: np.ndarray, margin: float, black_threshold: int) -
     return near
 
 
-def drop_cut_observations(model: Any, db: Path, images: Path, margin: float,
-                          black_threshold: int) -> tuple[int, int]:
-    """Take the observations of keypoints near the cut (:func:`near_cut`) out of the
-    model's tracks, and the points left with fewer than two -> (observations, points)
-    removed. The caller adjusts the model again."""
+def cut_keypoints(db: Path, images: Path, margin: float, black_threshold: int
+                  ) -> dict[int, np.ndarray]:
+    """:func:`near_cut` for every image of ``db`` -> {image id: which keypoints}. The same
+    for every model mapped from ``db``."""
     import pycolmap
 
     database = pycolmap.Database.open(db)
     try:
-        near = {image_id: near_cut(images / image.name,
-                                   database.read_keypoints(image_id), margin, black_threshold)
-                for image_id, image in model.images.items() if image.has_pose}
+        return {image.image_id: near_cut(images / image.name,
+                                         database.read_keypoints(image.image_id), margin,
+                                         black_threshold)
+                for image in database.read_all_images()}
     finally:
         database.close()
+
+
+def drop_cut_observations(model: Any, near: dict[int, np.ndarray]) -> tuple[int, int]:
+    """Take the observations of the keypoints ``near`` marks (:func:`cut_keypoints` of the
+    model's database) out of its tracks, and the points left with fewer than two ->
+    (observations, points) removed. The caller adjusts the model again."""
     observations = points = 0
     for point_id in list(model.points3D.keys()):
-        track = model.points3D[point_id].track
-        seen = [(e.image_id, e.point2D_idx) for e in track.elements]
-        cut = [(i, k) for i, k in seen if i in near and near[i][k]]
+        seen = [(e.image_id, e.point2D_idx) for e in model.points3D[point_id].track.elements]
+        cut = [(i, k) for i, k in seen if near[i][k]]
         if not cut:
             continue
+        observations += len(cut)
         if len(seen) - len(cut) < 2:
             model.delete_point3D(point_id)
             points += 1
-            observations += len(cut)
-            continue
-        for image_id, idx in cut:
-            model.delete_observation(image_id, idx)
-        observations += len(cut)
+        else:
+            for image_id, idx in cut:
+                model.delete_observation(image_id, idx)
     return observations, points

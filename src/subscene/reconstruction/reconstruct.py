@@ -47,7 +47,7 @@ from subscene.reconstruction.densify import (
 )
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
-from subscene.reconstruction.keypoints import apply_masks, drop_cut_observations
+from subscene.reconstruction.keypoints import apply_masks, cut_keypoints, drop_cut_observations
 from subscene.reconstruction.stationary import sample_pairs, stationary_share
 
 logger = logging.getLogger(__name__)
@@ -553,31 +553,38 @@ MAX_VIEW_OUTSIDE = 0.05
 VIEW_OUTSIDE_RATIO = 4.0
 
 
-def _adjust(model: Any, fixed_intrinsics: bool) -> None:
-    """Global bundle adjustment of ``model``, refining the intrinsics mapping refines."""
+def _adjust(model: Any, settings: _Colmap) -> None:
+    """Global bundle adjustment of ``model``, refining the intrinsics its mapping refined
+    (none with --intrinsics; --colmap-option may change which)."""
     import pycolmap
 
+    pipeline = settings.pipeline
+    if isinstance(pipeline, pycolmap.IncrementalPipelineOptions):
+        refine = (pipeline.ba_refine_focal_length, pipeline.ba_refine_principal_point,
+                  pipeline.ba_refine_extra_params)
+    else:
+        glomap = pipeline.mapper.bundle_adjustment
+        refine = (glomap.refine_focal_length, glomap.refine_principal_point,
+                  glomap.refine_extra_params)
     ba = pycolmap.BundleAdjustmentOptions()
     ba.ceres.solver_options.num_threads = 1  # repeatable, like incremental mapping
-    if fixed_intrinsics:
-        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+    ba.refine_focal_length, ba.refine_principal_point, ba.refine_extra_params = refine
     pycolmap.bundle_adjustment(model, ba)
 
 
-def _adjust_without_cut(model: Any, db: Path, images: Path, margin: float,
-                        black_threshold: int, fixed_intrinsics: bool) -> dict[str, int]:
-    """Adjust the model again without its observations of keypoints near the cut ->
-    {"observations", "points"} taken out (see keypoints.py)."""
-    observations, points = drop_cut_observations(model, db, images, margin, black_threshold)
+def _adjust_without_cut(model: Any, near: dict[int, np.ndarray], settings: _Colmap
+                        ) -> dict[str, int]:
+    """Adjust the model again without its observations of the keypoints ``near`` marks at
+    the cut -> {"observations", "points"} taken out (see keypoints.py)."""
+    observations, points = drop_cut_observations(model, near)
     if observations:
-        _adjust(model, fixed_intrinsics)
-        logger.info("adjusted the model again without %d observations of keypoints within %.3g "
-                    "of their scales of the cut (%d points left with under two views)",
-                    observations, margin, points)
+        _adjust(model, settings)
+        logger.info("adjusted the model again without %d observations of keypoints at the "
+                    "cut (%d points left with under two views)", observations, points)
     return {"observations": observations, "points": points}
 
 
-def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intrinsics: bool
+def _drop_views_against_outline(model: Any, shares: dict[int, float], settings: _Colmap
                                 ) -> list[str]:
     """Deregister the views whose pose contradicts their own outline, then bundle-adjust the
     rest -> the names of the views dropped.
@@ -596,7 +603,7 @@ def _drop_views_against_outline(model: Any, shares: dict[int, float], fixed_intr
     names = [model.images[i].name for i in bad]
     for i in bad:
         model.deregister_frame(model.images[i].frame_id)
-    _adjust(model, fixed_intrinsics)
+    _adjust(model, settings)
     logger.info("dropped %d view(s) whose pose contradicts their outline (%s: %s of their "
                 "sparse points on background, limit %.0f %%)", len(bad), ", ".join(names),
                 ", ".join(f"{100 * shares[i]:.0f} %" for i in bad), 100 * limit)
@@ -914,20 +921,21 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
 
             # what the judge changed in each model it saw, by id(model)
             mended: dict[int, _Mended] = {}
+            # the keypoints at the cut, the same for every attempt on this database
+            near = (cut_keypoints(db, images, opts.cut_margin, opts.densify.black_threshold)
+                    if opts.cut_margin > 0 else None)
 
             def judge(model: Any) -> float | None:
                 done = mended[id(model)] = _Mended()
-                if opts.cut_margin > 0:
+                if near is not None:
                     # first, so that the outline check sees the model without them
-                    done.cut_observations = _adjust_without_cut(
-                        model, db, images, opts.cut_margin, opts.densify.black_threshold,
-                        fixed_intrinsics)
+                    done.cut_observations = _adjust_without_cut(model, near, settings)
                 check = outline_check(model, images, masks, opts.dense_options(),
                                       opts.occluders)
                 if check is None:
                     return None
                 done.views_dropped = _drop_views_against_outline(model, check.view_shares,
-                                                                 fixed_intrinsics)
+                                                                 settings)
                 if done.views_dropped:
                     # bundle adjustment moved the points: check what is left
                     check = outline_check(model, images, masks, opts.dense_options(),
