@@ -210,6 +210,7 @@ def test_incremental_registers_all_views_and_writes_the_contract(incremental, sc
     assert status["dense"] == "cpu-stereo"
     # the views are cut out: observations at the cut left the model before stereo
     assert status["cut_observations"]["observations"] > 100
+    assert status["cut_matches"] is None  # the view graph is GLOMAP's, not this engine's
     for f in ("cameras.bin", "images.bin", "points3D.bin"):
         assert (incremental / "sparse" / f).is_file()
     sparse, _ = read_ply(incremental / "sparse.ply")
@@ -335,6 +336,8 @@ def test_global_engine_registers_and_is_accurate(scene, tmp_path):
     status = json.loads((out / "status.json").read_text())
     assert status["engine"] == "global" and status["dense"] == "none"
     assert res.n_registered >= 19
+    # the verified matches at the cut left the view graph before mapping
+    assert status["cut_matches"]["matches"] > 100
     # no densification: cloud.ply is the sparse cloud
     assert len(read_ply(out / "cloud.ply")[0]) == len(read_ply(out / "sparse.ply")[0])
     d = surface_distance(cloud_in_object_frame(out, "cloud.ply", scene))

@@ -1,5 +1,6 @@
 """Keypoints that do not show the object: those under a COLMAP mask, taken out of a feature
-database before matching, and those that describe the cut, taken out of a model's tracks.
+database before matching, and those that describe the cut, taken out of a model's tracks
+(incremental mapping) or of the view graph before mapping (global mapping).
 
 A cut-out view shows the object on black, and a static occluder in front of it is black too.
 SIFT finds blobs along that cut: a keypoint about 1.5 of its scales from the black edge sits
@@ -12,9 +13,15 @@ from the cut break the true geometry by over 3 px, against 1-2 % farther in (sin
 short (1819 px for 1920) and a cloud 0.46 mm off the mesh; adjusted again without them, on
 1957 px, poses at 0.36 degrees (from 0.67) and 0.30 mm.
 
-They are left out after mapping, not before matching: the matches still tie the views
-together. Taken out of the feature database, they took a quarter of the multi truck's
-keypoints with them, and incremental mapping split its 51 views into models of 18-21.
+Incremental mapping loses them after mapping, not before matching: the matches still tie
+the views together. Taken out of the feature database, they took a quarter of the multi
+truck's keypoints with them, and incremental mapping split its 51 views into models of 18-21.
+Global mapping estimates every relative pose and rotation from the view graph at once, before
+any model exists to check them, so their verified matches leave GLOMAP's view graph first
+(23 % of the multi truck's inliers, and 33 of its 255 verified pairs): with them GLOMAP found
+no model of its views or a wrong one with every seed (47 views 12-72 degrees off, a cloud
+1.28 mm from the mesh); without them it registers 46 of the 51 and its cloud lies 0.31 mm
+from the mesh. On the single objects' views the clouds moved by under 0.01 mm.
 
 Only a painted cut counts. Under a COLMAP mask the image is whole, and the keypoints at the
 mask's edge are the scene's own (taking them out of the multi truck's masked_colmap model
@@ -163,3 +170,36 @@ def drop_cut_observations(model: Any, near: dict[int, np.ndarray]) -> tuple[int,
             for image_id, idx in cut:
                 model.delete_observation(image_id, idx)
     return observations, points
+
+
+def drop_cut_matches(db: Path, near: dict[int, np.ndarray], min_inliers: int) -> tuple[int, int]:
+    """Take the verified matches of the keypoints ``near`` marks (:func:`cut_keypoints` of
+    ``db``) out of the two-view geometries of ``db``; a pair left with fewer than
+    ``min_inliers`` loses its geometry, as verification would have judged it -> (matches,
+    pairs) removed. The relative poses stay as verified: GLOMAP estimates them again from the
+    inliers that are left."""
+    import pycolmap
+
+    matches = pairs = 0
+    database = pycolmap.Database.open(db)
+    try:
+        pair_ids, geometries = database.read_two_view_geometries()
+        for pair_id, geometry in zip(pair_ids, geometries, strict=True):
+            inliers = geometry.inlier_matches
+            if len(inliers) == 0:
+                continue
+            id1, id2 = pycolmap.pair_id_to_image_pair(pair_id)
+            keep = ~(near[id1][inliers[:, 0]] | near[id2][inliers[:, 1]])
+            if keep.all():
+                continue
+            matches += int(np.count_nonzero(~keep))
+            if np.count_nonzero(keep) < min_inliers:
+                database.delete_two_view_geometry(id1, id2)
+                pairs += 1
+                continue
+            geometry.inlier_matches = inliers[keep]
+            database.update_two_view_geometry(id1, id2, geometry)
+    finally:
+        database.close()
+    return matches, pairs
+

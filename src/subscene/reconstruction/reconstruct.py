@@ -47,7 +47,12 @@ from subscene.reconstruction.densify import (
 )
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
-from subscene.reconstruction.keypoints import apply_masks, cut_keypoints, drop_cut_observations
+from subscene.reconstruction.keypoints import (
+    apply_masks,
+    cut_keypoints,
+    drop_cut_matches,
+    drop_cut_observations,
+)
 from subscene.reconstruction.stationary import sample_pairs, stationary_share
 
 logger = logging.getLogger(__name__)
@@ -536,6 +541,7 @@ class _Sfm:
     stationary_fraction: float | None = None
     views_dropped: list[str] = field(default_factory=list)
     cut_observations: dict[str, int] | None = None
+    cut_matches: dict[str, int] | None = None
     seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -582,6 +588,19 @@ def _adjust_without_cut(model: Any, near: dict[int, np.ndarray], settings: _Colm
         logger.info("adjusted the model again without %d observations of keypoints at the "
                     "cut (%d points left with under two views)", observations, points)
     return {"observations": observations, "points": points}
+
+
+def _view_graph_without_cut(db: Path, graph: Path, near: dict[int, np.ndarray],
+                            settings: _Colmap) -> dict[str, int]:
+    """Copy the matched ``db`` to ``graph`` without the verified matches of the keypoints
+    ``near`` marks at the cut, for global mapping -> {"matches", "pairs"} taken out (pairs:
+    left under the verification's minimum of inliers). See keypoints.py."""
+    shutil.copyfile(db, graph)
+    matches, pairs = drop_cut_matches(graph, near, settings.verification.min_num_inliers)
+    logger.info("global mapping's view graph leaves out %d verified matches of keypoints at "
+                "the cut (%d pairs fell under %d inliers)", matches, pairs,
+                settings.verification.min_num_inliers)
+    return {"matches": matches, "pairs": pairs}
 
 
 def _drop_views_against_outline(model: Any, shares: dict[int, float], settings: _Colmap
@@ -924,6 +943,10 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             # the keypoints at the cut, the same for every attempt on this database
             near = (cut_keypoints(db, images, opts.cut_margin, opts.densify.black_threshold)
                     if opts.cut_margin > 0 else None)
+            graph = db
+            if near is not None and opts.engine == "global":
+                graph = work / "view_graph.db"
+                result.cut_matches = _view_graph_without_cut(db, graph, near, settings)
 
             def judge(model: Any) -> float | None:
                 done = mended[id(model)] = _Mended()
@@ -943,7 +966,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                 return None if check is None else check.outside
 
             models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
-                db, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
+                graph, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
             seconds["map"] = round(time.perf_counter() - t, 3)
     except _Stationary as exc:
         result.stationary_fraction, result.reason = exc.share, exc.reason()
@@ -1098,6 +1121,10 @@ class ReconStatus:
     cut_observations: dict[str, int] | None = None
     """{"observations", "points"} taken out of the model's tracks because their keypoints
     lie at the cut (--cut-margin) before it was adjusted again; null: not looked for"""
+    cut_matches: dict[str, int] | None = None
+    """global mapping: {"matches", "pairs"} of verified matches at the cut left out of the
+    view graph before mapping, and the pairs left under the minimum of inliers; null:
+    incremental mapping, or not looked for"""
     n_cameras: int | None = None
     n_points_sparse: int = 0
     n_points: int = 0
@@ -1216,6 +1243,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.sparse_outside_fraction = sfm.sparse_outside_fraction
         status.views_dropped = sfm.views_dropped
         status.cut_observations = sfm.cut_observations
+        status.cut_matches = sfm.cut_matches
         status.stationary_fraction = sfm.stationary_fraction
         status.features, status.extraction = sfm.features, sfm.extraction
         rec = sfm.model
