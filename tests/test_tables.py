@@ -511,3 +511,22 @@ def test_masked_vs_raw_uses_a_log_axis_when_values_span_decades(tmp_path, monkey
         figures._grouped_bars(df, "mean", "sd", ["incremental"], ["masked", "raw"], "mm", "t",
                               tmp_path / "f.png", log_if_spread=True)
         assert saved[-1].axes[0].get_yscale() == scale
+
+
+def test_sd_bars_of_distances_stop_at_zero(tmp_path, monkeypatch) -> None:
+    """A C2C distance is never negative: a spread cloud's mean - SD bar ends at 0."""
+    from subscene.report import figures
+
+    saved = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: saved.append(fig) or path)
+    df = pd.DataFrame([("broccoli", "incremental", "masked", 0.10, 0.33),
+                       ("truck", "incremental", "masked", 0.08, 0.05)],
+                      columns=["subject", "engine", "variant", "mean", "sd"])
+    figures._grouped_bars(df, "mean", "sd", ["incremental"], ["masked"], "mm", "t",
+                          tmp_path / "f.png")
+    ax = saved[-1].axes[0]
+    lows = np.concatenate([seg[:, :, 1].min(axis=1) for c in ax.collections
+                           for seg in [np.asarray(c.get_segments())]])
+    assert lows.min() == pytest.approx(0.0, abs=1e-12)
+    assert sorted(lows) == pytest.approx([0.0, 0.03])
+    assert ax.get_ylim()[0] >= 0.0

@@ -213,8 +213,10 @@ def _grouped_bars(df: pd.DataFrame, value: str, err: str | None, engines: Sequen
                 errs.append(float(e.iloc[0]) if len(e) else 0.0)
             pos = x - 0.4 + width * (j + 0.5)
             heights, spread = np.nan_to_num(vals), np.asarray(errs)
-            # on a log axis a bar cannot reach 0 nor an error bar go below it
-            yerr = ([np.minimum(spread, 0.9 * heights), spread] if log else spread) if err else None
+            # the values are distances and errors: an SD bar stops at 0 (mean - SD < 0 drew
+            # the broccoli's 0.1 +- 0.33 mm down to -0.23 mm), and on a log axis short of it
+            yerr = ([np.minimum(spread, (0.9 if log else 1.0) * heights), spread]
+                    if err else None)
             ax.bar(pos, heights, width, yerr=yerr, capsize=2,
                    label=_VARIANT_LABELS.get(variant, variant))
             for p, v in zip(pos, vals, strict=True):
@@ -244,7 +246,7 @@ def write_figures(recs: Sequence[dict[str, Any]], df: pd.DataFrame, table3: pd.D
     single = df[df["scene_kind"].isin(["uncontrolled", "controlled"])]
     mr_variants = [v for v in ("masked", "masked_colmap", "raw") if v in set(single["variant"])]
     out.append(_grouped_bars(single[single["variant"].isin(mr_variants)], "mean", "sd", engines,
-                             mr_variants, "mean C2C distance to reference [mm] (± SD)",
+                             mr_variants, "mean C2C distance to reference [mm] (± SD, ≥ 0)",
                              "Masked vs raw: distance to the reference cloud",
                              figures_dir / "masked_vs_raw.png", log_if_spread=True))
     scale_variants = _ordered(list(df["variant"]), list(_VARIANT_LABELS))
