@@ -108,12 +108,12 @@ class ReconstructOptions:
     """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
     it applies the mask)"""
     cut_margin: float = opt(2.0, min=0.0)
-    """after mapping, take the observations of keypoints closer than this many of their own
-    SIFT scales to black pixels (at or below --dense-black-threshold) out of the model and
-    adjust it again: in a cut-out view they describe the cut (the outline, a static
-    occluder's edge), not the object (see keypoints.py); 0: keep them (the workflow's frames
-    that are not cut out: raw, controlled, and masked_colmap, whose mask leaves the image
-    whole)"""
+    """keypoints closer than this many of their own SIFT scales to black pixels (at or below
+    --dense-black-threshold) describe the cut in a cut-out view (the outline, a static
+    occluder's edge), not the object (see keypoints.py): incremental mapping takes their
+    observations out of the model after mapping and adjusts it again, global mapping leaves
+    their verified matches out of its view graph; 0: keep them (the workflow's frames that are
+    not cut out: raw, controlled, and masked_colmap, whose mask leaves the image whole)"""
     max_image_size: int | None = opt(None, min=16)
     """downscale images for feature extraction to this longest side (keypoints stay in
     full-resolution pixels); none: full size"""
