@@ -240,3 +240,12 @@ def test_projection_matches_opencv():
         assert np.allclose(z, (xyz @ R.T + t)[:, 2])
     behind = project_points(np.array([[0.0, 0, -1]]), np.eye(3), np.zeros(3), K, np.zeros(5))[0]
     assert np.isnan(behind).all()
+
+
+def test_a_point_counts_as_often_outside_in_five_views_or_a_quarter_of_a_small_model():
+    """A correct model's point lands on background in a view now and then (the multi truck:
+    17-24 % of the points in two views); wrong cameras put it there in every view they got
+    wrong."""
+    from subscene.reconstruction.densify import often_views
+
+    assert [often_views(n) for n in (4, 8, 12, 20, 51, 200)] == [2, 2, 3, 5, 5, 5]

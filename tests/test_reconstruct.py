@@ -684,15 +684,17 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
 
     status = json.loads((incremental / "status.json").read_text())
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
-    assert status["sparse_outside_fraction"] == pytest.approx(
-        outline_check(rec, scene / "images").outside)
-    assert status["sparse_outside_fraction"] < 0.1
-    # the points pushed sideways by half the box: most land on background in some view
+    check = outline_check(rec, scene / "images")
+    assert status["sparse_outside_fraction"] == pytest.approx(check.outside)
+    assert status["sparse_outside_often_fraction"] == pytest.approx(check.outside_often)
+    assert status["sparse_outside_often_fraction"] <= status["sparse_outside_fraction"] < 0.1
+    # the points pushed sideways by half the box: most land on background in many views
     xyz = np.array([p.xyz for p in rec.points3D.values()])
     shift = np.array([0.5 * np.ptp(xyz[:, 0]), 0.0, 0.0])
     for p in rec.points3D.values():
         p.xyz = p.xyz + shift
-    assert outline_check(rec, scene / "images").outside > 0.5
+    wrong = outline_check(rec, scene / "images")
+    assert wrong.outside > 0.5 and wrong.outside_often > 0.3
     # frames that were not cut out have no outline to check against
     uncut = tmp_path / "uncut"
     uncut.mkdir()

@@ -665,6 +665,24 @@ class OutlineCheck:
     view_shares: dict[int, float]
     """image id -> share of the points in front of that view and in its frame that land on
     background there"""
+    outside_often: float = 0.0
+    """share of the points that land on background in at least :func:`often_views` views"""
+
+
+# A point of a correct model lands on background in a view now and then (pose error at the
+# outline, a box cut short, the edge of an occluder): the demo's multi truck, 40 % behind a
+# pillar, puts 24-31 % of its sparse points there in at least one view and 18-25 % in two,
+# but 1-8 % in five (the other demo models 0-3 % in five). A model with wrong cameras puts
+# its points on background in every view it got wrong: GLOMAP's wrong multi truck model 48 %
+# in five. Five views is a quarter of 20: fewer than a quarter of the views registered wrong
+# are taken out one by one (reconstruct's view drop), more make the model wrong.
+OFTEN_VIEWS = 5
+
+
+def often_views(n_views: int) -> int:
+    """In how many views a point must land on background to count in ``outside_often``:
+    ``OFTEN_VIEWS``, or a quarter of the views of a smaller model (at least 2)."""
+    return max(2, min(OFTEN_VIEWS, n_views // 4))
 
 
 def outline_check(rec, images: Path, masks: Path | None = None,
@@ -690,10 +708,12 @@ def outline_check(rec, images: Path, masks: Path | None = None,
     if float(np.median([source.carved(v).mean() for v in views])) < MIN_BACKGROUND_SHARE:
         return None
     missed = _missed_by_view(xyz, views, source, opts.threads)
+    misses = _count_misses(len(xyz), missed)
     return OutlineCheck(
-        outside=float((_count_misses(len(xyz), missed) >= 1).mean()),
+        outside=float((misses >= 1).mean()),
         view_shares={v.image_id: len(idx) / max(n, 1)
-                     for v, (idx, n) in zip(views, missed, strict=True)})
+                     for v, (idx, n) in zip(views, missed, strict=True)},
+        outside_often=float((misses >= often_views(len(views))).mean()))
 
 
 def drop_dark_points(xyz: np.ndarray, rgb: np.ndarray, max_value: int

@@ -525,6 +525,7 @@ class _Mended:
 
     views_dropped: list[str] = field(default_factory=list)
     cut_observations: dict[str, int] | None = None
+    outside_often: float | None = None  # the outline check's share outside in several views
 
 
 @dataclass
@@ -538,6 +539,7 @@ class _Sfm:
     n_models: int | None = None
     map_attempts: int | None = None
     sparse_outside_fraction: float | None = None
+    sparse_outside_often_fraction: float | None = None
     stationary_fraction: float | None = None
     views_dropped: list[str] = field(default_factory=list)
     cut_observations: dict[str, int] | None = None
@@ -550,6 +552,13 @@ class _Sfm:
 # outline, mask padding), the thin banana's 16-21 %; GLOMAP's folded banana and multi truck
 # models 38-100 %, and the incremental models 0.4-0.5 mm off the true mesh 27-30 %.
 MAX_OUTSIDE_OUTLINE = 0.25
+
+# ... but such a model is only reported as probably wrong when this share of its points also
+# lands on background in several views (densify.often_views): correct demo models 0-8 %, the
+# multi truck's among them (24-31 % in some view), GLOMAP's wrong multi truck model 48 %.
+# The retries stay on the any-view share: of the multi truck's masked_colmap incremental
+# seeds, the one at 31 % lay 0.42 mm from the mesh, the one at 30 % 0.30 mm.
+MAX_OUTSIDE_OFTEN = 0.15
 
 
 # A registered view is taken out of the model when more of the sparse points land on
@@ -963,7 +972,10 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                     # bundle adjustment moved the points: check what is left
                     check = outline_check(model, images, masks, opts.dense_options(),
                                           opts.occluders)
-                return None if check is None else check.outside
+                if check is None:
+                    return None
+                done.outside_often = check.outside_often
+                return check.outside
 
             models, result.map_attempts, result.sparse_outside_fraction = _map_with_retries(
                 graph, images, model_dir, opts, settings, fixed_intrinsics, len(names), judge)
@@ -990,12 +1002,20 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
     result.n_models = len(models)
     done = mended.get(id(result.model), _Mended())
     result.views_dropped, result.cut_observations = done.views_dropped, done.cut_observations
+    result.sparse_outside_often_fraction = often = done.outside_often
     outside = result.sparse_outside_fraction
     if outside is not None and outside > MAX_OUTSIDE_OUTLINE:
-        logger.warning("%.0f %% of the model's sparse points land outside the object's outline "
-                       "in some view after %d tries: its cameras are probably wrong (try the "
-                       "other engine, or more views with `subscene mask --samples`)",
-                       100 * outside, result.map_attempts)
+        if often is not None and often > MAX_OUTSIDE_OFTEN:
+            logger.warning("%.0f %% of the model's sparse points land outside the object's "
+                           "outline in some view after %d tries, %.0f %% in several: its "
+                           "cameras are probably wrong (try the other engine, or more views "
+                           "with `subscene mask --samples`)", 100 * outside,
+                           result.map_attempts, 100 * often)
+        else:
+            logger.info("%.0f %% of the model's sparse points land outside the object's "
+                        "outline in some view after %d tries, but only %.0f %% in several: "
+                        "the cameras agree with the outlines (points at the cut's edge or an "
+                        "occluder's)", 100 * outside, result.map_attempts, 100 * (often or 0))
     logger.info("%d model(s); largest registers %d of %d images (%.1f s mapping)",
                 len(models), result.model.num_reg_images(), len(names), seconds["map"])
     return result
@@ -1115,6 +1135,10 @@ class ReconStatus:
     """share of the model's sparse points that land on background in some view (a correct
     model keeps it near zero), after views_dropped left; null where the views are not cut
     out (raw frames)"""
+    sparse_outside_often_fraction: float | None = None
+    """the same in at least 5 views (a quarter of the views of a model of fewer than 20, at
+    least 2); above 0.15 beside a sparse_outside_fraction above 0.25 the log calls the
+    cameras probably wrong; null where the views are not cut out"""
     views_dropped: list[str] = field(default_factory=list)
     """registered views taken out of the model because their pose contradicts their own
     outline (more of the sparse points on background there than 5 % and 4x the median view)"""
@@ -1241,6 +1265,7 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
         status.reason, status.n_models, status.map_attempts = (sfm.reason, sfm.n_models,
                                                                sfm.map_attempts)
         status.sparse_outside_fraction = sfm.sparse_outside_fraction
+        status.sparse_outside_often_fraction = sfm.sparse_outside_often_fraction
         status.views_dropped = sfm.views_dropped
         status.cut_observations = sfm.cut_observations
         status.cut_matches = sfm.cut_matches
