@@ -20,8 +20,8 @@ Global mapping estimates every relative pose and rotation from the view graph at
 any model exists to check them, so their verified matches leave GLOMAP's view graph first
 (23 % of the multi truck's inliers, and 33 of its 255 verified pairs): with them GLOMAP found
 no model of its views or a wrong one with every seed (47 views 12-72 degrees off, a cloud
-1.28 mm from the mesh); without them it registers 46 of the 51 and its cloud lies 0.31 mm
-from the mesh. On the single objects' views the clouds moved by under 0.01 mm.
+1.28 mm from the mesh); without them it registers 46-48 of the 51 and its cloud lies
+0.30-0.31 mm from the mesh. On the single objects' views the clouds moved by under 0.01 mm.
 
 Only a painted cut counts. Under a COLMAP mask the image is whole, and the keypoints at the
 mask's edge are the scene's own (taking them out of the multi truck's masked_colmap model
@@ -202,4 +202,3 @@ def drop_cut_matches(db: Path, near: dict[int, np.ndarray], min_inliers: int) ->
     finally:
         database.close()
     return matches, pairs
-
