@@ -1,0 +1,1 @@
+"""Helpers the test modules share: small scenes the project generates itself."""
