@@ -135,7 +135,7 @@ def test_stride_processes_every_nth_frame(scene, tmp_path):
 
 def test_coco_ssd_runs_with_coco_labels_and_class_filter(short_scene, tmp_path):
     low = run_detect(short_scene, tmp_path / "low.txt",
-                     DetectOptions(backend="coco-ssd", score_threshold=0.05, nms_iou=1.0))
+                     DetectOptions(backend="coco-ssd", score=0.05, nms=1.0))
     df = check_well_formed(low.detections)
     assert low.n_frames == 4
     assert len(df) > 0, "SSD always has low-score candidates on a textured frame"
@@ -143,7 +143,7 @@ def test_coco_ssd_runs_with_coco_labels_and_class_filter(short_scene, tmp_path):
     assert (df["conf"] >= 0.05).all()
     wanted = df["label"].value_counts().index[0]
     only = check_well_formed(run_detect(short_scene, tmp_path / "only.txt", DetectOptions(
-        backend="coco-ssd", score_threshold=0.05, nms_iou=1.0, classes=[wanted])).detections)
+        backend="coco-ssd", score=0.05, nms=1.0, classes=[wanted])).detections)
     assert set(only["label"]) == {wanted}
     assert len(only) == int((df["label"] == wanted).sum())
 
@@ -165,15 +165,15 @@ def test_threshold_class_filter_nms_and_top_k(scene, tmp_path):
     # per-class NMS keeps the overlapping car and truck; the 4 px box is below min_size
     assert boxes() == [(0.9, "car"), (0.8, "truck"), (0.4, "car")]
     assert boxes(class_agnostic_nms=True) == [(0.9, "car"), (0.4, "car")]
-    assert boxes(score_threshold=0.5) == [(0.9, "car"), (0.8, "truck")]
+    assert boxes(score=0.5) == [(0.9, "car"), (0.8, "truck")]
     assert boxes(classes=["truck"]) == [(0.8, "truck")]
     assert boxes(max_detections=1) == [(0.9, "car")]
-    assert boxes(min_size=1, nms_iou=1.0)[0] == (0.95, "car")
+    assert boxes(min_size=1, nms=1.0)[0] == (0.95, "car")
 
 
 def test_tf_zoo_with_user_files_matches_bundled(short_scene, tmp_path):
     graph, config = bundled_model_files()
-    opts = dict(score_threshold=0.05, stride=3)
+    opts = dict(score=0.05, stride=3)
     a = read_mot(run_detect(short_scene, tmp_path / "a.txt", DetectOptions(backend="coco-ssd", **opts)).detections)
     b = read_mot(run_detect(short_scene, tmp_path / "b.txt", DetectOptions(
         backend="tf-zoo", model=graph, config=config, **opts)).detections)
@@ -339,6 +339,6 @@ def test_cli_parses_options(scene, tmp_path):
     args = p.parse_args([str(video), "--out", str(tmp_path / "d.txt"), "--backend", "motion",
                          "--stride", "2", "--classes", "object", "--input-size", "64x48"])
     opts = detect.options_from_args(args)
-    assert opts.stride == 2 and opts.classes == ["object"] and opts.input_size == (64, 48)
+    assert opts.stride == 2 and opts.classes == ("object",) and opts.input_size == (64, 48)
     assert detect.run_cli(args) == 0
     assert read_mot(tmp_path / "d.txt")["frame"].min() == 1

@@ -50,7 +50,7 @@ def test_mask_blackens_outside_padded_box_and_writes_colmap_masks(tmp_path):
     boxes = _video(video)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
-                          MaskOptions(n_samples=6, pad=0.2, refine="none"))
+                          MaskOptions(samples=6, pad=0.2, refine="none"))
     names = sorted(p.name for p in res.images.iterdir())
     assert len(names) == 6 and names[0] == "000001.jpg" and names[-1] == "000030.jpg"
     assert sorted(p.name for p in res.masks.iterdir()) == [n + ".png" for n in names]
@@ -76,9 +76,9 @@ def test_mask_unknown_id_and_missing_video_are_clear_errors(tmp_path):
     boxes = _video(video, n=5)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     with pytest.raises(InputError, match="no track with id 3"):
-        sample_and_mask(video, merged, 3, tmp_path / "obj", MaskOptions(n_samples=3))
+        sample_and_mask(video, merged, 3, tmp_path / "obj", MaskOptions(samples=3))
     with pytest.raises(InputError, match="video not found"):
-        sample_and_mask(tmp_path / "nope.mp4", merged, 7, tmp_path / "obj", MaskOptions(n_samples=3))
+        sample_and_mask(tmp_path / "nope.mp4", merged, 7, tmp_path / "obj", MaskOptions(samples=3))
     assert not (tmp_path / "obj").exists()
     with pytest.raises(ConfigError, match="refine"):
         MaskOptions(refine="magic")
@@ -89,7 +89,7 @@ def test_grabcut_refinement_keeps_the_object(tmp_path):
     boxes = _video(video, n=4)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
-                          MaskOptions(n_samples=4, pad=0.5, refine="grabcut"))
+                          MaskOptions(samples=4, pad=0.5, refine="grabcut"))
     mask = cv2.imread(str(res.masks / "000001.jpg.png"), cv2.IMREAD_GRAYSCALE)
     x, y, w, h = boxes[0]
     assert (mask[y:y + h, x:x + w] == 255).mean() > 0.9
@@ -101,7 +101,7 @@ def test_static_refinement_drops_background_inside_the_box(tmp_path):
     boxes = _video(video, n=30)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
-                          MaskOptions(n_samples=5, pad=0.5, refine="static"))
+                          MaskOptions(samples=5, pad=0.5, refine="static"))
     for row in pd.read_csv(res.frames_csv).itertuples():
         mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE)
         x, y, w, h = boxes[row.frame - 1]
@@ -138,7 +138,7 @@ def test_static_refinement_drops_a_static_occluder_inside_the_box(tmp_path):
     boxes, post = _turning_behind_a_post(video)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
-                          MaskOptions(n_samples=8, pad=0.1, refine="static"))
+                          MaskOptions(samples=8, pad=0.1, refine="static"))
     for row in pd.read_csv(res.frames_csv).itertuples():
         mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE) > 0
         in_box = np.zeros_like(mask)
@@ -181,7 +181,7 @@ def test_static_refinement_drops_background_a_loose_box_always_covers(tmp_path):
     boxes, narrow = _turning_in_a_loose_box(video)
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
-                          MaskOptions(n_samples=20, pad=0.0, refine="static"))
+                          MaskOptions(samples=20, pad=0.0, refine="static"))
     flanks = np.zeros((120, 160), bool)
     flanks[34:86, 52:62] = flanks[34:86, 98:108] = True
     patch = np.zeros_like(flanks)
@@ -227,7 +227,7 @@ def test_multi_demo_pillar_leaves_the_truck_images(tmp_path):
         ["frame", "id", "left", "top", "width", "height", "conf", "x", "y", "z"]]
     merged = write_mot(tracks, tmp_path / "merged.txt")
     res = sample_and_mask(scene_dir / "video.mp4", merged, 1, tmp_path / "truck",
-                          MaskOptions(n_samples=12, refine="static"))
+                          MaskOptions(samples=12, refine="static"))
     kept = {"pillar": [0, 0], "truck": [0, 0]}
     for row in pd.read_csv(res.frames_csv).itertuples():
         mask = cv2.imread(str(res.masks / f"{row.image}.png"), cv2.IMREAD_GRAYSCALE) > 0
@@ -263,9 +263,9 @@ def test_adaptive_sampling_adds_views_where_the_banana_is_seen_end_on(tmp_path):
     scene = generate("uncontrolled", tmp_path / "scene",
                      SynthOptions(objects=("banana",), width=320, height=240, frames=48))
     uniform = sample_and_mask(scene.video, scene.gt_txt, 1, tmp_path / "uniform",
-                              MaskOptions(n_samples=16, adaptive=0.0))
+                              MaskOptions(samples=16, adaptive=0.0))
     adaptive = sample_and_mask(scene.video, scene.gt_txt, 1, tmp_path / "adaptive",
-                               MaskOptions(n_samples=16, adaptive=0.5))
+                               MaskOptions(samples=16, adaptive=0.5))
     base, both = pd.read_csv(uniform.frames_csv), pd.read_csv(adaptive.frames_csv)
     assert not base["added"].any() and len(base) == 16
     added = both[both["added"] == 1]
@@ -291,5 +291,5 @@ def test_tracks_on_frames_the_video_lacks_are_a_clear_error(tmp_path):
     boxes += [boxes[-1]] * 4  # the tracks claim frames 7-10 too
     merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
     with pytest.raises(InputError, match=r"tracked on frames \[.*10\] .*no such frames"):
-        sample_and_mask(video, merged, 7, tmp_path / "obj", MaskOptions(n_samples=3))
+        sample_and_mask(video, merged, 7, tmp_path / "obj", MaskOptions(samples=3))
     assert not (tmp_path / "obj").exists()

@@ -159,7 +159,7 @@ def test_training_writes_an_onnx_model_and_resumes(trained, scenes, tmp_path):
 def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, tmp_path):
     out = tmp_path / "det.txt"
     res = run_detect(scenes["unc"].video, out,
-                     DetectOptions(backend="trained", model=trained, score_threshold=0.0,
+                     DetectOptions(backend="trained", model=trained, score=0.0,
                                    max_detections=3))
     det = read_mot(out)
     assert res.n_frames == 12 and len(det) == res.n_detections > 0
@@ -169,7 +169,7 @@ def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, 
     out2 = tmp_path / "det2.txt"
     run_detect(scenes["unc"].video, out2,
                DetectOptions(backend="onnx", model=trained / "model.onnx",
-                             names=trained / "names.txt", score_threshold=0.0, max_detections=3))
+                             names=trained / "names.txt", score=0.0, max_detections=3))
     assert out2.read_text() == out.read_text()
     with pytest.raises(InputError, match="train-detector"):
         run_detect(scenes["unc"].video, tmp_path / "x.txt",

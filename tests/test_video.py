@@ -76,12 +76,12 @@ def test_motion_detect_and_static_mask_on_a_file_whose_header_overcounts(tmp_pat
     assert det.n_frames == 29 and det.n_detections > 0
     merged = write_mot(_tracks(boxes, range(1, 30)), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 1, tmp_path / "obj",
-                          MaskOptions(n_samples=6, refine="static"))
+                          MaskOptions(samples=6, refine="static"))
     assert res.n_images == 6
     # A track on a frame that does not decode is named, not silently dropped.
     merged = write_mot(_tracks(boxes, range(1, 31)), tmp_path / "merged30.txt")
     with pytest.raises(InputError, match=r"frames \[30\]"):
-        sample_and_mask(video, merged, 1, tmp_path / "obj30", MaskOptions(n_samples=30))
+        sample_and_mask(video, merged, 1, tmp_path / "obj30", MaskOptions(samples=30))
 
 
 def test_file_detections_past_the_decoded_end_are_named(tmp_path: Path):
@@ -164,7 +164,7 @@ def test_detect_and_mask_accept_a_folder_of_images(tmp_path: Path):
     assert abs(row[2] - x) < 8 and abs(row[3] - y) < 8  # the moving square, frame 12
     merged = write_mot(_tracks(boxes, range(1, 25)), tmp_path / "merged.txt")
     res = sample_and_mask(folder, merged, 1, tmp_path / "obj",
-                          MaskOptions(n_samples=5, refine="static"))
+                          MaskOptions(samples=5, refine="static"))
     assert res.n_images == 5
     raw = cv2.imread(str(res.raw / "000024.jpg"))
     # Frame 24 is the 24th image (JPEG changes noise a lot, so: the closest of all images).

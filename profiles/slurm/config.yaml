@@ -61,67 +61,7 @@ groups:
   reference: refclean
   reference_record: refclean
 
-# Threads and memory come from the default demo run's benchmark files (bench/bench_stages.py:
-# peak RSS reconstruct 706 MB, track 407, evaluate 362, mask 534 MB at 960x540; wall per job
-# reconstruct 40 s mean / 442 s worst, evaluate 19 s, reference 25 s, detect 3 s, track 7 s,
-# mask 4 s). Requests leave room for real footage (1080p, minutes long, 200 views per object
-# as in the paper): memory about 4-8x the demo's peak, runtime far above its worst case.
-# threads stay at 2 so the profile runs on a 2-core node; give reconstruct more with
+# Threads, memory and runtime of every rule are in workflow/resources.yaml (one place for a
+# local run and the cluster); the rules scale memory and runtime with the attempt, so the
+# retry above asks for twice both. Give reconstruct more threads with
 # `--set-threads reconstruct=8` where nodes have them (pycolmap and the CPU stereo use them).
-set-threads:
-  train_detector: 2
-  detect: 2
-  track: 1
-  mask: 1
-  reconstruct: 2
-  reference: 2
-  evaluate: 2
-set-resources:
-  synth:
-    mem_mb: 1000 * attempt
-    runtime: 15 * attempt
-  train_detector:          # one job per sample sheet; config train_detector.time_limit: 10 min
-    mem_mb: 4000 * attempt
-    runtime: 30 * attempt
-  detect:
-    mem_mb: 2000 * attempt
-    runtime: 120 * attempt
-  track:
-    mem_mb: 2000 * attempt
-    runtime: 120 * attempt
-  merge:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  gantt:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  metrics:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  objects:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  mask:
-    mem_mb: 3000 * attempt
-    runtime: 30 * attempt
-  reconstruct:
-    mem_mb: 6000 * attempt
-    runtime: 240 * attempt
-  scale:
-    mem_mb: 2000 * attempt
-    runtime: 5 * attempt
-  evaluate:
-    mem_mb: 3000 * attempt
-    runtime: 30 * attempt
-  record:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  reference:
-    mem_mb: 4000 * attempt
-    runtime: 30 * attempt
-  reference_record:
-    mem_mb: 1000 * attempt
-    runtime: 5 * attempt
-  tables:
-    mem_mb: 2000 * attempt
-    runtime: 15 * attempt

@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("subscene.evaluation.evaluate", "register a cloud to a reference and measure C2C distances"),
     "record": ("subscene.report.record", "gather one cloud's stage outputs into its record (JSON)"),
     "tables": ("subscene.report.tables", "collect metrics into the paper's tables and figures"),
+    "config-schema": ("subscene.config_schema", "write the workflow config's JSON schema (from the stages' options)"),
 }
 
 

@@ -11,7 +11,22 @@ import yaml
 from snakemake.settings.types import DeploymentMethod
 from snakemake.utils import validate
 
+try:
+    # the words stages and rules share (engines, variants, roles); a small module without
+    # dependencies, importable from the interpreter that runs snakemake
+    from subscene.core import vocab
+except ImportError as exc:
+    raise ImportError("run snakemake from the environment that has subscene installed "
+                      "(.venv/bin/snakemake after `make install`)") from exc
+
 validate(config, schema="../schemas/config.schema.yaml")
+
+# The schema is generated from the stages' options (`subscene config-schema`); each stage key
+# carries the flag it is given as, so no rule spells a stage's options (see stage_args).
+_CONFIG_SCHEMA = yaml.safe_load(
+    (Path(workflow.basedir) / "workflow" / "schemas" / "config.schema.yaml").read_text())
+# Threads, memory and runtime of every rule, in one file (see rule_resources).
+_RESOURCES = yaml.safe_load((Path(workflow.basedir) / "workflow" / "resources.yaml").read_text())
 
 # How every shell line starts a stage. The interpreter that runs this Snakefile has the package
 # (a venv's python when started as .venv/bin/snakemake or `make run`, the same one in a cluster
@@ -27,7 +42,8 @@ CONDA_ENV = "../../envs/subscene.yaml"
 
 _SAMPLE_COLUMNS = ["video", "source", "role", "subject", "gt", "measurements"]
 _SAMPLES_SCHEMA = Path(workflow.basedir) / "workflow" / "schemas" / "samples.schema.yaml"
-_SYNTH_SOURCE = re.compile(r"^synth:(controlled|uncontrolled|multi|orbit):[A-Za-z0-9_]+(,[A-Za-z0-9_]+)*$")
+_SYNTH_KINDS = "|".join(vocab.SYNTH_KINDS)
+_SYNTH_SOURCE = re.compile(rf"^synth:({_SYNTH_KINDS}):[A-Za-z0-9_]+(,[A-Za-z0-9_]+)*$")
 
 
 def _check_names(df, path):
@@ -63,7 +79,7 @@ def _load_samples(path):
         if row.source.startswith("synth:") and not _SYNTH_SOURCE.match(row.source):
             raise ValueError(
                 f"{path}: video '{row.video}', column 'source': {row.source!r} must be "
-                "synth:<controlled|uncontrolled|multi|orbit>:<object[,object]>"
+                f"synth:<{_SYNTH_KINDS}>:<object[,object]>"
             )
     validate(df, schema="../schemas/samples.schema.yaml")
     return df.set_index("video", drop=False)
@@ -84,8 +100,8 @@ ENGINES = config["reconstruct"]["engines"]
 wildcard_constraints:
     video="|".join(map(re.escape, VIDEOS)) or "NONE",
     object=r"id\d+",
-    engine="incremental|global",
-    variant="raw|masked|masked_colmap|controlled",
+    engine="|".join(vocab.ENGINES),
+    variant="|".join(vocab.VARIANTS),
     subject=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
 
 
@@ -109,8 +125,8 @@ def features_db(wildcards):
     return f"{frame_set_dir(wildcards.video, wildcards.object, wildcards.variant)}/features.db"
 
 
-# Variants that read the untouched frames (objects/{object}/raw); the other two read other images.
-RAW_FRAME_VARIANTS = ("raw", "masked_colmap")
+# Variants of one object's views that read the untouched frames (objects/{object}/raw).
+RAW_FRAME_VARIANTS = tuple(v for v in vocab.SCENE_VARIANTS if vocab.VARIANTS[v].images == "raw")
 
 
 def raw_features_db(wildcards):
@@ -131,6 +147,42 @@ def optional(flag, value):
     return [flag, str(value)]
 
 
+def stage_args(section, extra_option=None, **given):
+    """The options a config section sets for its stage, as arguments for a shell line's
+    {params.x:q} (each item quoted there): ``--flag=value`` for every key of the section that
+    names a stage option (lists comma-separated, so an empty list still reaches the stage;
+    booleans ``--x``/``--no-x``), with the rule's own values ``given`` in place of the config's;
+    a null or "" leaves the stage's default. Then the section's ``extra`` (see extra_args).
+    Workflow keys of the section (no flag in the schema) are the rules' to read."""
+    props = _CONFIG_SCHEMA["properties"][section]["properties"]
+    values = {**config.get(section, {}), **given}
+    args = []
+    for key, value in values.items():
+        flag = props.get(key, {}).get("x-flag")
+        if flag is None or value is None or value == "":
+            continue
+        if isinstance(value, bool):
+            args.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, (list, tuple)):
+            args.append(f"{flag}=" + ",".join(map(str, value)))
+        else:
+            args.append(f"{flag}={value}")
+    return args + extra_args(config.get(section, {}).get("extra"), extra_option)
+
+
+def rule_threads(rule):
+    return _RESOURCES[rule]["threads"]
+
+
+def rule_resources(rule):
+    """Memory (MB) and runtime (min) of a rule: what workflow/resources.yaml says, times the
+    attempt (a job killed for memory or time is retried with twice both where the profile
+    allows a retry)."""
+    spec = _RESOURCES[rule]
+    return {"mem_mb": lambda wildcards, attempt: spec["mem_mb"] * attempt,
+            "runtime": lambda wildcards, attempt: spec["runtime"] * attempt}
+
+
 def extra_args(extra, option):
     """A config `extra:` as arguments: a mapping gives ``option KEY=VALUE`` per entry (e.g.
     reconstruct's --colmap-option sift.peak_threshold=0.004), a string is split like a shell
@@ -139,6 +191,8 @@ def extra_args(extra, option):
         return []
     if isinstance(extra, str):
         return shlex.split(extra)
+    if option is None:
+        raise ValueError(f"config: extra {extra!r} must be a string of further options")
     text = {True: "true", False: "false"}
     return [a for k, v in extra.items() for a in (option, f"{k}={text.get(v, v)}")]
 
@@ -191,13 +245,11 @@ def mask_samples(video):
     more = config["mask"].get("controlled_samples")
     if SAMPLES[video]["role"] == "controlled" and more is not None:
         return more
-    return config["mask"]["samples"]
+    return config["mask"].get("samples")
 
 
 def variants(video):
-    if SAMPLES[video]["role"] == "controlled":
-        return ["controlled"]
-    return ["raw", "masked", "masked_colmap"]
+    return list(vocab.variants_of(SAMPLES[video]["role"]))
 
 
 def controlled_video(subject):

@@ -1,10 +1,10 @@
 # detect: boxes frame by frame (MOT text + class labels).
 
 
-def detect_model(wildcards):
+def detect_model():
+    """The model the detect rule runs: for `backend: trained` the detector folder."""
     d = config["detect"]
-    model = detector_model() if d["backend"] == "trained" else d.get("model")
-    return optional("--model", model)
+    return detector_model() if d["backend"] == "trained" else d.get("model")
 
 
 rule detect:
@@ -15,24 +15,15 @@ rule detect:
         mot="results/{video}/detections.txt",
         labels="results/{video}/detections.labels.csv",
     params:
-        backend=config["detect"]["backend"],
-        nms=config["detect"]["nms"],
-        stride=config["detect"]["stride"],
-        model=detect_model,
-        model_config=optional("--config", config["detect"].get("config")),
-        score=optional("--score-threshold", config["detect"].get("score")),
-        classes=optional("--classes", config["detect"].get("classes")),
+        options=stage_args("detect", model=detect_model()),
     conda:
         CONDA_ENV
     log:
         "logs/detect/{video}.log",
     benchmark:
         "benchmarks/detect/{video}.tsv"
-    threads: 2
+    threads: rule_threads("detect")
     resources:
-        mem_mb=3000,
-        runtime=60,
+        **rule_resources("detect"),
     shell:
-        "{SUBSCENE} detect {input.video:q} --out {output.mot:q} --backend {params.backend:q}"
-        " --nms-iou {params.nms:q} --stride {params.stride:q} {params.model:q}"
-        " {params.model_config:q} {params.score:q} {params.classes:q} > {log:q} 2>&1"
+        "{SUBSCENE} detect {input.video:q} --out {output.mot:q} {params.options:q} > {log:q} 2>&1"

@@ -22,8 +22,7 @@ rule evaluate:
     output:
         EVAL + "/eval.json",
     params:
-        model=config["evaluate"]["model"],
-        k=config["evaluate"]["k"],
+        options=stage_args("evaluate"),
         mesh=mesh_arg,
     conda:
         CONDA_ENV
@@ -31,11 +30,10 @@ rule evaluate:
         "logs/evaluate/{video}/{object}/{variant}/{engine}.log",
     benchmark:
         "benchmarks/evaluate/{video}/{object}/{variant}/{engine}.tsv"
-    threads: 2
+    threads: rule_threads("evaluate")
     resources:
-        mem_mb=4000,
-        runtime=30,
+        **rule_resources("evaluate"),
     shell:
         "{SUBSCENE} evaluate {input.cloud:q} --reference {input.reference:q} --out {output:q}"
-        " --model {params.model:q} --k {params.k:q} {params.mesh:q} --threads {threads:q}"
+        " {params.options:q} {params.mesh:q} --threads {threads:q}"
         " > {log:q} 2>&1"

@@ -11,6 +11,7 @@ rule gantt:
                    caption="../report/gantt.rst"),
         table="results/{video}/ids.csv",
     params:
+        options=stage_args("gantt"),
         gt=lambda wc, input: ["--gt", f"{input.gt[0]}/gt.txt"] if input.gt else [],
     conda:
         CONDA_ENV
@@ -18,6 +19,9 @@ rule gantt:
         "logs/gantt/{video}.log",
     benchmark:
         "benchmarks/gantt/{video}.tsv"
+    threads: rule_threads("gantt")
+    resources:
+        **rule_resources("gantt"),
     shell:
         "{SUBSCENE} gantt --before {input.before:q} --after {input.after:q} --out {output.png:q}"
-        " --table {output.table:q} {params.gt:q} > {log:q} 2>&1"
+        " --table {output.table:q} {params.gt:q} {params.options:q} > {log:q} 2>&1"

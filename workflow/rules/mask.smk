@@ -10,21 +10,16 @@ rule mask:
         directory("results/{video}/objects/{object}"),
     params:
         track_id=lambda wc: wc.object.removeprefix("id"),
-        samples=lambda wc: mask_samples(wc.video),
-        pad=config["mask"]["pad"],
-        refine=config["mask"]["refine"],
-        adaptive=config["mask"]["adaptive"],
+        options=lambda wc: stage_args("mask", samples=mask_samples(wc.video)),
     conda:
         CONDA_ENV
     log:
         "logs/mask/{video}/{object}.log",
     benchmark:
         "benchmarks/mask/{video}/{object}.tsv"
-    threads: 1
+    threads: rule_threads("mask")
     resources:
-        mem_mb=2000,
-        runtime=20,
+        **rule_resources("mask"),
     shell:
         "{SUBSCENE} mask {input.video:q} --tracks {input.merged:q} --id {params.track_id:q}"
-        " --out {output:q} --samples {params.samples:q} --pad {params.pad:q}"
-        " --refine {params.refine:q} --adaptive {params.adaptive:q} > {log:q} 2>&1"
+        " --out {output:q} {params.options:q} > {log:q} 2>&1"

@@ -8,14 +8,16 @@ rule merge:
         mot="results/{video}/merged.txt",
         log="results/{video}/merges.csv",
     params:
-        gaps=",".join(map(str, config["merge"]["gaps"])),
-        iou=config["merge"]["iou"],
+        options=stage_args("merge"),
     conda:
         CONDA_ENV
     log:
         "logs/merge/{video}.log",
     benchmark:
         "benchmarks/merge/{video}.tsv"
+    threads: rule_threads("merge")
+    resources:
+        **rule_resources("merge"),
     shell:
-        "{SUBSCENE} merge {input:q} --out {output.mot:q} --gaps {params.gaps:q} --iou {params.iou:q}"
+        "{SUBSCENE} merge {input:q} --out {output.mot:q} {params.options:q}"
         " --log {output.log:q} > {log:q} 2>&1"

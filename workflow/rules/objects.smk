@@ -8,10 +8,7 @@ checkpoint objects:
     output:
         "results/{video}/objects.csv",
     params:
-        min_frames=config["objects"]["min_frames"],
-        # attached with '=': an empty list must still reach the stage as an empty value
-        classes="--classes=" + ",".join(config["objects"]["classes"]),
-        exclude="--exclude=" + ",".join(config["objects"]["exclude"]),
+        options=stage_args("objects"),
         subject=lambda wc: optional("--subject", SAMPLES[wc.video]["subject"]),
         gt=lambda wc, input: optional("--gt", input.gt[0] if input.gt else ""),
     conda:
@@ -20,6 +17,9 @@ checkpoint objects:
         "logs/objects/{video}.log",
     benchmark:
         "benchmarks/objects/{video}.tsv"
+    threads: rule_threads("objects")
+    resources:
+        **rule_resources("objects"),
     shell:
-        "{SUBSCENE} objects {input.merged:q} --out {output:q} --min-frames {params.min_frames:q}"
-        " {params.classes:q} {params.exclude:q} {params.subject:q} {params.gt:q} > {log:q} 2>&1"
+        "{SUBSCENE} objects {input.merged:q} --out {output:q} {params.options:q}"
+        " {params.subject:q} {params.gt:q} > {log:q} 2>&1"

@@ -37,11 +37,7 @@ rule reconstruct:
     params:
         args=recon_args,
         out=RECON,
-        matcher=config["reconstruct"]["matcher"],
-        camera_model=config["reconstruct"]["camera_model"],
-        max_features=config["reconstruct"]["max_features"],
-        dense=config["reconstruct"]["dense"],
-        extra=extra_args(config["reconstruct"].get("extra"), "--colmap-option"),
+        options=stage_args("reconstruct", extra_option="--colmap-option"),
         # Both engines of one frame set match the same features: the first job extracts and
         # matches into this file, the other copies it (a lock orders two jobs running at once).
         database=features_db,
@@ -53,13 +49,10 @@ rule reconstruct:
         "logs/reconstruct/{video}/{object}/{variant}/{engine}.log",
     benchmark:
         "benchmarks/reconstruct/{video}/{object}/{variant}/{engine}.tsv"
-    threads: 2
+    threads: rule_threads("reconstruct")
     resources:
-        mem_mb=6000,
-        runtime=120,
+        **rule_resources("reconstruct"),
     shell:
         "{SUBSCENE} reconstruct {params.args:q} --out {params.out:q} --engine {wildcards.engine:q}"
-        " --matcher {params.matcher:q} --camera-model {params.camera_model:q}"
-        " --max-features {params.max_features:q} --dense {params.dense:q}"
         " --threads {threads:q} --database {params.database:q} {params.features:q}"
-        " {params.extra:q} > {log:q} 2>&1"
+        " {params.options:q} > {log:q} 2>&1"

@@ -35,6 +35,9 @@ rule record:
         "logs/record/{video}/{object}/{variant}/{engine}.log",
     benchmark:
         "benchmarks/record/{video}/{object}/{variant}/{engine}.tsv"
+    threads: rule_threads("record")
+    resources:
+        **rule_resources("record"),
     shell:
         "{SUBSCENE} record --out {output:q} --video {wildcards.video:q} --object {wildcards.object:q}"
         " --variant {wildcards.variant:q} --engine {wildcards.engine:q} --scene-kind {params.role:q}"
@@ -64,6 +67,9 @@ rule reference_record:
         "logs/record/reference/{subject}/{engine}.log",
     benchmark:
         "benchmarks/record/reference/{subject}/{engine}.tsv"
+    threads: rule_threads("reference_record")
+    resources:
+        **rule_resources("reference_record"),
     shell:
         "{SUBSCENE} record --out {output:q} --video {params.video:q} --object reference"
         " --variant reference --engine {wildcards.engine:q} --scene-kind controlled"

@@ -19,14 +19,17 @@ rule scale:
     params:
         measurements=lambda wc: measurements_file(wc.video),
         object_id=lambda wc: gt_id_of(wc.video, wc.object),
-        holdout=optional("--holdout", config["scale"]["holdout"]),
+        options=stage_args("scale"),
     conda:
         CONDA_ENV
     log:
         "logs/scale/{video}/{object}/{variant}/{engine}.log",
     benchmark:
         "benchmarks/scale/{video}/{object}/{variant}/{engine}.tsv"
+    threads: rule_threads("scale")
+    resources:
+        **rule_resources("scale"),
     shell:
         "{SUBSCENE} scale {input.cloud:q} --model {input.sparse:q} --recon-status {input.status:q}"
         " --measurements={params.measurements:q} --object-id={params.object_id:q}"
-        " {params.holdout:q} --out {output.cloud:q} --report {output.report:q} > {log:q} 2>&1"
+        " {params.options:q} --out {output.cloud:q} --report {output.report:q} > {log:q} 2>&1"

@@ -21,6 +21,7 @@ rule synth:
         scene=synth_scene,
         seed=config["synth"]["seed"],
         fps=config["synth"]["fps"],
+        options=stage_args("synth"),
         out="results/synth/{video}",
     conda:
         CONDA_ENV
@@ -28,11 +29,10 @@ rule synth:
         "logs/synth/{video}.log",
     benchmark:
         "benchmarks/synth/{video}.tsv"
-    threads: 1
+    threads: rule_threads("synth")
     resources:
-        mem_mb=2000,
-        runtime=20,
+        **rule_resources("synth"),
     shell:
         "{SUBSCENE} synth --kind {params.scene[kind]:q} --object {params.scene[objects]:q}"
         " --frames {params.scene[frames]:q} --size {params.scene[size]:q} --fps {params.fps:q}"
-        " --seed {params.seed:q} --out {params.out:q} > {log:q} 2>&1"
+        " --seed {params.seed:q} --out {params.out:q} {params.options:q} > {log:q} 2>&1"

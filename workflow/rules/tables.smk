@@ -41,6 +41,7 @@ rule tables:
         figures=report(directory("results/figures"), patterns=["{name}.png"],
                        category="Figures", caption="../report/figures.rst"),
     params:
+        options=stage_args("tables"),
         ids=lambda wc, input: [arg for f in input.ids for arg in ("--id-table", f)],
         tables=lambda wc, output: str(Path(output.csv).parent),
     conda:
@@ -49,6 +50,9 @@ rule tables:
         "logs/tables.log",
     benchmark:
         "benchmarks/tables.tsv"
+    threads: rule_threads("tables")
+    resources:
+        **rule_resources("tables"),
     shell:
         "{SUBSCENE} tables {input.records:q} --out-tables {params.tables:q}"
-        " --out-figures {output.figures:q} {params.ids:q} > {log:q} 2>&1"
+        " --out-figures {output.figures:q} {params.ids:q} {params.options:q} > {log:q} 2>&1"

@@ -43,24 +43,16 @@ rule train_detector:
                     caption="../report/train_detector.rst"),
     params:
         sources=training_sources,
-        steps=config["train_detector"]["steps"],
-        time_limit=config["train_detector"]["time_limit"],
-        batch=config["train_detector"]["batch"],
-        input_size=",".join(map(str, config["train_detector"]["input_size"])),
-        seed=config["train_detector"]["seed"],
-        frame_step=config["train_detector"]["frame_step"],
+        options=stage_args("train_detector"),
     conda:
         CONDA_ENV
     log:
         "logs/train_detector.log",
     benchmark:
         "benchmarks/train_detector.tsv"
-    threads: 2
+    threads: rule_threads("train_detector")
     resources:
-        mem_mb=4000,
-        runtime=30,
+        **rule_resources("train_detector"),
     shell:
         "{SUBSCENE} train-detector {params.sources:q} --out {DETECTOR:q}"
-        " --steps {params.steps:q} --time-limit {params.time_limit:q} --batch {params.batch:q}"
-        " --input-size {params.input_size:q} --seed {params.seed:q}"
-        " --frame-step {params.frame_step:q} --threads {threads:q} > {log:q} 2>&1"
+        " {params.options:q} --threads {threads:q} > {log:q} 2>&1"

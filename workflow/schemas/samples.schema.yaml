@@ -11,7 +11,7 @@ properties:
     minLength: 1
     description: "path to a video file, or synth:<controlled|uncontrolled|multi|orbit>:<object[,object]> to generate one"
   role:
-    enum: [controlled, uncontrolled, multi, other]
+    enum: [controlled, uncontrolled, multi, orbit, other]
     description: "controlled videos give the reference clouds; the others give raw and masked clouds"
   subject:
     type: string

@@ -6,7 +6,13 @@ shown beside it, and ``field(metadata=...)`` adds what argparse and validation n
 - ``flag``: the option's name when it differs from ``--field-name``;
 - ``choices``: allowed values (checked in :func:`validate`, listed in ``--help``);
 - ``min`` / ``max`` (inclusive) and ``gt`` (exclusive lower bound) for numbers;
+- ``parse``: a function that reads the option's text (e.g. ``640x480`` into a pair);
+- ``pattern`` (a regular expression a string must match) and ``min_items`` for lists;
 - ``cli=False`` to keep a field out of the command line (set by code only).
+
+:func:`config_properties` turns the same declarations into the workflow config's JSON schema
+(``subscene config-schema``), so an option is settable from ``config.yaml`` without being
+declared again.
 
 A stage that nests another stage's options (reconstruct's CPU stereo settings) adds them with
 ``prefix="dense_"``: ``--dense-<flag>`` on the command line, ``dense_<field>`` in the namespace,
@@ -24,6 +30,7 @@ import ast
 import dataclasses
 import inspect
 import math
+import re
 import textwrap
 import types
 import typing
@@ -173,7 +180,11 @@ def from_args(cls: type[T], args: argparse.Namespace, prefix: str = "", **overri
         if f.name in overrides or not hasattr(args, prefix + f.name):
             continue
         raw = getattr(args, prefix + f.name)
-        values[f.name] = coerce(hints[f.name], raw, flag_of(f, prefix))
+        parse = f.metadata.get("parse")
+        if parse is not None and isinstance(raw, str):
+            values[f.name] = parse(raw)
+        else:
+            values[f.name] = coerce(hints[f.name], raw, flag_of(f, prefix))
     values.update(overrides)
     return cls(**values)
 
@@ -208,7 +219,11 @@ def validate(options: Any, stage: str) -> None:
         meta = f.metadata
         name = f"{stage} {f.name} ({flag_of(f)})"
         items = value if isinstance(value, tuple | list) else (value,)
+        if isinstance(value, tuple | list) and len(value) < meta.get("min_items", 0):
+            raise ConfigError(f"{name}: give at least {meta['min_items']} value(s)")
         for v in items:
+            if isinstance(v, str) and "pattern" in meta and not re.fullmatch(meta["pattern"], v):
+                raise ConfigError(f"{name}: {v!r} does not match {meta['pattern']}")
             if v is None:
                 continue
             if "choices" in meta and v not in meta["choices"]:
@@ -231,3 +246,72 @@ def opt(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSIN
     if factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=factory, metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
+
+
+def _json_type(tp: Any) -> dict[str, Any]:
+    """JSON-schema type of a field type (what a config file may hold for it)."""
+    inner, optional = _unwrap_optional(tp)
+    element = _element_type(inner)
+    if element is not None:
+        # a class name given in YAML as a bare number (a numeric id) is a string on the command line
+        items = {"type": ["string", "integer"]} if element is str else _json_type(element)
+        # a string is the command line's comma-separated form ("" for none)
+        spec: dict[str, Any] = {"type": ["array", "string"], "items": items}
+        fixed = [a for a in typing.get_args(inner) if a is not Ellipsis]
+        if typing.get_origin(inner) is tuple and Ellipsis not in typing.get_args(inner):
+            spec["minItems"] = spec["maxItems"] = len(fixed)
+    elif inner is bool:
+        spec = {"type": "boolean"}
+    elif inner is int:
+        spec = {"type": "integer"}
+    elif inner is float:
+        spec = {"type": "number"}
+    else:  # str and Path
+        spec = {"type": "string"}
+    if optional:
+        kinds = spec["type"] if isinstance(spec["type"], list) else [spec["type"]]
+        spec["type"] = [*kinds, "null"]
+    return spec
+
+
+def _json_bounds(f: dataclasses.Field, spec: dict[str, Any]) -> dict[str, Any]:
+    """Choices and bounds of a field, on its items where it is a list."""
+    is_list = "items" in spec
+    target = spec["items"] if is_list else spec
+    meta = f.metadata
+    if "choices" in meta:
+        nullable = not is_list and isinstance(target.get("type"), list)
+        target.pop("type", None)
+        target["enum"] = list(meta["choices"]) + ([None] if nullable else [])
+    for key, word in (("min", "minimum"), ("max", "maximum"), ("gt", "exclusiveMinimum"),
+                      ("pattern", "pattern")):
+        if key in meta:
+            target[word] = meta[key]
+    if "min_items" in meta:
+        spec["minItems"] = meta["min_items"]
+    return spec
+
+
+def config_properties(cls: type, prefix: str = "", skip: tuple[str, ...] = ()
+                      ) -> dict[str, dict[str, Any]]:
+    """JSON-schema properties of the command-line fields of ``cls``, keyed by config key
+    (``prefix`` + field name, the argparse destination).
+
+    Each property carries ``x-flag``, the option that the workflow's ``stage_args`` (in
+    workflow/rules/common.smk) writes for the key, so the rule files need not know the flags,
+    and no ``default``: a key left out of the config takes the stage's own default, the one
+    ``--help`` shows.
+    """
+    docs = field_docs(cls)
+    hints = _resolved_types(cls)
+    props: dict[str, dict[str, Any]] = {}
+    for f in dataclasses.fields(cls):
+        if f.name in skip or not f.metadata.get("cli", True) or not f.init:
+            continue
+        spec = _json_bounds(f, _json_type(hints[f.name]))
+        doc = docs.get(f.name, "")
+        default = _default(f)
+        if default is not dataclasses.MISSING:
+            doc += f" (stage default: {_default_text(default)})"
+        props[prefix + f.name] = {**spec, "description": doc.strip(), "x-flag": flag_of(f, prefix)}
+    return props

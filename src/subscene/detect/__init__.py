@@ -16,8 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from subscene.core.errors import ConfigError
+from subscene.core.options import add_options, from_args
 from subscene.core.video import probe
 from subscene.detect.common import (
+    BACKENDS,
     Backend,
     DetectOptions,
     FrameDetections,
@@ -32,14 +34,6 @@ __all__ = ["BACKENDS", "DetectOptions", "DetectResult", "FrameDetections", "get_
 
 logger = logging.getLogger(__name__)
 
-BACKENDS: dict[str, str] = {
-    "coco-ssd": "subscene.detect.coco_ssd:CocoSsdBackend",
-    "tf-zoo": "subscene.detect.tf_zoo:TfZooBackend",
-    "onnx": "subscene.detect.onnx:OnnxBackend",
-    "motion": "subscene.detect.motion:MotionBackend",
-    "file": "subscene.detect.file:FileBackend",
-    "trained": "subscene.detect.onnx:TrainedBackend",
-}
 
 
 @dataclass(frozen=True)
@@ -96,53 +90,14 @@ def run_detect(video: str | Path, out: str | Path, opts: DetectOptions | None = 
     return DetectResult(det_path, lab_path, len(results), len(mot), progress.fps)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().replace(",", "x").split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 640x640, got {text!r}") from None
-    return w, h
-
-
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    d = DetectOptions()
     p.add_argument("video", type=Path, help="input video")
     p.add_argument("--out", type=Path, required=True, help="output MOT detections (e.g. detections.txt)")
-    p.add_argument("--backend", default=d.backend, help=f"detector: {', '.join(BACKENDS)} (default {d.backend})")
-    p.add_argument("--model", type=Path, help="tf-zoo: frozen_inference_graph.pb; onnx: model.onnx; "
-                   "trained: the train-detector folder")
-    p.add_argument("--config", type=Path, help="tf-zoo: graph description .pbtxt")
-    p.add_argument("--detections", type=Path, help="file backend: MOT detections to re-use")
-    p.add_argument("--names", type=Path, help="class names, one per line (non-COCO models)")
-    p.add_argument("--classes", default="", help="comma-separated class names or ids to keep (default all)")
-    p.add_argument("--score-threshold", type=float, default=None,
-                   help="minimum score (default 0.5 tf-zoo/coco-ssd, 0.25 onnx, 0.3 trained, 0 motion/file)")
-    p.add_argument("--nms-iou", type=float, default=d.nms_iou, help="NMS IoU; 1 disables (default %(default)s)")
-    p.add_argument("--class-agnostic-nms", action="store_true", help="NMS across classes too")
-    p.add_argument("--stride", type=int, default=d.stride, help="process every N-th frame (default 1)")
-    p.add_argument("--min-size", type=float, default=d.min_size, help="minimum box side in pixels (default %(default)s)")
-    p.add_argument("--max-detections", type=int, default=d.max_detections, help="per frame (default %(default)s)")
-    p.add_argument("--input-size", type=_size, default=None, help="network input WxH (default from the model)")
-    p.add_argument("--onnx-layout", default=d.onnx_layout, choices=["auto", "yolov5", "yolov8"],
-                   help="onnx output layout (default auto)")
-    p.add_argument("--motion-threshold", type=float, default=d.motion_threshold,
-                   help="motion: grey-level change that counts as moving (default %(default)s)")
-    p.add_argument("--motion-gap", type=int, default=d.motion_gap,
-                   help="motion: frame offset of the difference images, 0 = from the video (default 0)")
-    p.add_argument("--motion-min-area", type=float, default=d.motion_min_area,
-                   help="motion: smallest blob kept, fraction of the image (default %(default)s)")
+    add_options(p, DetectOptions)
 
 
 def options_from_args(args: argparse.Namespace) -> DetectOptions:
-    return DetectOptions(
-        backend=args.backend, model=args.model, config=args.config, detections=args.detections,
-        names=args.names, classes=[c for c in args.classes.split(",") if c.strip()],
-        score_threshold=args.score_threshold, nms_iou=args.nms_iou,
-        class_agnostic_nms=args.class_agnostic_nms, stride=args.stride, min_size=args.min_size,
-        max_detections=args.max_detections, input_size=args.input_size,
-        onnx_layout=args.onnx_layout, motion_threshold=args.motion_threshold,
-        motion_gap=args.motion_gap, motion_min_area=args.motion_min_area,
-    )
+    return from_args(DetectOptions, args)
 
 
 def run_cli(args: argparse.Namespace) -> int:

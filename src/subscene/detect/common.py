@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -14,6 +14,7 @@ import numpy as np
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import labels_path
+from subscene.core.options import opt
 
 logger = logging.getLogger(__name__)
 
@@ -38,11 +39,33 @@ COCO90: dict[int, str] = {
 COCO80: list[str] = [COCO90[k] for k in sorted(COCO90)]
 
 
+# Backends are plugins by name (``module:Class``), imported only when used, so a missing
+# optional runtime (e.g. onnxruntime) only matters to its users.
+BACKENDS: dict[str, str] = {
+    "coco-ssd": "subscene.detect.coco_ssd:CocoSsdBackend",
+    "tf-zoo": "subscene.detect.tf_zoo:TfZooBackend",
+    "onnx": "subscene.detect.onnx:OnnxBackend",
+    "motion": "subscene.detect.motion:MotionBackend",
+    "file": "subscene.detect.file:FileBackend",
+    "trained": "subscene.detect.onnx:TrainedBackend",
+}
+ONNX_LAYOUTS = ("auto", "yolov5", "yolov8")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``640x640`` or ``640,640`` -> (640, 640)."""
+    try:
+        w, h = (int(v) for v in text.lower().replace(",", "x").split("x"))
+    except ValueError:
+        raise ConfigError(f"--input-size: expected WIDTHxHEIGHT, e.g. 640x640, got {text!r}") from None
+    return w, h
+
+
 @dataclass
 class DetectOptions:
     """Options of ``subscene detect``; every field changes the detections written."""
 
-    backend: str = "coco-ssd"
+    backend: str = opt("coco-ssd", choices=tuple(BACKENDS))
     """detector: coco-ssd, tf-zoo, onnx, trained (subscene train-detector), motion or file"""
     model: Path | None = None
     """model file (tf-zoo: frozen_inference_graph.pb; onnx: model.onnx; trained: its folder)"""
@@ -52,44 +75,46 @@ class DetectOptions:
     """file backend: precomputed MOT detections to validate and re-write"""
     names: Path | None = None
     """text file with one class name per line (onnx/tf-zoo models not trained on COCO)"""
-    classes: list[str] = field(default_factory=list)
-    """keep only these classes (names or the backend's numeric ids); empty keeps all"""
-    score_threshold: float | None = None
-    """drop detections below this score (default: 0.5 for networks, 0 for motion/file)"""
-    nms_iou: float = 0.5
+    classes: tuple[str, ...] = ()
+    """keep only these classes (names or the backend's numeric ids), comma-separated; empty
+    keeps all"""
+    score: float | None = opt(None, min=0.0, max=1.0, flag="--score-threshold")
+    """drop detections below this score (none: the backend's own, 0.5 tf-zoo/coco-ssd,
+    0.25 onnx, 0.3 trained, 0 motion/file)"""
+    nms: float = opt(0.5, gt=0.0, max=1.0, flag="--nms-iou")
     """non-maximum suppression IoU; 1 turns it off"""
     class_agnostic_nms: bool = False
     """suppress overlapping boxes across classes too (one box per object whatever its label)"""
-    stride: int = 1
+    stride: int = opt(1, min=1)
     """detect every N-th frame (the tracker must step on the same frames)"""
-    min_size: float = 8.0
+    min_size: float = opt(8.0, min=0.0)
     """drop boxes narrower or lower than this many pixels"""
-    max_detections: int = 100
+    max_detections: int = opt(100, min=1)
     """keep at most this many boxes per frame (highest scores)"""
-    input_size: tuple[int, int] | None = None
-    """network input width,height (default: from the model; tf-zoo 300x300)"""
-    onnx_layout: str = "auto"
+    input_size: tuple[int, int] | None = opt(None, parse=parse_size, metavar="WxH")
+    """network input width x height (none: the model's own; tf-zoo 300x300)"""
+    onnx_layout: str = opt("auto", choices=ONNX_LAYOUTS)
     """onnx output layout: auto, yolov5 ([1,N,5+C], objectness) or yolov8 ([1,4+C,N])"""
     motion_threshold: float = 18.0
     """motion: grey-level change (0-255) that counts as moving"""
-    motion_gap: int = 0
+    motion_gap: int = opt(0, min=0)
     """motion: compare each frame with the frames this many frames before and after
     (0: choose from the video, where the moving area stops growing with the gap)"""
     motion_min_area: float = 0.0025
     """motion: smallest moving blob kept, as a fraction of the image area"""
-    log_every: int = 50
+    log_every: int = opt(50, min=1)
     """log progress every N processed frames"""
 
     def validate(self) -> None:
         if self.stride < 1:
             raise ConfigError(f"--stride must be >= 1, got {self.stride}")
-        if not 0.0 < self.nms_iou <= 1.0:
-            raise ConfigError(f"--nms-iou must be in (0, 1], got {self.nms_iou}")
-        if self.score_threshold is not None and not 0.0 <= self.score_threshold <= 1.0:
-            raise ConfigError(f"--score-threshold must be in [0, 1], got {self.score_threshold}")
+        if not 0.0 < self.nms <= 1.0:
+            raise ConfigError(f"--nms-iou must be in (0, 1], got {self.nms}")
+        if self.score is not None and not 0.0 <= self.score <= 1.0:
+            raise ConfigError(f"--score-threshold must be in [0, 1], got {self.score}")
         if self.max_detections < 1:
             raise ConfigError(f"--max-detections must be >= 1, got {self.max_detections}")
-        if self.onnx_layout not in ("auto", "yolov5", "yolov8"):
+        if self.onnx_layout not in ONNX_LAYOUTS:
             raise ConfigError(f"--onnx-layout must be auto, yolov5 or yolov8, got {self.onnx_layout!r}")
         if self.motion_gap < 0:
             raise ConfigError(f"--motion-gap must be >= 0 (0 = automatic), got {self.motion_gap}")
@@ -149,23 +174,23 @@ def postprocess(
     y2 = np.clip(boxes[:, 1] + boxes[:, 3], 0, height)
     dets = FrameDetections(np.stack([x1, y1, x2 - x1, y2 - y1], 1), dets.scores.astype(float),
                            dets.class_ids.astype(int), list(dets.labels))
-    thr = default_threshold if opts.score_threshold is None else opts.score_threshold
+    thr = default_threshold if opts.score is None else opts.score
     keep = (dets.scores >= thr) & (dets.boxes[:, 2] >= opts.min_size) & (dets.boxes[:, 3] >= opts.min_size)
     if opts.classes:
         wanted = {c.strip().lower() for c in opts.classes}
         keep &= np.array([str(int(c)) in wanted or lab.lower() in wanted
                           for c, lab in zip(dets.class_ids, dets.labels, strict=True)], dtype=bool)
     dets = dets.take(np.flatnonzero(keep))
-    if len(dets) > 1 and opts.nms_iou < 1.0:
+    if len(dets) > 1 and opts.nms < 1.0:
         boxes_l = dets.boxes.tolist()
         scores_l = dets.scores.tolist()
         if opts.class_agnostic_nms:
-            idx = cv2.dnn.NMSBoxes(boxes_l, scores_l, 0.0, opts.nms_iou)
+            idx = cv2.dnn.NMSBoxes(boxes_l, scores_l, 0.0, opts.nms)
         else:
             # Group by label, not id: the file backend knows labels only (all ids 0).
             codes = {lab: i for i, lab in enumerate(dict.fromkeys(dets.labels))}
             idx = cv2.dnn.NMSBoxesBatched(boxes_l, scores_l, [codes[lb] for lb in dets.labels],
-                                          0.0, opts.nms_iou)
+                                          0.0, opts.nms)
         dets = dets.take(np.asarray(idx, dtype=int).reshape(-1))
     order = np.argsort(-dets.scores, kind="stable")[: opts.max_detections]
     return dets.take(order)

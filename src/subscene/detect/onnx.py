@@ -113,7 +113,7 @@ class OnnxBackend(Backend):
         x = np.ascontiguousarray(img[:, :, ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
         out = self.session.run(None, {self.input_name: x})[0]
         xywh, scores, cls = decode_yolo(out, self.opts.onnx_layout)
-        thr = self.default_threshold if self.opts.score_threshold is None else self.opts.score_threshold
+        thr = self.default_threshold if self.opts.score is None else self.opts.score
         # Dropping the mass of low-score candidates here keeps NMS cheap.
         keep = scores >= min(thr, 0.999)
         xywh, scores, cls = xywh[keep].astype(float), scores[keep], cls[keep]

@@ -44,7 +44,7 @@ REFINE_METHODS = ("none", "static", "grabcut")
 class MaskOptions:
     """Options of ``subscene mask``; the workflow's ``mask:`` config passes the same fields."""
 
-    n_samples: int = opt(40, min=2, flag="--samples")
+    samples: int = opt(40, min=2)
     """frames sampled uniformly over the object's lifetime (the paper used 200)"""
     pad: float = opt(0.1, min=0.0, max=2.0)
     """box padding as a fraction of the box size, so that the object's silhouette survives"""
@@ -417,7 +417,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     info = probe(video, exact=False)
     W, H = info.width, info.height
     tracked = rows["frame"].to_numpy()
-    frames = sample_frames(tracked, options.n_samples)
+    frames = sample_frames(tracked, options.samples)
     log.info("%s id %d: sampling %d of %d frames", video, track_id, len(frames), len(rows))
     by_frame = rows.set_index("frame")
     # Every tracked frame is planned: an added view can be any of them, and the background

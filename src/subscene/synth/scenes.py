@@ -13,11 +13,12 @@ from functools import lru_cache
 import numpy as np
 
 from subscene.core.errors import ConfigError
+from subscene.core.vocab import SYNTH_KINDS
 from subscene.synth.objects import Mesh, box, get_object, tube
 from subscene.synth.render import Camera, Drawable
 from subscene.synth.textures import VolumeTexture, clutter_image, object_volume
 
-KINDS = ("controlled", "uncontrolled", "multi", "orbit")
+KINDS = SYNTH_KINDS
 DISC_MM = 6.0  # turntable thickness
 
 
