@@ -152,8 +152,10 @@ def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...
             help_text += f" [{'|'.join(map(str, choices))}]"
         if default is not dataclasses.MISSING:
             help_text += f" (default: {_default_text(default)})"
-        help_text = help_text.replace("%", "%%")
         flag = flag_of(f, prefix)
+        if flag != "--" + (prefix + f.name).replace("_", "-"):
+            help_text += f" [config key: {prefix + f.name}]"
+        help_text = help_text.replace("%", "%%")
         kwargs: dict[str, Any] = {"dest": prefix + f.name, "help": help_text.strip()}
         if default is dataclasses.MISSING:
             kwargs["required"] = True
