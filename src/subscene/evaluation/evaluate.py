@@ -19,10 +19,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from subscene.core.atomic import atomic_path, exit_on_sigterm
-from subscene.core.errors import ConfigError, InputError
+from subscene.core.errors import InputError
 from subscene.core.jsonio import read_json, write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
+from subscene.core.threads import thread_count
 from subscene.evaluation.c2c import C2COptions, c2c_distances, summarize
 from subscene.evaluation.register import (
     RegisterOptions,
@@ -54,20 +55,18 @@ class EvaluateOptions:
     near_fraction is the share of the cloud's points that do, coverage_fraction the share of
     the reference within this of the cloud - a smeared cloud that still registers shows low
     figures beside its ok"""
-    threads: int = opt(-1, min=-1)
-    """CPU threads for KD-tree queries and Open3D; -1: all cores"""
+    threads: int = opt(0, min=0)
+    """CPU threads for KD-tree queries and Open3D (0: all cores)"""
     c2c: C2COptions = opt(factory=C2COptions, cli=False)
     registration: RegisterOptions = opt(factory=RegisterOptions, cli=False)
 
     def __post_init__(self) -> None:
         validate(self, "evaluate")
-        if self.threads == 0:
-            raise ConfigError("evaluate threads (--threads): give a positive number or -1")
         self.c2c.validate()
 
     def c2c_options(self) -> C2COptions:
         """The C2C settings with this evaluation's threads."""
-        return replace(self.c2c, threads=max(self.threads, 0))  # c2c: 0 = all cores
+        return replace(self.c2c, threads=self.threads)
 
     def registration_options(self) -> RegisterOptions:
         """The registration settings with this evaluation's threads."""
@@ -144,7 +143,7 @@ def evaluate_arrays(
     aligned = apply_transform(cloud, reg.transform)
     d = c2c_distances(aligned, reference, opt.c2c_options())
     out.update(_stats_keys("", summarize(d)))
-    back, _ = cKDTree(aligned).query(reference, k=1, workers=opt.threads)
+    back, _ = cKDTree(aligned).query(reference, k=1, workers=thread_count(opt.threads))
     out.update(near_dist=opt.near_dist, near_fraction=float(np.mean(d <= opt.near_dist)),
                coverage_fraction=float(np.mean(back <= opt.near_dist)))
     return out, aligned, d

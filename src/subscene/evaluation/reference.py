@@ -32,10 +32,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from subscene.core.atomic import exit_on_sigterm
-from subscene.core.errors import ConfigError, InputError
+from subscene.core.errors import InputError
 from subscene.core.jsonio import write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
+from subscene.core.threads import thread_count
 from subscene.evaluation.dimensions import dimensions, project_to_surface
 from subscene.evaluation.evaluate import EvaluateOptions, mesh_metrics
 from subscene.evaluation.register import limit_open3d_threads
@@ -98,13 +99,11 @@ class ReferenceOptions:
     """units of the cloud (reported)"""
     seed: int = opt(0, min=0)
     """seed of the plane RANSAC and of point subsampling"""
-    threads: int = opt(-1, min=-1)
-    """CPU threads for KD-tree queries and Open3D; -1: all cores"""
+    threads: int = opt(0, min=0)
+    """CPU threads for KD-tree queries and Open3D (0: all cores)"""
 
     def __post_init__(self) -> None:
         validate(self, "reference")
-        if self.threads == 0:
-            raise ConfigError("reference threads (--threads): give a positive number or -1")
 
 
 def point_spacing(xyz: np.ndarray, k: int = 1, sample: int = 20000, seed: int = 0,
@@ -220,7 +219,7 @@ def _find_turntable(
         side = 1.0 if above >= below else -1.0
         one_sided = max(above, below) >= 0.9 * max(above + below, 1)
         ring = _ring_fraction(xyz, plane, inl, inside & (h * side > cut), 4 * spacing,
-                              opt.threads)
+                              thread_count(opt.threads))
         cand["ring_fraction"] = ring
         # a turntable reaches beyond the object's footprint; an object's flat bottom does not
         one_sided &= ring >= opt.min_ring_fraction
@@ -258,7 +257,7 @@ def clean_arrays(
     if n < 10:
         rep.update(status="NA", reason=f"cloud has {n} points", n_output=int(n))
         return keep, rep
-    spacing = point_spacing(xyz, seed=opt.seed, workers=opt.threads)
+    spacing = point_spacing(xyz, seed=opt.seed, workers=thread_count(opt.threads))
     rep["spacing"] = spacing
     if opt.dark_max > 0 and rgb is not None and len(rgb) == n:
         keep &= np.asarray(rgb).max(axis=1) > opt.dark_max
@@ -298,7 +297,7 @@ def clean_arrays(
         # eps from the DBSCAN core distance (k = min_points), so most surface points are core
         # points whatever the sampling: nearest-neighbour spacing fragments random samples
         eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points,
-                                                     seed=opt.seed, workers=opt.threads)
+                                                     seed=opt.seed, workers=thread_count(opt.threads))
         labels = _body_clusters(xyz[idx], eps, opt)
         keep[idx[~labels]] = False
         rep.update(cluster_eps=eps, n_after_cluster=int(keep.sum()))
@@ -308,7 +307,7 @@ def clean_arrays(
     else:
         pts = xyz[keep]
         if opt.surface_k > 0 and len(pts) > opt.surface_k:
-            pts = project_to_surface(pts, opt.surface_k, workers=opt.threads,
+            pts = project_to_surface(pts, opt.surface_k, workers=thread_count(opt.threads),
                                      voxel=opt.surface_voxel * spacing)
         rep["dimensions"] = dimensions(pts, up)
         rep["dimensions"].update(surface_k=opt.surface_k, surface_voxel=opt.surface_voxel)
@@ -343,7 +342,7 @@ def _body_clusters(xyz: np.ndarray, eps: float, opt: ReferenceOptions) -> np.nda
     tree = cKDTree(main)
     for label in others:
         part = labels == label
-        gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=opt.threads)
+        gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=thread_count(opt.threads))
         if np.isfinite(gap).any():
             keep |= part
     return keep

@@ -47,8 +47,8 @@ class RegisterOptions:
     under 0.3 %) in a third of the time"""
     seed: int = opt(0, min=0)
     """RANSAC seed (results are deterministic for a given seed)"""
-    threads: int = opt(-1, min=-1, cli=False)
-    """threads of the KD-tree queries (the stage's --threads); 0 or -1: all cores"""
+    threads: int = opt(0, min=0, cli=False)
+    """threads of the KD-tree queries (the stage's --threads); 0: all cores"""
 
     def __post_init__(self) -> None:
         validate(self, "registration")
