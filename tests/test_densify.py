@@ -1,24 +1,18 @@
-"""subscene.reconstruction.densify: CPU stereo densification of a sparse model of a rendered turntable."""
+"""subscene.reconstruction.stereo: CPU stereo densification of a sparse model of a rendered turntable."""
 
 from __future__ import annotations
 
 import numpy as np
 import pycolmap
 import pytest
-from test_reconstruct import gt_alignment, render_turntable, surface_distance, turntable_pose
+from support.turntable import gt_alignment, render_turntable, surface_distance, turntable_pose
 
 from subscene.core.colmap_io import camera_rows, points_arrays, write_cameras_csv
-from subscene.reconstruction.densify import (
-    DensifyOptions,
-    _scene_centre_and_extent,
-    _views,
-    densify,
-    drop_dark_points,
-    object_extent_px,
-    select_pairs,
-    statistical_outliers,
-)
+from subscene.reconstruction.fusion import drop_dark_points, statistical_outliers
+from subscene.reconstruction.options import DensifyOptions
 from subscene.reconstruction.reconstruct import ReconstructOptions, reconstruct
+from subscene.reconstruction.stereo import densify, select_pairs
+from subscene.reconstruction.views import model_views, object_extent_px, scene_centre_and_extent
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +96,7 @@ def test_a_static_occluder_does_not_carve_the_object_behind_it(model, tmp_path):
 def test_occluder_pixels_count_only_between_the_objects_own(tmp_path):
     """Static pixels beside the object are background carving must see; only those with the
     object on both sides (in their row or column) may hide it."""
-    from subscene.reconstruction.densify import occluded
+    from subscene.reconstruction.outline import occluded
 
     outline = np.zeros((10, 12), bool)
     outline[2:8, 2:5] = outline[2:8, 7:10] = True  # the object, split by a pillar at x 5..6
@@ -148,18 +142,18 @@ def test_stereo_resolution_follows_the_object_not_the_frame(model):
     _, _, rec = model
     extent = object_extent_px(rec)
     assert 60 < extent < 320  # the box on its plate inside 320 x 240 images
-    views = _views(rec, 100)
+    views = model_views(rec, 100)
     assert all(v.scale == pytest.approx(100 / extent) for v in views)
     assert views[0].size == (round(320 * 100 / extent), round(240 * 100 / extent))
-    assert all(v.scale == 1.0 for v in _views(rec, int(extent) + 1))
+    assert all(v.scale == 1.0 for v in model_views(rec, int(extent) + 1))
 
 
 def test_pairs_respect_the_angle_window(model):
     _, _, rec = model
     opts = DensifyOptions(min_angle_deg=10.0, max_angle_deg=30.0)
-    views = _views(rec, opts.max_image_size)
+    views = model_views(rec, opts.max_image_size)
     xyz, _, _, _ = points_arrays(rec)
-    centre, _ = _scene_centre_and_extent(xyz)
+    centre, _ = scene_centre_and_extent(xyz)
     pairs = select_pairs(views, centre, opts)
     assert pairs
     for i, j in pairs:
@@ -204,7 +198,7 @@ def test_disparity_has_no_lag_down_the_image():
     roof too deep and the walls too close; the disparities must be unbiased."""
     import cv2
 
-    from subscene.reconstruction.densify import _sgbm
+    from subscene.reconstruction.stereo import sgbm
 
     rng = np.random.default_rng(0)
     H, W = 240, 320
@@ -214,7 +208,7 @@ def test_disparity_has_no_lag_down_the_image():
     left = np.clip(tex[:, 100:100 + W], 0, 255).astype(np.uint8)
     right = cv2.remap(tex, x + 100 + truth, y, cv2.INTER_LINEAR)
     right = np.clip(right, 0, 255).astype(np.uint8)
-    est = _sgbm(left, right, 0, 64, 5)
+    est = sgbm(left, right, 0, 64, 5)
     inner = (slice(20, -20), slice(80, -20))
     ok = est[inner] > 0
     err = (est - truth)[inner][ok]
@@ -246,6 +240,13 @@ def test_a_point_counts_as_often_outside_in_five_views_or_a_quarter_of_a_small_m
     """A correct model's point lands on background in a view now and then (the multi truck:
     17-24 % of the points in two views); wrong cameras put it there in every view they got
     wrong."""
-    from subscene.reconstruction.densify import often_views
+    from subscene.reconstruction.outline import often_views
 
     assert [often_views(n) for n in (4, 8, 12, 20, 51, 200)] == [2, 2, 3, 5, 5, 5]
+
+
+def test_cutout_defaults_are_the_stereo_options():
+    """The outline check and the keypoints at the cut read views as CPU stereo does."""
+    from subscene.reconstruction.outline import CutoutOptions
+
+    assert DensifyOptions().cutout() == CutoutOptions()

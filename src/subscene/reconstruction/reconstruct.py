@@ -2,7 +2,7 @@
 
 SIFT features → exhaustive or sequential matching → incremental (COLMAP) or global (GLOMAP)
 mapping → the largest model, its sparse cloud, a camera table, a status report, and a denser
-cloud (COLMAP MVS where pycolmap has CUDA, else :mod:`subscene.reconstruction.densify`).
+cloud (COLMAP MVS where pycolmap has CUDA, else :mod:`subscene.reconstruction.stereo`).
 
 SfM failing on a subscene is a result, not an error: it is recorded as ``status: NA`` with the
 reason, so the workflow carries on with the other objects. Bad input (no images, a missing
@@ -40,11 +40,6 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import json_safe, read_json, write_json
 from subscene.core.options import add_options, coerce, from_args, opt, validate
 from subscene.core.plyio import write_ply
-from subscene.reconstruction.densify import (
-    DensifyOptions,
-    densify,
-    outline_check,
-)
 from subscene.reconstruction.incremental import incremental_passes
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
 from subscene.reconstruction.keypoints import (
@@ -53,7 +48,10 @@ from subscene.reconstruction.keypoints import (
     drop_cut_matches,
     drop_cut_observations,
 )
+from subscene.reconstruction.options import DensifyOptions
+from subscene.reconstruction.outline import CutoutOptions, outline_check
 from subscene.reconstruction.stationary import sample_pairs, stationary_share
+from subscene.reconstruction.stereo import densify
 
 logger = logging.getLogger(__name__)
 
@@ -155,6 +153,10 @@ class ReconstructOptions:
     def dense_options(self) -> DensifyOptions:
         """The CPU stereo settings, on this stage's threads."""
         return replace(self.densify, threads=self.threads)
+
+    def cutout(self) -> CutoutOptions:
+        """How the keypoints at the cut, the mapping judge and CPU stereo read a cut-out view."""
+        return self.dense_options().cutout()
 
     def __post_init__(self) -> None:
         validate(self, "reconstruct")
@@ -554,7 +556,7 @@ class _Sfm:
 MAX_OUTSIDE_OUTLINE = 0.25
 
 # ... but such a model is only reported as probably wrong when this share of its points also
-# lands on background in several views (densify.often_views): correct demo models 0-8 %, the
+# lands on background in several views (outline.often_views): correct demo models 0-8 %, the
 # multi truck's among them (24-31 % in some view), GLOMAP's wrong multi truck model 48 %.
 # The retries stay on the any-view share: of the multi truck's masked_colmap incremental
 # seeds, the one at 31 % lay 0.42 mm from the mesh, the one at 30 % 0.30 mm.
@@ -950,7 +952,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
             # what the judge changed in each model it saw, by id(model)
             mended: dict[int, _Mended] = {}
             # the keypoints at the cut, the same for every attempt on this database
-            near = (cut_keypoints(db, images, opts.cut_margin, opts.densify.black_threshold)
+            near = (cut_keypoints(db, images, opts.cut_margin, opts.cutout().black_threshold)
                     if opts.cut_margin > 0 else None)
             graph = db
             if near is not None and opts.engine == "global":
@@ -962,7 +964,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                 if near is not None:
                     # first, so that the outline check sees the model without them
                     done.cut_observations = _adjust_without_cut(model, near, settings)
-                check = outline_check(model, images, masks, opts.dense_options(),
+                check = outline_check(model, images, masks, opts.cutout(),
                                       opts.occluders)
                 if check is None:
                     return None
@@ -970,7 +972,7 @@ def _run_sfm(images: Path, names: list[str], masks: Path | None, work: Path,
                                                                  settings)
                 if done.views_dropped:
                     # bundle adjustment moved the points: check what is left
-                    check = outline_check(model, images, masks, opts.dense_options(),
+                    check = outline_check(model, images, masks, opts.cutout(),
                                           opts.occluders)
                 if check is None:
                     return None
