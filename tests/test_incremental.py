@@ -12,12 +12,9 @@ import pytest
 
 from subscene.core.video import iter_frames
 from subscene.reconstruction.incremental import incremental_passes
-from subscene.reconstruction.reconstruct import (
-    ReconstructOptions,
-    _colmap_settings,
-    _extract,
-    _match,
-)
+from subscene.reconstruction.options import ReconstructOptions
+from subscene.reconstruction.sfm.features import extract_features, match_features
+from subscene.reconstruction.sfm.settings import colmap_settings
 from subscene.synth import SynthOptions, generate
 
 
@@ -33,10 +30,10 @@ def raw_turntable(tmp_path_factory) -> tuple[Path, Path]:
     for f, img in iter_frames(files.video):
         cv2.imwrite(str(images / f"{f:06d}.jpg"), img)
     names = sorted(p.name for p in images.iterdir())
-    settings = _colmap_settings(ReconstructOptions(threads=1, dense="none"), None, None)
+    settings = colmap_settings(ReconstructOptions(threads=1, dense="none"), None, None)
     db = tmp / "database.db"
-    _extract(db, images, names, settings, single_camera=True)
-    _match(db, "exhaustive", settings)
+    extract_features(db, images, names, settings, single_camera=True)
+    match_features(db, "exhaustive", settings)
     return db, images
 
 

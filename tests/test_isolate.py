@@ -8,8 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from subscene.reconstruction import reconstruct as rc
 from subscene.reconstruction.isolate import ChildCrashed, run_forked
+from subscene.reconstruction.options import ReconstructOptions
+from subscene.reconstruction.sfm import features
+from subscene.reconstruction.sfm.features import match_guarded
+from subscene.reconstruction.sfm.settings import colmap_settings
 
 
 def _segfault() -> None:
@@ -49,10 +52,10 @@ def test_matching_that_crashes_runs_again_with_the_next_seed(tmp_path, monkeypat
             _segfault()
         path.write_text(f"matched with seed {seed}")
 
-    monkeypatch.setattr(rc, "_match", fake_match)
-    settings = rc._colmap_settings(rc.ReconstructOptions(), None, None)
+    monkeypatch.setattr(features, "match_features", fake_match)
+    settings = colmap_settings(ReconstructOptions(), None, None)
     assert isinstance(settings.verification, pycolmap.TwoViewGeometryOptions)
-    rc._match_guarded(db, "exhaustive", settings)
+    match_guarded(db, "exhaustive", settings)
     assert db.read_text() == "matched with seed 1"
     assert settings.verification.ransac.random_seed == 0  # the settings are left as given
     assert sorted(p.name for p in tmp_path.iterdir()) == ["database.db"]
@@ -60,6 +63,6 @@ def test_matching_that_crashes_runs_again_with_the_next_seed(tmp_path, monkeypat
     def always(path: Path, matcher: str, settings, pairs: Path | None = None) -> None:
         _segfault()
 
-    monkeypatch.setattr(rc, "_match", always)
+    monkeypatch.setattr(features, "match_features", always)
     with pytest.raises(ChildCrashed, match="SIGSEGV"):
-        rc._match_guarded(db, "exhaustive", settings)
+        match_guarded(db, "exhaustive", settings)

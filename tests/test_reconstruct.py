@@ -22,10 +22,10 @@ from subscene.core.plyio import read_ply
 from subscene.reconstruction.reconstruct import (
     ReconStatus,
     ReconstructOptions,
-    _colmap_settings,
     load_intrinsics,
     reconstruct,
 )
+from subscene.reconstruction.sfm.settings import colmap_settings
 
 # ----------------------------------------------------------------- comparing reconstructions
 
@@ -316,7 +316,7 @@ def test_colmap_options_reach_pycolmap():
         "matching.guided_matching=true", "verification.ransac.max_error=2.5",
         "sift.normalization=l2", "mapping.mapper.global_positioning.loss_function_scale=0.25",
         "incremental.min_num_matches=99"))  # incremental only: not applied to global
-    s = _colmap_settings(opts, None, None)
+    s = colmap_settings(opts, None, None)
     assert s.extraction.sift.peak_threshold == 0.01
     assert s.extraction.sift.max_num_features == 500
     assert s.matching.guided_matching is True
@@ -324,7 +324,7 @@ def test_colmap_options_reach_pycolmap():
     assert s.extraction.sift.normalization.name == "L2"
     assert s.pipeline.mapper.global_positioning.loss_function_scale == 0.25
     assert s.pipeline.min_num_matches != 99
-    inc = _colmap_settings(ReconstructOptions(colmap=("incremental.min_num_matches=99",)), None, None)
+    inc = colmap_settings(ReconstructOptions(colmap=("incremental.min_num_matches=99",)), None, None)
     assert inc.pipeline.min_num_matches == 99
 
 
@@ -482,68 +482,71 @@ class _FakeModel:
         return 100
 
 
+class _FakeMapper:
+    """A mapping engine whose try with seed k gives ``maps(k)``; records the seeds tried."""
+
+    def __init__(self, engine: str, maps) -> None:
+        self.engine, self.maps, self.seeds = engine, maps, []
+
+    def map(self, out: Path, seed: int) -> dict:
+        self.seeds.append(seed)
+        return self.maps(seed)
+
+
+def _judge_by_outside(model: _FakeModel):
+    from subscene.reconstruction.sfm.mapping import Judgement
+
+    return Judgement(outside=model.outside)
+
+
 @pytest.mark.parametrize("engine, tries", [("global", 2), ("incremental", 1)])
-def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, monkeypatch, engine,
-                                                             tries):
+def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, engine, tries):
     """GLOMAP's random start can collapse (no model at all); the next seed may map the set.
     An incremental mapping without a model found no initial pair: no second seed."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import map_with_retries
 
-    seeds: list[int] = []
-
-    def fake_map(db, images, out, opts, settings, seed, fixed):
-        seeds.append(seed)
-        return {} if seed == 0 else {0: _FakeModel(10)}
-
-    monkeypatch.setattr(rc, "_map", fake_map)
-    opts = ReconstructOptions(engine=engine)
-    models, attempts, _ = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts, None,
-                                               False, 10)
-    assert attempts == tries and seeds == list(range(tries))
+    mapper = _FakeMapper(engine, lambda seed: {} if seed == 0 else {0: _FakeModel(10)})
+    mapped = map_with_retries(mapper, tmp_path, 10, seed=0, attempts=3)
+    assert mapped.tries == tries and mapper.seeds == list(range(tries))
+    models = mapped.chosen.models
     assert (models[0].num_reg_images() == 10) if engine == "global" else models == {}
 
-    seeds.clear()
-    monkeypatch.setattr(rc, "_map", lambda *a: seeds.append(a[5]) or {})
+    mapper = _FakeMapper(engine, lambda seed: {})
     (tmp_path / "m2").mkdir()
-    models, attempts, _ = rc._map_with_retries(tmp_path / "db2", tmp_path, tmp_path / "m2",
-                                               opts, None, False, 10)
+    mapped = map_with_retries(mapper, tmp_path / "m2", 10, seed=0, attempts=3)
     # two empty global tries in a row: the set does not map, stop
-    assert models == {} and attempts == tries
+    assert mapped.chosen.models == {} and mapped.tries == tries and mapped.model is None
 
 
 @pytest.mark.parametrize("engine", ["global", "incremental"])
-def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, monkeypatch, engine):
+def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, engine):
     """Every view registered but the cameras wrong (GLOMAP's folded banana): another seed,
     and the model that agrees with the outlines is kept; when none does, the least wrong."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import map_with_retries
+
+    def run(folder: str, maps):
+        (tmp_path / folder).mkdir()
+        mapped = map_with_retries(_FakeMapper(engine, maps), tmp_path / folder, 10, seed=0,
+                                  attempts=3, judge=_judge_by_outside)
+        return mapped.chosen.models, mapped.tries, mapped.chosen.judgement.outside
 
     outside = {0: 0.9, 1: 0.04, 2: 0.5}
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, outside[a[5]])})
-    opts = ReconstructOptions(engine=engine)
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts,
-                                                   None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m1", lambda seed: {0: _FakeModel(10, outside[seed])})
     assert attempts == 2 and share == 0.04 and models[0].outside == 0.04
 
     outside.update({1: 0.3})
-    (tmp_path / "m2").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m2",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m2", lambda seed: {0: _FakeModel(10, outside[seed])})
     assert attempts == 3 and share == 0.3 and models[0].outside == 0.3
 
     # a wrong model is kept over a later try that found none (GLOMAP's multi truck)
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, 0.9)} if a[5] == 0 else {})
-    (tmp_path / "m3").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m3",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m3", lambda seed: {0: _FakeModel(10, 0.9)} if seed == 0
+                                  else {})
     assert share == 0.9 and models[0].n == 10
 
     # ... and over a fragment of two views that fits its outlines (the multi truck's third
     # incremental seed): that fragment would be NA, the least wrong full model is a cloud
     tries = {0: _FakeModel(10, 0.73), 1: _FakeModel(10, 0.57), 2: _FakeModel(2, 0.03)}
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: tries[a[5]]})
-    (tmp_path / "m4").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m4",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m4", lambda seed: {0: tries[seed]})
     assert attempts == 3 and share == 0.57 and models[0].n == 10
 
 
@@ -583,13 +586,13 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     import pycolmap
     from scipy.spatial.transform import Rotation
 
-    from subscene.reconstruction import reconstruct as rc
     from subscene.reconstruction.outline import outline_check
+    from subscene.reconstruction.sfm.mapping import drop_views_against_outline
 
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
     shares = outline_check(rec, scene / "images").view_shares
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
-    assert rc._drop_views_against_outline(rec, shares, settings) == []
+    settings = colmap_settings(ReconstructOptions(), None, None)
+    assert drop_views_against_outline(rec, shares, settings) == []
     n = rec.num_reg_images()
     victim = rec.images[sorted(rec.reg_image_ids())[n // 2]]
     centre = np.median([p.xyz for p in rec.points3D.values()], axis=0)
@@ -601,7 +604,7 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     shares = outline_check(rec, scene / "images").view_shares
     others = [s for i, s in shares.items() if i != victim.image_id]
     assert shares[victim.image_id] > 0.2 > max(others)
-    assert rc._drop_views_against_outline(rec, shares, settings) == [victim.name]
+    assert drop_views_against_outline(rec, shares, settings) == [victim.name]
     assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
     assert outline_check(rec, scene / "images").outside < 0.1
 
@@ -612,8 +615,8 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     camera (the multi truck's focal length 5 % short). The model is adjusted without them."""
     import pycolmap
 
-    from subscene.reconstruction import reconstruct as rc
     from subscene.reconstruction.keypoints import cut_keypoints
+    from subscene.reconstruction.sfm.mapping import adjust_without_cut
 
     db = tmp_path / "features.db"
     out = tmp_path / "recon"
@@ -639,8 +642,8 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     assert np.mean(before[True]) > 1.5 * np.mean(before[False])
     k1 = rec.cameras[1].params[3]
     error = rec.compute_mean_reprojection_error()
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
-    removed = rc._adjust_without_cut(rec, near, settings)
+    settings = colmap_settings(ReconstructOptions(), None, None)
+    removed = adjust_without_cut(rec, near, settings)
     after = errors()
     assert removed["observations"] == len(before[True]) and not after[True]
     # a point left with one view goes, and it had at most that one away from the cut
@@ -657,7 +660,7 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
     """Raw frames of a turntable: the object turns in front of a textured wall that never
     moves. Its matches stand still in every pair, so mapping (minutes of tries ending in a
     smeared model or none) is not run; the object alone on black maps as before."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import Mapper
 
     wall = cv2.resize(texture(np.random.default_rng(7)), (320, 240))
     raw = tmp_path / "raw"
@@ -668,7 +671,8 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
         img[mask == 0] = wall[mask == 0]
         cv2.imwrite(str(raw / img_path.name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
     mapped: list[int] = []
-    monkeypatch.setattr(rc, "_map", lambda *a: mapped.append(a[5]) or {})
+    # the mapper records its tries and maps nothing (a raw set's real mapping takes minutes)
+    monkeypatch.setattr(Mapper, "map", lambda self, out, seed: mapped.append(seed) or {})
     out = tmp_path / "recon"
     res = reconstruct(raw, out, ReconstructOptions(engine="global"))
     status = json.loads((out / "status.json").read_text())
@@ -701,15 +705,16 @@ def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene,
     the one matching all pairs at once gives, pair for pair and in the same order."""
     import pycolmap
 
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.reconstruct import list_images
+    from subscene.reconstruction.sfm.database import extract_and_match
 
-    names = rc.list_images(scene / "images")
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
+    names = list_images(scene / "images")
+    settings = colmap_settings(ReconstructOptions(), None, None)
     geometries = []
     for max_stationary in (1.0, 0.5):
         db = tmp_path / f"{max_stationary}.db"
         seconds: dict[str, float] = {}
-        rc._extract_and_match(db, scene / "images", names, settings, "exhaustive", True,
+        extract_and_match(db, scene / "images", names, settings, "exhaustive", True,
                               seconds, max_stationary=max_stationary)
         assert ("probe" in seconds) == (max_stationary < 1)
         database = pycolmap.Database.open(db)
@@ -725,10 +730,8 @@ def test_incremental_mapping_is_repeatable_on_one_database(scene, tmp_path):
     """Two threads let COLMAP's incremental mapping come out slightly different on the same
     matches (the demo truck's reference 31.8 or 33.6 mm wide); it maps on one thread, and
     a rerun on the same database gives the same model byte for byte."""
-    from subscene.reconstruction import reconstruct as rc
-
     for engine, threads in (("incremental", 1), ("global", 2)):
-        settings = rc._colmap_settings(ReconstructOptions(engine=engine, threads=2), None, None)
+        settings = colmap_settings(ReconstructOptions(engine=engine, threads=2), None, None)
         assert settings.pipeline.num_threads == threads
     db = tmp_path / "db" / "database.db"
     models = []

@@ -3,11 +3,13 @@ CPU stereo settings it nests, :class:`DensifyOptions` (the --dense-* options).""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from subscene.core.errors import ConfigError
 from subscene.core.options import opt, validate
 from subscene.reconstruction.outline import CutoutOptions
+from subscene.reconstruction.sfm.settings import ENGINES, parse_colmap_option
 
 
 @dataclass(frozen=True)
@@ -76,3 +78,112 @@ class DensifyOptions:
         """How stereo, the outline check and the keypoints at the cut read a cut-out view."""
         return CutoutOptions(self.black_threshold, self.mask_erode_px, self.occluder_margin_px,
                              self.carve_margin_px, self.max_image_size, self.threads)
+
+
+MATCHERS = ("auto", "exhaustive", "sequential")
+DENSE_MODES = ("auto", "cuda", "cpu", "none")
+CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+
+
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """How to reconstruct one subscene."""
+
+    engine: str = opt("incremental", choices=ENGINES)
+    """mapping engine: incremental (COLMAP) or global (GLOMAP)"""
+    matcher: str = opt("auto", choices=MATCHERS)
+    """exhaustive, sequential (video order, by file name), or auto: exhaustive up to
+    --exhaustive-max-images images, sequential beyond"""
+    exhaustive_max_images: int = opt(100, min=2)
+    """with matcher auto, the largest set matched exhaustively (a 360° turntable video needs
+    its last frames matched to its first, which sequential matching without a vocabulary tree
+    does not do; 60 samples plus the frames `subscene mask --adaptive` adds stay under it)"""
+    sequential_overlap: int = opt(10, min=1, flag="--overlap")
+    """sequential matching: each image is matched to this many following images, plus images
+    at quadratic offsets (1, 2, 4, 8, ...)"""
+    filter_stationary: bool = False
+    """drop matches that do not move between two images (COLMAP's filter_stationary_matches;
+    off by default, like the SfM defaults the paper used): with a fixed camera (turntable),
+    background left inside the object's box stays put while the object turns, and those
+    matches tie the object's motion to the background"""
+    max_stationary: float = opt(0.5, min=0.0, max=1.0)
+    """a frame set whose verified matches mostly stand still (more than this share move at most
+    COLMAP's stationary_matches_max_error, 4 px) is NA before mapping, and with exhaustive
+    matching as soon as 40 sampled pairs show it: a fixed camera saw a static background and a
+    moving object, two motions no SfM engine can map as one (the demo's raw frames:
+    89-99.6 %, its cut-out and controlled views: 1-14 %); 1: map anyway"""
+    camera_model: str = opt("SIMPLE_RADIAL", choices=CAMERA_MODELS)
+    """COLMAP camera model, one camera shared by all images; focal length and distortion are
+    estimated (unknown intrinsics, as in the paper)"""
+    intrinsics: Path | None = None
+    """camera.json ({"model", "width", "height", "fx", "fy", "cx", "cy"}, optional
+    "pixel_convention": "opencv" (default, as `subscene synth` writes) or "colmap") with known
+    intrinsics, kept fixed in bundle adjustment; rescaled when the images are a resized copy"""
+    occluders: Path | None = None
+    """occluders.png of `subscene mask` (static pixels inside the object's box): CPU stereo
+    leaves their edge out (--dense-occluder-margin-px), and its outline check does not count
+    a view where one of them hides the object"""
+    max_features: int | None = opt(None, min=1)
+    """SIFT features per image; none: 8192, or 16384 with masks (COLMAP caps features before
+    it applies the mask)"""
+    cut_margin: float = opt(2.0, min=0.0)
+    """keypoints closer than this many of their own SIFT scales to black pixels (at or below
+    --dense-black-threshold) describe the cut in a cut-out view (the outline, a static
+    occluder's edge), not the object (see keypoints.py): incremental mapping takes their
+    observations out of the model after mapping and adjusts it again, global mapping leaves
+    their verified matches out of its view graph; 0: keep them (the workflow's frames that are
+    not cut out: raw, controlled, and masked_colmap, whose mask leaves the image whole)"""
+    max_image_size: int | None = opt(None, min=16)
+    """downscale images for feature extraction to this longest side (keypoints stay in
+    full-resolution pixels); none: full size"""
+    dense: str = opt("auto", choices=DENSE_MODES)
+    """cuda (COLMAP patch-match MVS), cpu (rectified stereo pairs,
+    subscene.reconstruction.densify), none, or auto (cuda when pycolmap has it, else cpu)"""
+    min_registered: int | None = opt(None, min=1)
+    """fewest registered images for status ok; none: max(5, half the images)"""
+    max_map_seconds: int | None = opt(None, min=1)
+    """stop incremental mapping after this long and keep what it has (a struggling mapper on
+    a bad subscene can take many minutes); none: no limit"""
+    threads: int = opt(-1, min=-1)
+    """CPU threads for feature extraction, matching, global mapping and CPU stereo (incremental
+    mapping runs on one, where it is repeatable); -1: all cores (give the workflow rule's
+    threads so that parallel jobs do not oversubscribe the machine)"""
+    seed: int = opt(0, min=0)
+    """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
+    map_attempts: int = opt(3, min=1)
+    """mapping tries (other seeds) while the largest model registers < 90% of the images or
+    puts over a quarter of its points outside the object's outline (cut-out views); a try
+    that registers no more images than the best one so far, or under a quarter of them
+    (nothing to join: the views do not connect), stops the tries"""
+    database: Path | None = None
+    """matched feature database shared by the runs on one frame set (e.g. both engines):
+    reused when it was made from the same images, masks and extraction/matching settings,
+    else built and written there; none: a private one"""
+    features: Path | None = None
+    """unmatched SIFT database shared by the runs on the same frames with and without COLMAP
+    masks (raw, masked_colmap): extracted once without masks, and a run with masks keeps the
+    keypoints inside them, which is what COLMAP's own masking does (it detects on the whole
+    image, then drops the keypoints under the mask); reused when made from the same images
+    and extraction settings, else built and written there; none: extract in every run"""
+    colmap: tuple[str, ...] = opt((), cli=False)
+    """pycolmap settings as SECTION.KEY=VALUE (sections: see COLMAP_SECTIONS), applied over
+    the ones this stage chooses; the command line gives them as repeated --colmap-option"""
+    densify: DensifyOptions = opt(factory=DensifyOptions, cli=False)
+    """CPU stereo settings (--dense-* options)"""
+
+    def dense_options(self) -> DensifyOptions:
+        """The CPU stereo settings, on this stage's threads."""
+        return replace(self.densify, threads=self.threads)
+
+    def cutout(self) -> CutoutOptions:
+        """How the keypoints at the cut, the mapping judge and CPU stereo read a cut-out view."""
+        return self.dense_options().cutout()
+
+    def __post_init__(self) -> None:
+        validate(self, "reconstruct")
+        if self.threads == 0:
+            raise ConfigError("reconstruct threads (--threads): 0 threads; give a positive "
+                              "number or -1 for all cores")
+        object.__setattr__(self, "colmap", tuple(self.colmap))
+        for item in self.colmap:
+            parse_colmap_option(item)

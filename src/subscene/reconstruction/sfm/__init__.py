@@ -1,0 +1,1 @@
+"""Structure from motion with pycolmap: settings, features, the shared database, mapping."""
