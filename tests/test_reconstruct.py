@@ -15,134 +15,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from support.turntable import gt_alignment, render_turntable, surface_distance, texture, umeyama
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.plyio import read_ply
 from subscene.reconstruction.reconstruct import (
     ReconStatus,
     ReconstructOptions,
-    _colmap_settings,
     load_intrinsics,
     reconstruct,
 )
+from subscene.reconstruction.sfm.settings import colmap_settings
 
-BOX = (70.0, 40.0, 30.0)  # mm, L x W x H, origin at the bottom centre, z up
-PLATE = 150.0  # mm, square turntable top under the box
-
-
-# ----------------------------------------------------------------- a scene with exact geometry
-
-def _texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
-    img = np.zeros((size, size, 3), np.float32)
-    for cell in (4, 8, 16, 32):
-        n = rng.random((size // cell + 1, size // cell + 1, 3)).astype(np.float32)
-        img += cv2.resize(n, (size, size), interpolation=cv2.INTER_CUBIC)[:size, :size]
-    img = ((img - img.min()) / (img.max() - img.min()) * 200 + 40).astype(np.uint8)
-    for _ in range(60):
-        colour = tuple(int(v) for v in rng.integers(0, 256, 3))
-        centre = tuple(int(v) for v in rng.integers(0, size, 2))
-        cv2.circle(img, centre, int(rng.integers(2, 14)), colour, -1)
-    return img
-
-
-def _faces() -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Planar faces as (corner, edge u, edge v): the plate first, then the box."""
-    L, W, H = BOX
-    P = PLATE / 2
-    a = np.array
-    return [
-        (a([-P, P, 0.0]), a([2 * P, 0, 0.0]), a([0, -2 * P, 0.0])),
-        (a([-L / 2, W / 2, H]), a([L, 0, 0.0]), a([0, -W, 0.0])),
-        (a([-L / 2, -W / 2, H]), a([L, 0, 0.0]), a([0, 0, -H])),
-        (a([L / 2, W / 2, H]), a([-L, 0, 0.0]), a([0, 0, -H])),
-        (a([L / 2, -W / 2, H]), a([0, W, 0.0]), a([0, 0, -H])),
-        (a([-L / 2, W / 2, H]), a([0, -W, 0.0]), a([0, 0, -H])),
-    ]
-
-
-def turntable_pose(k: int, n: int, dist: float = 220.0, elev_deg: float = 35.0) -> np.ndarray:
-    """T_cam_obj of frame k of n: the object turns once about z in front of a fixed camera."""
-    th = 2 * np.pi * k / n
-    rz = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
-    e = np.deg2rad(elev_deg)
-    target = np.array([0, 0, 15.0])
-    c = target + [0, -dist * np.cos(e), dist * np.sin(e)]
-    zc = (target - c) / np.linalg.norm(target - c)
-    xc = np.cross(zc, [0, 0, 1.0])
-    xc /= np.linalg.norm(xc)
-    r = np.stack([xc, np.cross(zc, xc), zc])
-    T = np.eye(4)
-    T[:3, :3] = r @ rz
-    T[:3, 3] = -r @ c
-    return T
-
-
-def render_turntable(out: Path, n: int = 20, width: int = 320, height: int = 240,
-                     seed: int = 0, pose=turntable_pose) -> Path:
-    """images/, masks/ and gt/ (camera.json, poses.json as `subscene synth` writes them);
-    ``pose(k, n)`` gives T_cam_obj of frame k."""
-    rng = np.random.default_rng(seed)
-    for d in ("images", "masks", "gt"):
-        (out / d).mkdir(parents=True, exist_ok=True)
-    f = 0.9 * width
-    K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]])
-    textures = [_texture(rng) for _ in _faces()]
-    frames = []
-    for k in range(n):
-        T = pose(k, n)
-        R, t = T[:3, :3], T[:3, 3]
-        cam_centre = -R.T @ t
-        img = np.zeros((height, width, 3), np.uint8)
-        mask = np.zeros((height, width), np.uint8)
-        # a convex box on a plate: back-face culling is the whole visibility test
-        for i, ((o, u, v), tex) in enumerate(zip(_faces(), textures, strict=True)):
-            centre = o + (u + v) / 2
-            normal = np.cross(u, v)
-            away = np.array([0, 0, 1.0]) if i == 0 else centre - [0, 0, BOX[2] / 2]
-            normal = normal if normal @ away > 0 else -normal
-            if normal @ (cam_centre - centre) <= 0:
-                continue
-            s = tex.shape[0]
-            H = K @ np.column_stack([R @ u / s, R @ v / s, R @ o + t])
-            warped = cv2.warpPerspective(tex, H, (width, height))
-            cover = cv2.warpPerspective(np.full((s, s), 255, np.uint8), H, (width, height),
-                                        flags=cv2.INTER_NEAREST) > 0
-            img[cover] = warped[cover]
-            mask[cover] = 255
-        name = f"{k + 1:06d}.jpg"
-        cv2.imwrite(str(out / "images" / name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
-        cv2.imwrite(str(out / "masks" / f"{name}.png"), mask)
-        frames.append({"frame": k + 1, "objects": {"1": T.tolist()}})
-    cam = {"model": "PINHOLE", "width": width, "height": height, "fx": f, "fy": f,
-           "cx": width / 2, "cy": height / 2}
-    (out / "gt" / "camera.json").write_text(json.dumps(cam))
-    (out / "gt" / "poses.json").write_text(json.dumps({"frames": frames}))
-    return out
-
-
-def surface_distance(p: np.ndarray) -> np.ndarray:
-    """Distance (mm) from object-frame points to the box surface or the plate."""
-    L, W, H = BOX
-    q = np.abs(p - [0, 0, H / 2]) - [L / 2, W / 2, H / 2]
-    d_box = np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
-    P = PLATE / 2
-    dx = np.maximum(np.abs(p[:, 0]) - P, 0)
-    dy = np.maximum(np.abs(p[:, 1]) - P, 0)
-    return np.minimum(d_box, np.sqrt(dx**2 + dy**2 + p[:, 2] ** 2))
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (s, R, t) minimising |s R src + t - dst|."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(xd.T @ xs / len(src))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / xs.var(0).sum())
-    return s, R, mu_d - s * R @ mu_s
-
+# ----------------------------------------------------------------- comparing reconstructions
 
 def assert_same_model(a: Path, b: Path, cloud: str, min_common: int) -> None:
     """Two reconstructions agree up to a similarity (the gauge a mapping's start fixes): the
@@ -164,20 +49,6 @@ def assert_same_model(a: Path, b: Path, cloud: str, min_common: int) -> None:
     assert abs(len(da) - len(db_)) <= 0.02 * len(da)
     moved = db_ @ rot.T * scale + shift
     assert np.median(cKDTree(da).query(moved)[0]) < 1e-3 * extent
-
-
-def gt_alignment(scene: Path, cameras_csv: Path) -> tuple[float, np.ndarray, np.ndarray, float]:
-    """SfM -> object frame (mm) from camera centres; also the mean camera-centre residual."""
-    poses = {f"{fr['frame']:06d}.jpg": np.array(fr["objects"]["1"])
-             for fr in json.loads((scene / "gt" / "poses.json").read_text())["frames"]}
-    with cameras_csv.open() as fh:
-        rows = list(csv.DictReader(fh))
-    sfm = np.array([[float(r["cx_world"]), float(r["cy_world"]), float(r["cz_world"])]
-                    for r in rows])
-    gt = np.array([-poses[r["image"]][:3, :3].T @ poses[r["image"]][:3, 3] for r in rows])
-    s, R, t = umeyama(sfm, gt)
-    residual = float(np.linalg.norm((s * (R @ sfm.T)).T + t - gt, axis=1).mean())
-    return s, R, t, residual
 
 
 def cloud_in_object_frame(recon: Path, name: str, scene: Path) -> np.ndarray:
@@ -445,7 +316,7 @@ def test_colmap_options_reach_pycolmap():
         "matching.guided_matching=true", "verification.ransac.max_error=2.5",
         "sift.normalization=l2", "mapping.mapper.global_positioning.loss_function_scale=0.25",
         "incremental.min_num_matches=99"))  # incremental only: not applied to global
-    s = _colmap_settings(opts, None, None)
+    s = colmap_settings(opts, None, None)
     assert s.extraction.sift.peak_threshold == 0.01
     assert s.extraction.sift.max_num_features == 500
     assert s.matching.guided_matching is True
@@ -453,7 +324,7 @@ def test_colmap_options_reach_pycolmap():
     assert s.extraction.sift.normalization.name == "L2"
     assert s.pipeline.mapper.global_positioning.loss_function_scale == 0.25
     assert s.pipeline.min_num_matches != 99
-    inc = _colmap_settings(ReconstructOptions(colmap=("incremental.min_num_matches=99",)), None, None)
+    inc = colmap_settings(ReconstructOptions(colmap=("incremental.min_num_matches=99",)), None, None)
     assert inc.pipeline.min_num_matches == 99
 
 
@@ -482,7 +353,7 @@ def test_cli_passes_repeated_colmap_options_and_threads(scene, tmp_path):
     text = parser.format_help()
     assert "--colmap-option" in text and "(default: 640)" in text and "--dense-max-size" in text
     from subscene.core.options import from_args
-    from subscene.reconstruction.densify import DensifyOptions
+    from subscene.reconstruction.options import DensifyOptions
 
     args = parser.parse_args([str(scene / "images"), "--out", "x", "--threads", "2",
                               "--colmap-option", "sift.peak_threshold=0.01",
@@ -611,68 +482,71 @@ class _FakeModel:
         return 100
 
 
+class _FakeMapper:
+    """A mapping engine whose try with seed k gives ``maps(k)``; records the seeds tried."""
+
+    def __init__(self, engine: str, maps) -> None:
+        self.engine, self.maps, self.seeds = engine, maps, []
+
+    def map(self, out: Path, seed: int) -> dict:
+        self.seeds.append(seed)
+        return self.maps(seed)
+
+
+def _judge_by_outside(model: _FakeModel):
+    from subscene.reconstruction.sfm.mapping import Judgement
+
+    return Judgement(outside=model.outside)
+
+
 @pytest.mark.parametrize("engine, tries", [("global", 2), ("incremental", 1)])
-def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, monkeypatch, engine,
-                                                             tries):
+def test_a_global_mapping_without_a_model_tries_another_seed(tmp_path, engine, tries):
     """GLOMAP's random start can collapse (no model at all); the next seed may map the set.
     An incremental mapping without a model found no initial pair: no second seed."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import map_with_retries
 
-    seeds: list[int] = []
-
-    def fake_map(db, images, out, opts, settings, seed, fixed):
-        seeds.append(seed)
-        return {} if seed == 0 else {0: _FakeModel(10)}
-
-    monkeypatch.setattr(rc, "_map", fake_map)
-    opts = ReconstructOptions(engine=engine)
-    models, attempts, _ = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts, None,
-                                               False, 10)
-    assert attempts == tries and seeds == list(range(tries))
+    mapper = _FakeMapper(engine, lambda seed: {} if seed == 0 else {0: _FakeModel(10)})
+    mapped = map_with_retries(mapper, tmp_path, 10, seed=0, attempts=3)
+    assert mapped.tries == tries and mapper.seeds == list(range(tries))
+    models = mapped.chosen.models
     assert (models[0].num_reg_images() == 10) if engine == "global" else models == {}
 
-    seeds.clear()
-    monkeypatch.setattr(rc, "_map", lambda *a: seeds.append(a[5]) or {})
+    mapper = _FakeMapper(engine, lambda seed: {})
     (tmp_path / "m2").mkdir()
-    models, attempts, _ = rc._map_with_retries(tmp_path / "db2", tmp_path, tmp_path / "m2",
-                                               opts, None, False, 10)
+    mapped = map_with_retries(mapper, tmp_path / "m2", 10, seed=0, attempts=3)
     # two empty global tries in a row: the set does not map, stop
-    assert models == {} and attempts == tries
+    assert mapped.chosen.models == {} and mapped.tries == tries and mapped.model is None
 
 
 @pytest.mark.parametrize("engine", ["global", "incremental"])
-def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, monkeypatch, engine):
+def test_a_model_that_contradicts_the_outline_is_mapped_again(tmp_path, engine):
     """Every view registered but the cameras wrong (GLOMAP's folded banana): another seed,
     and the model that agrees with the outlines is kept; when none does, the least wrong."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import map_with_retries
+
+    def run(folder: str, maps):
+        (tmp_path / folder).mkdir()
+        mapped = map_with_retries(_FakeMapper(engine, maps), tmp_path / folder, 10, seed=0,
+                                  attempts=3, judge=_judge_by_outside)
+        return mapped.chosen.models, mapped.tries, mapped.chosen.judgement.outside
 
     outside = {0: 0.9, 1: 0.04, 2: 0.5}
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, outside[a[5]])})
-    opts = ReconstructOptions(engine=engine)
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path, opts,
-                                                   None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m1", lambda seed: {0: _FakeModel(10, outside[seed])})
     assert attempts == 2 and share == 0.04 and models[0].outside == 0.04
 
     outside.update({1: 0.3})
-    (tmp_path / "m2").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m2",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m2", lambda seed: {0: _FakeModel(10, outside[seed])})
     assert attempts == 3 and share == 0.3 and models[0].outside == 0.3
 
     # a wrong model is kept over a later try that found none (GLOMAP's multi truck)
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: _FakeModel(10, 0.9)} if a[5] == 0 else {})
-    (tmp_path / "m3").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m3",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m3", lambda seed: {0: _FakeModel(10, 0.9)} if seed == 0
+                                  else {})
     assert share == 0.9 and models[0].n == 10
 
     # ... and over a fragment of two views that fits its outlines (the multi truck's third
     # incremental seed): that fragment would be NA, the least wrong full model is a cloud
     tries = {0: _FakeModel(10, 0.73), 1: _FakeModel(10, 0.57), 2: _FakeModel(2, 0.03)}
-    monkeypatch.setattr(rc, "_map", lambda *a: {0: tries[a[5]]})
-    (tmp_path / "m4").mkdir()
-    models, attempts, share = rc._map_with_retries(tmp_path / "db", tmp_path, tmp_path / "m4",
-                                                   opts, None, False, 10, lambda m: m.outside)
+    models, attempts, share = run("m4", lambda seed: {0: tries[seed]})
     assert attempts == 3 and share == 0.57 and models[0].n == 10
 
 
@@ -680,7 +554,7 @@ def test_outline_share_is_low_for_a_correct_model_and_high_for_a_wrong_one(incre
                                                                          tmp_path):
     import pycolmap
 
-    from subscene.reconstruction.densify import outline_check
+    from subscene.reconstruction.outline import outline_check
 
     status = json.loads((incremental / "status.json").read_text())
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
@@ -712,13 +586,13 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     import pycolmap
     from scipy.spatial.transform import Rotation
 
-    from subscene.reconstruction import reconstruct as rc
-    from subscene.reconstruction.densify import outline_check
+    from subscene.reconstruction.outline import outline_check
+    from subscene.reconstruction.sfm.mapping import drop_views_against_outline
 
     rec = pycolmap.Reconstruction(str(incremental / "sparse"))
     shares = outline_check(rec, scene / "images").view_shares
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
-    assert rc._drop_views_against_outline(rec, shares, settings) == []
+    settings = colmap_settings(ReconstructOptions(), None, None)
+    assert drop_views_against_outline(rec, shares, settings) == []
     n = rec.num_reg_images()
     victim = rec.images[sorted(rec.reg_image_ids())[n // 2]]
     centre = np.median([p.xyz for p in rec.points3D.values()], axis=0)
@@ -730,7 +604,7 @@ def test_a_view_registered_on_the_wrong_side_is_taken_out_of_the_model(increment
     shares = outline_check(rec, scene / "images").view_shares
     others = [s for i, s in shares.items() if i != victim.image_id]
     assert shares[victim.image_id] > 0.2 > max(others)
-    assert rc._drop_views_against_outline(rec, shares, settings) == [victim.name]
+    assert drop_views_against_outline(rec, shares, settings) == [victim.name]
     assert rec.num_reg_images() == n - 1 and victim.image_id not in set(rec.reg_image_ids())
     assert outline_check(rec, scene / "images").outside < 0.1
 
@@ -741,8 +615,8 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     camera (the multi truck's focal length 5 % short). The model is adjusted without them."""
     import pycolmap
 
-    from subscene.reconstruction import reconstruct as rc
     from subscene.reconstruction.keypoints import cut_keypoints
+    from subscene.reconstruction.sfm.mapping import adjust_without_cut
 
     db = tmp_path / "features.db"
     out = tmp_path / "recon"
@@ -768,8 +642,8 @@ def test_observations_at_the_cut_leave_the_model_before_it_is_adjusted_again(sce
     assert np.mean(before[True]) > 1.5 * np.mean(before[False])
     k1 = rec.cameras[1].params[3]
     error = rec.compute_mean_reprojection_error()
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
-    removed = rc._adjust_without_cut(rec, near, settings)
+    settings = colmap_settings(ReconstructOptions(), None, None)
+    removed = adjust_without_cut(rec, near, settings)
     after = errors()
     assert removed["observations"] == len(before[True]) and not after[True]
     # a point left with one view goes, and it had at most that one away from the cut
@@ -786,9 +660,9 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
     """Raw frames of a turntable: the object turns in front of a textured wall that never
     moves. Its matches stand still in every pair, so mapping (minutes of tries ending in a
     smeared model or none) is not run; the object alone on black maps as before."""
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.sfm.mapping import Mapper
 
-    wall = cv2.resize(_texture(np.random.default_rng(7)), (320, 240))
+    wall = cv2.resize(texture(np.random.default_rng(7)), (320, 240))
     raw = tmp_path / "raw"
     raw.mkdir()
     for img_path in sorted((scene / "images").iterdir()):
@@ -797,7 +671,8 @@ def test_a_fixed_camera_on_a_static_background_is_na_before_mapping(scene, tmp_p
         img[mask == 0] = wall[mask == 0]
         cv2.imwrite(str(raw / img_path.name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
     mapped: list[int] = []
-    monkeypatch.setattr(rc, "_map", lambda *a: mapped.append(a[5]) or {})
+    # the mapper records its tries and maps nothing (a raw set's real mapping takes minutes)
+    monkeypatch.setattr(Mapper, "map", lambda self, out, seed: mapped.append(seed) or {})
     out = tmp_path / "recon"
     res = reconstruct(raw, out, ReconstructOptions(engine="global"))
     status = json.loads((out / "status.json").read_text())
@@ -830,15 +705,16 @@ def test_matching_a_sample_of_pairs_first_leaves_the_matches_as_they_were(scene,
     the one matching all pairs at once gives, pair for pair and in the same order."""
     import pycolmap
 
-    from subscene.reconstruction import reconstruct as rc
+    from subscene.reconstruction.reconstruct import list_images
+    from subscene.reconstruction.sfm.database import extract_and_match
 
-    names = rc.list_images(scene / "images")
-    settings = rc._colmap_settings(ReconstructOptions(), None, None)
+    names = list_images(scene / "images")
+    settings = colmap_settings(ReconstructOptions(), None, None)
     geometries = []
     for max_stationary in (1.0, 0.5):
         db = tmp_path / f"{max_stationary}.db"
         seconds: dict[str, float] = {}
-        rc._extract_and_match(db, scene / "images", names, settings, "exhaustive", True,
+        extract_and_match(db, scene / "images", names, settings, "exhaustive", True,
                               seconds, max_stationary=max_stationary)
         assert ("probe" in seconds) == (max_stationary < 1)
         database = pycolmap.Database.open(db)
@@ -854,10 +730,8 @@ def test_incremental_mapping_is_repeatable_on_one_database(scene, tmp_path):
     """Two threads let COLMAP's incremental mapping come out slightly different on the same
     matches (the demo truck's reference 31.8 or 33.6 mm wide); it maps on one thread, and
     a rerun on the same database gives the same model byte for byte."""
-    from subscene.reconstruction import reconstruct as rc
-
     for engine, threads in (("incremental", 1), ("global", 2)):
-        settings = rc._colmap_settings(ReconstructOptions(engine=engine, threads=2), None, None)
+        settings = colmap_settings(ReconstructOptions(engine=engine, threads=2), None, None)
         assert settings.pipeline.num_threads == threads
     db = tmp_path / "db" / "database.db"
     models = []
