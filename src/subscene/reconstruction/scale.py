@@ -1,12 +1,10 @@
 """``subscene scale``: bring a reconstruction to millimetres from measured pairs (paper §4.2).
 
-Each measured pair is two surface points with a known physical distance, marked (or, for a
-generated scene, projected) in several video frames. Both points are triangulated with the
-reconstruction's own cameras: undistort each pixel with the image's camera, RANSAC over view
-pairs against outlier clicks, linear (DLT) triangulation from the inliers, then Gauss-Newton
-on the pixel reprojection error. The scale factor is the mean (or median) over the scale
-pairs of ``distance_mm / triangulated distance``; a held-out pair checks it, as the paper
-verified its scale "using another set of points".
+Each measured pair (:mod:`~subscene.reconstruction.measurements`) is two surface points with
+a known physical distance; both points are triangulated with the reconstruction's own cameras
+(:mod:`~subscene.reconstruction.triangulation`). The scale factor is the mean (or median) over
+the scale pairs of ``distance_mm / triangulated distance``; a held-out pair checks it, as the
+paper verified its scale "using another set of points".
 
 Pixel positions in measurements.json follow OpenCV's convention (centre of the top-left pixel
 at (0, 0)); COLMAP puts it at (0.5, 0.5), hence ``pixel_offset = 0.5`` by default.
@@ -15,7 +13,6 @@ at (0, 0)); COLMAP puts it at (0.5, 0.5), hence ``pixel_offset = 0.5`` by defaul
 from __future__ import annotations
 
 import argparse
-import itertools
 import logging
 import math
 from dataclasses import asdict, dataclass, field
@@ -27,6 +24,8 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import read_json, write_json
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.core.plyio import read_ply, write_ply
+from subscene.reconstruction.measurements import MeasuredPair, load_pairs
+from subscene.reconstruction.triangulation import View, load_views, triangulate
 
 logger = logging.getLogger(__name__)
 
@@ -68,25 +67,6 @@ class ScaleOptions:
         except (KeyError, IndexError, ValueError) as exc:
             raise ConfigError(f"scale image_name (--image-name): {self.image_name!r} is not a "
                               "format with {frame}, e.g. {frame:06d}.jpg") from exc
-
-
-@dataclass(frozen=True)
-class Observation:
-    """Both points of a pair as seen in one video frame (OpenCV pixels)."""
-
-    frame: int
-    p1_px: tuple[float, float]
-    p2_px: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class MeasuredPair:
-    """One pair of measurements.json, checked."""
-
-    name: str
-    distance_mm: float
-    observations: tuple[Observation, ...]
-    object_id: int | None = None
 
 
 @dataclass
@@ -142,192 +122,9 @@ class ScaleReport:
         return asdict(self)
 
 
-@dataclass
-class _View:
-    name: str
-    cam_from_world: np.ndarray  # 3x4
-    camera: object  # pycolmap.Camera
-    camera_id: int
-    centre: np.ndarray
-
-
-def load_views(sparse_dir: Path) -> dict[str, _View]:
-    """Registered images of a COLMAP model, by image name."""
-    import pycolmap
-
-    sparse_dir = Path(sparse_dir)
-    if not (sparse_dir / "images.bin").is_file() and not (sparse_dir / "images.txt").is_file():
-        raise InputError(f"{sparse_dir}: not a COLMAP model (no images.bin/images.txt); pass the "
-                         "reconstruction's sparse/ folder")
-    rec = pycolmap.Reconstruction(str(sparse_dir))
-    views = {}
-    for im in rec.images.values():
-        if not im.has_pose:
-            continue
-        m = np.asarray(im.cam_from_world().matrix(), dtype=np.float64)
-        views[im.name] = _View(im.name, m, rec.cameras[im.camera_id], int(im.camera_id),
-                               np.asarray(im.projection_center(), dtype=np.float64))
-    return views
-
-
-def _dlt(rays: np.ndarray, mats: np.ndarray) -> np.ndarray:
-    """Linear triangulation from normalised image points (n, 2) and [R|t] matrices (n, 3, 4)."""
-    a = np.concatenate([rays[:, 0:1] * mats[:, 2] - mats[:, 0], rays[:, 1:2] * mats[:, 2] - mats[:, 1]])
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    _, _, vt = np.linalg.svd(a)
-    x = vt[-1]
-    return x[:3] / x[3] if abs(x[3]) > 1e-15 else np.full(3, np.nan)
-
-
-def _reproject(x: np.ndarray, views: list[_View]) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (n, 2) of world point x in each view and its depth in each."""
-    mats = np.stack([v.cam_from_world for v in views])
-    pc = mats[:, :, :3] @ x + mats[:, :, 3]
-    px = np.empty((len(views), 2))
-    ids = np.array([v.camera_id for v in views])
-    for cid in np.unique(ids):
-        idx = np.flatnonzero(ids == cid)
-        px[idx] = np.asarray(views[idx[0]].camera.img_from_cam(pc[idx], check_cheirality=False))
-    return px, pc[:, 2]
-
-
-def triangulate(pixels: np.ndarray, views: list[_View], o: ScaleOptions) -> dict:
-    """Robustly triangulate one point seen at ``pixels`` (COLMAP convention) in ``views``."""
-    from scipy.optimize import least_squares
-
-    n = len(views)
-    if n < o.min_views:
-        return {"ok": False, "reason": f"seen in {n} registered image(s), need {o.min_views}"}
-    rays = np.stack([np.asarray(v.camera.cam_from_img(p[None, :]))[0] for v, p in zip(views, pixels, strict=True)])
-    mats = np.stack([v.cam_from_world for v in views])
-    best_in, best_err = None, np.inf
-    combos = list(itertools.combinations(range(n), 2))
-    if len(combos) > o.max_hypotheses:
-        pick = np.random.default_rng(0).choice(len(combos), o.max_hypotheses, replace=False)
-        combos = [combos[k] for k in np.sort(pick)]
-    for i, j in combos:
-        x = _dlt(rays[[i, j]], mats[[i, j]])
-        if not np.isfinite(x).all():
-            continue
-        px, depth = _reproject(x, views)
-        err = np.linalg.norm(px - pixels, axis=1)
-        inl = (err < o.ransac_px) & (depth > 0)
-        score = err[inl].sum() if inl.any() else np.inf
-        if best_in is None or inl.sum() > best_in.sum() or (inl.sum() == best_in.sum() and score < best_err):
-            best_in, best_err = inl, score
-    if best_in is None or best_in.sum() < o.min_views:
-        return {"ok": False, "reason": f"no {o.min_views} of {n} views agree within {o.ransac_px} px"}
-    idx = np.flatnonzero(best_in)
-    sel = [views[k] for k in idx]
-    x0 = _dlt(rays[idx], mats[idx])
-
-    def resid(x: np.ndarray) -> np.ndarray:
-        return (_reproject(x, sel)[0] - pixels[idx]).ravel()
-
-    x = least_squares(resid, x0, method="lm").x if len(idx) >= 2 else x0
-    px, depth = _reproject(x, sel)
-    err = np.linalg.norm(px - pixels[idx], axis=1)
-    dirs = np.stack([v.centre for v in sel]) - x
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    angle = float(np.degrees(np.arccos(np.clip((dirs @ dirs.T).min(), -1, 1))))
-    if angle < o.min_angle_deg:
-        return {"ok": False, "reason": f"triangulation angle {angle:.2f} deg < {o.min_angle_deg}"}
-    if (depth <= 0).any():
-        return {"ok": False, "reason": "triangulated point is behind a camera"}
-    return {"ok": True, "xyz": x, "n_views": int(len(idx)), "n_obs": n,
-            "reproj_px": float(np.sqrt((err**2).mean())), "angle_deg": angle}
-
-
-# --------------------------------------------------------------------------- measurements.json
-
-def _number(value: object, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{what}: {value!r} is not a number")
-    if not math.isfinite(value):
-        raise InputError(f"{what}: {value!r} is not a finite number")
-    return float(value)
-
-
-def _pixel(value: object, what: str) -> tuple[float, float]:
-    if not isinstance(value, list | tuple) or len(value) != 2:
-        raise InputError(f"{what}: {value!r} is not a pixel [u, v]")
-    return _number(value[0], what), _number(value[1], what)
-
-
-def _observation(obs: object, what: str) -> Observation:
-    if not isinstance(obs, dict):
-        raise InputError(f"{what}: {obs!r} is not an object with frame, p1_px, p2_px")
-    for key in ("frame", "p1_px", "p2_px"):
-        if key not in obs:
-            raise InputError(f"{what}: no {key!r}")
-    frame = obs["frame"]
-    if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
-        raise InputError(f"{what} frame: {frame!r} is not a frame number (an integer >= 0)")
-    return Observation(frame, _pixel(obs["p1_px"], f"{what} p1_px"),
-                       _pixel(obs["p2_px"], f"{what} p2_px"))
-
-
-def _pair(raw: object, index: int, path: Path) -> MeasuredPair:
-    where = f"{path}: pairs[{index}]"
-    if not isinstance(raw, dict):
-        raise InputError(f"{where} is {raw!r}, not an object with name, distance_mm and "
-                         "observations (see docs/contracts.md)")
-    for key in ("name", "distance_mm", "observations"):
-        if key not in raw:
-            raise InputError(f"{where} ({raw.get('name', '?')!r}) lacks {key!r}")
-    name = raw["name"]
-    if not isinstance(name, str) or not name.strip():
-        raise InputError(f"{where} name: {name!r} is not a non-empty string")
-    where = f"{path}: pair {name!r}"
-    distance = _number(raw["distance_mm"], f"{where} distance_mm")
-    if distance <= 0:
-        raise InputError(f"{where} distance_mm: {raw['distance_mm']!r} is not a positive "
-                         "distance; give the measured length between p1 and p2 in mm")
-    observations = raw["observations"]
-    if not isinstance(observations, list):
-        raise InputError(f"{where} observations: {observations!r} is not a list")
-    object_id = raw.get("object_id")
-    if object_id is not None and (isinstance(object_id, bool) or not isinstance(object_id, int)):
-        raise InputError(f"{where} object_id: {object_id!r} is not an integer id")
-    return MeasuredPair(
-        name, distance,
-        tuple(_observation(o, f"{where} observations[{k}]") for k, o in enumerate(observations)),
-        object_id)
-
-
-def load_pairs(measurements: Path, object_id: int | None = None
-               ) -> tuple[list[MeasuredPair], str]:
-    """The checked pairs (of ``object_id``, if given) and the file's units.
-
-    A malformed file is an InputError naming the file, the pair and the field: a wrong
-    distance would give a wrong scale that still looks like one.
-    """
-    measurements = Path(measurements)
-    data = read_json(measurements, "measurements file")
-    if not isinstance(data, dict):
-        raise InputError(f"{measurements}: not an object with a 'pairs' list (docs/contracts.md)")
-    units = data.get("units", "mm")
-    if units != "mm":
-        raise InputError(f"{measurements}: units {units!r}; give distance_mm in millimetres "
-                         "with \"units\": \"mm\"")
-    raw = data.get("pairs")
-    if not isinstance(raw, list):
-        raise InputError(f"{measurements}: 'pairs' is {raw!r}, not a list of pairs "
-                         "(see docs/contracts.md)")
-    pairs = [_pair(p, i, measurements) for i, p in enumerate(raw)]
-    names = [p.name for p in pairs]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise InputError(f"{measurements}: pair name(s) {twice} appear more than once; names "
-                         "choose the scale and held-out pairs, so give each pair its own")
-    if object_id is not None:
-        pairs = [p for p in pairs if p.object_id == object_id]
-    return pairs, units
-
-
 # --------------------------------------------------------------------------- scale
 
-def measure_pair(pair: MeasuredPair, views: dict[str, _View], o: ScaleOptions) -> PairResult:
+def measure_pair(pair: MeasuredPair, views: dict[str, View], o: ScaleOptions) -> PairResult:
     """Triangulate both points of a pair -> SfM-unit distance and diagnostics."""
     out = PairResult(name=pair.name, true_mm=pair.distance_mm,
                      n_observations=len(pair.observations))
