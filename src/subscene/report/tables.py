@@ -10,7 +10,6 @@ with the reason of the first failing stage, so the tables always fill.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import os
@@ -23,23 +22,26 @@ from typing import Any
 import pandas as pd
 
 from subscene.core.atomic import atomic_path
-from subscene.core.errors import InputError
 from subscene.core.groundtruth import PAPER_DIMENSION_SUBJECTS, SUBJECT_ORDER
 from subscene.core.options import add_options, from_args, opt, validate
-from subscene.report.record import (
-    DIMENSIONS,
-    ENGINES,
-    INTRINSIC_KEYS,
-    RECORD_SCHEMA,
-    VARIANTS,
-)
+from subscene.report.record import DIMENSIONS, INTRINSIC_KEYS, VARIANTS
 from subscene.report.record import integer as _int
 from subscene.report.record import num as _num
+from subscene.report.records import (
+    SCENE_ORDER,
+    VARIANT_ORDER,
+    engines_of,
+    first_ok,
+    load_record,
+    paper_order,
+    pick,
+    read_id_table,
+    records_frame,
+    sort_paper_order,
+    subjects_of,
+)
 
 logger = logging.getLogger(__name__)
-# Display order in tables: the pipeline's output first, then what it is compared with.
-VARIANT_ORDER = ("masked", "masked_colmap", "raw", "controlled", "reference")
-SCENE_ORDER = ("uncontrolled", "controlled", "multi", "orbit")
 NA = "NA"
 
 # Tables 5-7 column groups: (variant, label).
@@ -48,51 +50,6 @@ VARIANT_GROUPS = (
     ("masked_colmap", "Masked (COLMAP mask)"),
     ("raw", "Raw"),
 )
-
-RECONSTRUCTION_COLUMNS = [
-    "video", "object", "subject", "scene_kind", "variant", "engine",
-    "n_points", "o2s", "mean", "sd", "mean_gt", "sd_gt",
-    "scale_factor", "scale_error_mm", "scale_error_pct",
-    "dense", "n_registered", "n_images", "status", "reason",
-    # beyond the brief's list, still useful to a reader of the CSV
-    "failed_stage", "n_points_sparse", "n_reference", "median", "p95", "max", "units",
-    "registration_fitness", "registration_rmse", "mean_reprojection_error",
-    "outside_fraction", "sparse_outside_fraction", "stationary_fraction", "near_fraction",
-    "coverage_fraction", "matcher", "camera_model", "n_noisy", "n_clean",
-]
-
-COUNT_COLUMNS = ("n_points", "n_points_sparse", "n_reference", "n_registered", "n_images",
-                 "n_noisy", "n_clean")
-
-# --------------------------------------------------------------------------- records
-
-
-def load_record(path: Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        rec = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read record {path}: {exc}; rebuild it with `subscene record`") from exc
-    if not isinstance(rec, dict) or rec.get("schema") != RECORD_SCHEMA:
-        raise InputError(f"{path} is not a subscene record (schema {RECORD_SCHEMA}); "
-                         "write it with `subscene record`")
-    for key in ("video", "object", "subject", "scene_kind", "variant", "engine"):
-        rec.setdefault(key, None)
-    rec.setdefault("metrics", {})
-    rec["_path"] = str(path)
-    return rec
-
-
-def record_row(rec: dict[str, Any]) -> dict[str, Any]:
-    """The record as one tidy ``reconstruction.csv`` row (missing values → None)."""
-    m = rec.get("metrics") or {}
-    row = {k: rec.get(k) for k in ("video", "object", "subject", "scene_kind", "variant", "engine",
-                                   "status", "reason", "failed_stage")}
-    for key in RECONSTRUCTION_COLUMNS:
-        if key not in row:
-            row[key] = m.get(key)
-    return {k: row[k] for k in RECONSTRUCTION_COLUMNS}
-
 
 # --------------------------------------------------------------------------- formatting
 
@@ -131,11 +88,6 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]],
              "|" + "|".join(":---" if i < n_label_cols else "---:" for i in range(len(header))) + "|"]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
-
-
-def _order(values: Iterable[Any], preferred: Sequence[str]) -> list[str]:
-    uniq = {str(v) for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))}
-    return [p for p in preferred if p in uniq] + sorted(uniq - set(preferred))
 
 
 # --------------------------------------------------------------------------- writers
@@ -179,24 +131,6 @@ class _Writer:
         return path
 
 
-def _pick(df: pd.DataFrame, **where: Any) -> pd.DataFrame:
-    mask = pd.Series(True, index=df.index)
-    for key, value in where.items():
-        if isinstance(value, list | tuple | set):
-            mask &= df[key].isin(list(value))
-        else:
-            mask &= df[key] == value
-    return df[mask]
-
-
-def _one(df: pd.DataFrame) -> pd.Series | None:
-    """The row to show for one table cell: an ok record before an NA one."""
-    if df.empty:
-        return None
-    ok = df[df["status"] == "ok"]
-    return (ok if not ok.empty else df).iloc[0]
-
-
 def _table2(df: pd.DataFrame, recs: list[dict[str, Any]], engines: list[str],
             subjects: list[str], w: _Writer) -> None:
     ref = df[df["variant"] == "reference"]
@@ -207,7 +141,7 @@ def _table2(df: pd.DataFrame, recs: list[dict[str, Any]], engines: list[str],
     for subject in subjects:
         cells: list[str] = [subject.capitalize()]
         for engine in engines:
-            r = _one(_pick(ref, subject=subject, engine=engine))
+            r = first_ok(pick(ref, subject=subject, engine=engine))
             noisy = None if r is None else r["n_noisy"]
             clean = None if r is None else r["n_clean"]
             tidy.append({"subject": subject, "engine": engine, "noisy": noisy, "clean": clean,
@@ -241,7 +175,7 @@ def _dimension_records(recs: list[dict[str, Any]]) -> dict[tuple[str, str], dict
 
 def _table3_4(recs: list[dict[str, Any]], engines: list[str], w: _Writer) -> pd.DataFrame:
     chosen = _dimension_records(recs)
-    subjects = _order((s for s, _ in chosen), SUBJECT_ORDER)
+    subjects = paper_order((s for s, _ in chosen), SUBJECT_ORDER)
     tidy: list[dict[str, Any]] = []
     rows: list[list[str]] = []
     for subject in subjects:
@@ -304,9 +238,9 @@ def _table5_7(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     groups = _variant_groups(single)
     # the paper's rows are the uncontrolled turntable videos; other kinds (orbit) follow,
     # labelled, so they never overwrite an uncontrolled cell
-    kinds = _order(single["scene_kind"], SCENE_ORDER)
+    kinds = paper_order(single["scene_kind"], SCENE_ORDER)
     row_keys = [(k, s) for k in kinds
-                for s in _order(single.loc[single["scene_kind"] == k, "subject"], SUBJECT_ORDER)]
+                for s in paper_order(single.loc[single["scene_kind"] == k, "subject"], SUBJECT_ORDER)]
     for number, engine in enumerate(engines, start=5):
         name = f"table{number}_{engine}"
         tidy, rows = [], []
@@ -314,7 +248,7 @@ def _table5_7(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
             label = subject.capitalize() + ("" if kind == "uncontrolled" else f" ({kind})")
             cells = [label]
             for variant, _label in groups:
-                r = _one(_pick(single, scene_kind=kind, subject=subject, engine=engine,
+                r = first_ok(pick(single, scene_kind=kind, subject=subject, engine=engine,
                                variant=variant))
                 vals = {k: (None if r is None else r[k]) for k in ("n_points", "o2s", "mean", "sd")}
                 tidy.append({"scene_kind": kind, "subject": subject, "engine": engine,
@@ -337,14 +271,14 @@ def _table5_7(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
 
 def _table8(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     multi = df[df["scene_kind"] == "multi"]
-    variants = _order(multi["variant"], VARIANT_ORDER)
+    variants = paper_order(multi["variant"], VARIANT_ORDER)
     show_variant = len(variants) > 1
     tidy, rows = [], []
     for engine in engines:
         first = True
-        for subject in _order(multi["subject"], SUBJECT_ORDER):
+        for subject in paper_order(multi["subject"], SUBJECT_ORDER):
             for variant in variants:
-                r = _one(_pick(multi, subject=subject, engine=engine, variant=variant))
+                r = first_ok(pick(multi, subject=subject, engine=engine, variant=variant))
                 if r is None:
                     continue
                 tidy.append({"engine": engine, "subject": subject, "object": r["object"],
@@ -369,8 +303,7 @@ def _table9(id_tables: Sequence[Path], w: _Writer) -> None:
     used: set[str] = set()
     for i, src in enumerate(id_tables):
         src = Path(src)
-        if not src.is_file():
-            raise InputError(f"ID table {src} does not exist; pass the profiles stage's table9.csv")
+        df = read_id_table(src)
         # results/{video}/ids.csv: the folder names the video
         tag = "".join(c if c.isalnum() or c in "-_" else "_" for c in (src.parent.name or src.stem))
         name = "table9" if len(id_tables) == 1 else f"table9_{tag}"
@@ -381,7 +314,6 @@ def _table9(id_tables: Sequence[Path], w: _Writer) -> None:
         with atomic_path(target) as tmp:
             shutil.copyfile(src, tmp)
         w.written.append(target)
-        df = pd.read_csv(src, dtype=str, keep_default_na=False)
         header = [c.replace("_", " ").capitalize() for c in df.columns]
         w.md(name, "Table 9" if len(id_tables) == 1 else f"Table 9 ({tag})",
              "Track IDs of each object before and after the correction (merge).",
@@ -392,7 +324,7 @@ def _pick_records(recs: list[dict[str, Any]], subject: str, variants: Sequence[s
                   want: str) -> tuple[str | None, list[dict[str, Any]]]:
     """Records of ``subject`` (else the first subject that has any) in the first variant found."""
     usable = [r for r in recs if r.get(want) and r.get("scene_kind") != "multi"]
-    subjects = _order((r["subject"] for r in usable), [subject, *SUBJECT_ORDER])
+    subjects = paper_order((r["subject"] for r in usable), [subject, *SUBJECT_ORDER])
     for s in subjects:
         for variant in variants:
             found = [r for r in usable if r["subject"] == s and r["variant"] == variant]
@@ -463,7 +395,7 @@ def _intrinsics_cells(label: str, intr: dict[str, Any] | None) -> list[str]:
 
 def _gt_table(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     """Beyond the paper: every cloud against the generator's true mesh."""
-    sub = _sorted(df[df["variant"].isin(VARIANTS)], ["scene_kind", "subject", "variant", "engine"],
+    sub = sort_paper_order(df[df["variant"].isin(VARIANTS)], ["scene_kind", "subject", "variant", "engine"],
                   engines)
     cols = ["video", "scene_kind", "subject", "variant", "engine", "mean_gt", "sd_gt",
             "scale_error_pct", "status"]
@@ -490,19 +422,7 @@ def _scale_pairs(recs: list[dict[str, Any]], engines: Sequence[str]) -> pd.DataF
                 rows.append({**{k: rec.get(k) for k in SCALE_PAIR_COLUMNS[:5]},
                              **{k: pair.get(k) for k in SCALE_PAIR_COLUMNS[5:]}})
     df = pd.DataFrame(rows, columns=SCALE_PAIR_COLUMNS)
-    return _sorted(df, ["scene_kind", "subject", "video", "variant", "engine"], engines)
-
-
-def _sorted(df: pd.DataFrame, by: list[str], engines: Sequence[str]) -> pd.DataFrame:
-    """Rows in the paper's order (scene, subject, variant, engine); unknown values last, A–Z."""
-    orders = {"scene_kind": SCENE_ORDER, "subject": SUBJECT_ORDER, "variant": VARIANT_ORDER,
-              "engine": tuple(engines)}
-
-    def key(col: pd.Series) -> pd.Series:
-        rank = {v: f"{i:03d}" for i, v in enumerate(orders.get(str(col.name), ()))}
-        return col.map(lambda v: rank.get(v, f"999{v}"))
-
-    return df.sort_values(by=by, key=key, kind="stable")
+    return sort_paper_order(df, ["scene_kind", "subject", "video", "variant", "engine"], engines)
 
 
 def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
@@ -512,16 +432,13 @@ def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
 
     opts = options or TablesOptions()
     recs = [load_record(p) for p in records]
-    rows = [record_row(r) for r in recs]
-    df = pd.DataFrame(rows, columns=RECONSTRUCTION_COLUMNS)
-    for col in COUNT_COLUMNS:  # counts stay integers in the CSV despite NA
-        df[col] = pd.array([_int(v) for v in df[col]], dtype="Int64")
-    engines = _order(df["engine"], ENGINES) or list(ENGINES)
-    subjects = _order(df["subject"], SUBJECT_ORDER)
+    df = records_frame(recs)
+    engines = engines_of(df)
+    subjects = subjects_of(df)
     tables_dir, figures_dir = Path(tables_dir), Path(figures_dir)
     w = _Writer(tables_dir)
 
-    w.csv("reconstruction", _sorted(df, ["scene_kind", "subject", "video", "variant", "engine"],
+    w.csv("reconstruction", sort_paper_order(df, ["scene_kind", "subject", "video", "variant", "engine"],
                                     engines))
     _table2(df, recs, engines, [s for s in subjects if s in set(df.loc[df["variant"] == "reference",
                                                                   "subject"])], w)
