@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import shutil
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.groundtruth import PAPER_DIMENSION_SUBJECTS, SUBJECT_ORDER
 from subscene.core.options import add_options, from_args, opt, validate
+from subscene.report.markdown import NA, fmt_f, fmt_g, fmt_np, layout, markdown_table
 from subscene.report.record import DIMENSIONS, INTRINSIC_KEYS, VARIANTS
 from subscene.report.record import integer as _int
 from subscene.report.record import num as _num
@@ -42,7 +42,6 @@ from subscene.report.records import (
 )
 
 logger = logging.getLogger(__name__)
-NA = "NA"
 
 # Tables 5-7 column groups: (variant, label).
 VARIANT_GROUPS = (
@@ -50,45 +49,6 @@ VARIANT_GROUPS = (
     ("masked_colmap", "Masked (COLMAP mask)"),
     ("raw", "Raw"),
 )
-
-# --------------------------------------------------------------------------- formatting
-
-
-def fmt_np(n: Any) -> str:
-    """Point counts like the paper: 812, 133.1 K, 1.04 M."""
-    v = _num(n)
-    if v is None:
-        return NA
-    if abs(v) < 1e3:
-        return f"{int(round(v))}"
-    if abs(v) < 1e6:
-        return f"{v / 1e3:.1f} K"
-    return f"{v / 1e6:.2f} M"
-
-
-def fmt_f(value: Any, digits: int = 2) -> str:
-    v = _num(value)
-    return NA if v is None else f"{v:.{digits}f}"
-
-
-def fmt_g(value: Any) -> str:
-    """Intrinsics span 1e-4 … 1e3: four significant digits."""
-    v = _num(value)
-    return NA if v is None else f"{v:.4g}"
-
-
-def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]],
-                   n_label_cols: int = 1) -> str:
-    """A GitHub Markdown table; label columns left-aligned, values right-aligned."""
-    def cell(v: Any) -> str:
-        s = NA if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)
-        return s.replace("|", "\\|").replace("\n", " ")
-
-    lines = ["| " + " | ".join(cell(h) for h in header) + " |",
-             "|" + "|".join(":---" if i < n_label_cols else "---:" for i in range(len(header))) + "|"]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
 
 # --------------------------------------------------------------------------- writers
 
@@ -157,7 +117,7 @@ def _table2(df: pd.DataFrame, recs: list[dict[str, Any]], engines: list[str],
     w.csv("table2", t2)
     header = ["Object"] + [f"{e} {c}" for e in engines for c in ("Noisy", "Clean")]
     w.md("table2", "Table 2", "Number of points of the reference clouds before (Noisy) and after "
-         "(Clean) background removal, per engine.", markdown_table(header, rows))
+         "(Clean) background removal, per engine.", markdown_table(layout(header, rows)))
 
 
 def _dimension_records(recs: list[dict[str, Any]]) -> dict[tuple[str, str], dict]:
@@ -201,7 +161,7 @@ def _table3_4(recs: list[dict[str, Any]], engines: list[str], w: _Writer) -> pd.
     header = ["Object", "DIMS", "MM"] + [h for e in engines for h in (e, f"{e} Err")]
     w.md("table3", "Table 3", "True (manual, MM) dimensions against dimensions measured on the "
          "scaled reference clouds, per engine, in millimetres; Err = |measured − MM|.",
-         markdown_table(header, rows, n_label_cols=2))
+         markdown_table(layout(header, rows), n_label_cols=2))
 
     t4 = []
     # The paper's Tables 3 and 4 measure only these three (true dimensions of the others
@@ -224,7 +184,7 @@ def _table3_4(recs: list[dict[str, Any]], engines: list[str], w: _Writer) -> pd.
              ["Err SD, all subjects"] + [fmt_f(r["sd_err_mm"], 3) for r in every]]
     w.md("table4", "Table 4", "Mean dimension error and its (population) standard deviation per "
          f"engine, in millimetres, over the paper's objects ({', '.join(PAPER_DIMENSION_SUBJECTS)})"
-         " and over every subject.", markdown_table([""] + engines, rows4))
+         " and over every subject.", markdown_table(layout([""] + engines, rows4)))
     return t3
 
 
@@ -266,7 +226,7 @@ def _table5_7(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
         w.md(name, f"Table {number} ({engine})",
              f"{engine} engine: masked and raw clouds of the uncontrolled videos against the "
              "reference cloud; Np points, O2S = reference points / cloud points, Mean and SD of the "
-             "cloud-to-cloud distance in millimetres.", markdown_table(header, rows))
+             "cloud-to-cloud distance in millimetres.", markdown_table(layout(header, rows)))
 
 
 def _table8(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
@@ -296,7 +256,7 @@ def _table8(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     header = ["Engine", "Object"] + (["Variant"] if show_variant else []) + ["Np", "O2S", "Mean", "SD"]
     w.md("table8", "Table 8", "Multi-object scene: each object's cloud against its reference, "
          "per engine (distances in millimetres).",
-         markdown_table(header, rows, n_label_cols=3 if show_variant else 2))
+         markdown_table(layout(header, rows), n_label_cols=3 if show_variant else 2))
 
 
 def _table9(id_tables: Sequence[Path], w: _Writer) -> None:
@@ -317,7 +277,7 @@ def _table9(id_tables: Sequence[Path], w: _Writer) -> None:
         header = [c.replace("_", " ").capitalize() for c in df.columns]
         w.md(name, "Table 9" if len(id_tables) == 1 else f"Table 9 ({tag})",
              "Track IDs of each object before and after the correction (merge).",
-             markdown_table(header, df.itertuples(index=False), n_label_cols=len(header)))
+             markdown_table(df.set_axis(header, axis=1), n_label_cols=len(header)))
 
 
 def _pick_records(recs: list[dict[str, Any]], subject: str, variants: Sequence[str],
@@ -365,7 +325,7 @@ def _table10(recs: list[dict[str, Any]], engines: list[str], opts: TablesOptions
     what = f"the {subject} ({chosen[0]['variant']})" if chosen else "no cloud"
     w.md("table10", "Table 10", f"Camera intrinsics estimated by each engine for {what}; NA "
          "where the camera model has no such parameter. All clouds are in table10.csv.",
-         markdown_table(header, rows, n_label_cols=2))
+         markdown_table(layout(header, rows), n_label_cols=2))
 
 
 def _focal(intr: dict[str, Any]) -> float | None:
@@ -405,8 +365,8 @@ def _gt_table(df: pd.DataFrame, engines: list[str], w: _Writer) -> None:
     w.md("gt_accuracy", "Ground-truth accuracy", "Beyond the paper: each scaled cloud against the "
          "generator's true mesh (mean and SD of the distance, mm) and the scale check on the "
          "held-out pair (% error).",
-         markdown_table(["Scene", "Object", "Variant", "Engine", "Mean GT", "SD GT", "Scale err %"],
-                        rows, n_label_cols=4))
+         markdown_table(layout(["Scene", "Object", "Variant", "Engine", "Mean GT", "SD GT",
+                                "Scale err %"], rows), n_label_cols=4))
 
 
 SCALE_PAIR_COLUMNS = ["video", "subject", "scene_kind", "variant", "engine", "name", "used_for",
@@ -454,11 +414,12 @@ def build_tables(records: Sequence[Path], tables_dir: Path, figures_dir: Path,
     w.md("camera_orbits", "Camera orbits", "Beyond the paper: fit of each cloud's camera centres "
          "(mm after scaling) to a circle in its best plane — a turntable seen by a still camera "
          "should give a circle (axis ratio 1) at constant height.",
-         markdown_table(["Video", "Object", "Variant", "Engine", "Cameras", "Radius", "Radius SD",
-                         "Axis ratio", "Height SD", "Units"],
-                        [[r.video, r.subject, r.variant, r.engine, r.n_cameras, fmt_f(r.radius),
-                          fmt_f(r.radius_sd), fmt_f(r.axis_ratio, 3), fmt_f(r.height_sd), r.units]
-                         for r in orbit_df.itertuples(index=False)], n_label_cols=4))
+         markdown_table(layout(["Video", "Object", "Variant", "Engine", "Cameras", "Radius",
+                                "Radius SD", "Axis ratio", "Height SD", "Units"],
+                               [[r.video, r.subject, r.variant, r.engine, r.n_cameras,
+                                 fmt_f(r.radius), fmt_f(r.radius_sd), fmt_f(r.axis_ratio, 3),
+                                 fmt_f(r.height_sd), r.units]
+                                for r in orbit_df.itertuples(index=False)]), n_label_cols=4))
 
     fig_paths = figures.write_figures(recs, df, t3, figures_dir, engines,
                                       subject=opts.cameras_subject, variants=opts.camera_variants)
