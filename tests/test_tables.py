@@ -13,9 +13,13 @@ import pytest
 
 from subscene.core.errors import ConfigError, InputError, SubsceneError
 from subscene.report import record as record_stage
-from subscene.report.figures import orbit_fit
+from subscene.report.layouts import dimension_error_stats_section
+from subscene.report.markdown import fmt_np
+from subscene.report.orbits import orbit_fit
+from subscene.report.paper_tables import dimension_error_stats, dimension_errors
 from subscene.report.record import RecordInputs, RecordOptions, write_record
-from subscene.report.tables import build_tables, configure_parser, fmt_np, load_record, run_cli
+from subscene.report.records import load_record
+from subscene.report.tables import build_tables, configure_parser, run_cli
 
 TRUE_DIMS = {"truck": [71.0, 31.0, 26.0], "car": [73.0, 29.0, 31.0]}
 MEASURED = {  # (subject, engine) -> L, W, H measured on the reference cloud
@@ -477,11 +481,9 @@ def test_dimensions_from_the_cleaning_report_and_several_id_tables(tmp_path: Pat
     assert t3["error_mm"].tolist() == pytest.approx([1.0, 1.0, 1.0])
 
 
-def test_table4_averages_the_papers_objects_and_every_subject(tmp_path: Path) -> None:
+def test_table4_averages_the_papers_objects_and_every_subject() -> None:
     """The paper's Table 4 covers truck, car and airplane; a banana's curved box must not
     weigh in that row, only in the row over every subject."""
-    from subscene.report.tables import _table3_4, _Writer
-
     true = {"truck": (71, 31, 26), "car": (73, 29, 31), "airplane": (93, 91, 27),
             "banana": (180, 35, 35)}
     recs = [{"subject": s, "engine": "incremental", "variant": "reference", "status": "ok",
@@ -489,11 +491,12 @@ def test_table4_averages_the_papers_objects_and_every_subject(tmp_path: Path) ->
              "dimensions": dict(zip(("length", "width", "height"),
                                     np.add(t, 9.0 if s == "banana" else 0.5), strict=True))}
             for s, t in true.items()]
-    _table3_4(recs, ["incremental"], _Writer(tmp_path))
-    t4 = pd.read_csv(tmp_path / "table4.csv").set_index("subjects")
-    assert t4.loc["paper", "n"] == 9 and t4.loc["paper", "mean_err_mm"] == pytest.approx(0.5)
-    assert t4.loc["all", "n"] == 12 and t4.loc["all", "mean_err_mm"] == pytest.approx(2.625)
-    assert "Mean Err, all subjects" in (tmp_path / "table4.md").read_text()
+    t4 = dimension_error_stats(dimension_errors(recs, ["incremental"]), ["incremental"])
+    stats = t4.set_index("subjects")
+    assert stats.loc["paper", "n"] == 9 and stats.loc["paper", "mean_err_mm"] == pytest.approx(0.5)
+    assert stats.loc["all", "n"] == 12 and stats.loc["all", "mean_err_mm"] == pytest.approx(2.625)
+    md = dimension_error_stats_section(t4, ["incremental"]).body
+    assert "| Mean Err, all subjects | 2.625 |" in md
 
 
 def test_masked_vs_raw_uses_a_log_axis_when_values_span_decades(tmp_path, monkeypatch) -> None:
