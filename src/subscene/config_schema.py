@@ -110,10 +110,10 @@ SECTIONS: dict[str, Section] = {
                     required=True),
     "reconstruct": Section(
         "reconstruct",
-        (Part("subscene.reconstruction.reconstruct:ReconstructOptions",
+        (Part("subscene.reconstruction.options:ReconstructOptions",
               ruled=("engine", "intrinsics", "occluders", "cut_margin", "database", "features",
                      "threads")),
-         Part("subscene.reconstruction.densify:DensifyOptions", prefix="dense_")),
+         Part("subscene.reconstruction.options:DensifyOptions", prefix="dense_")),
         ReconstructWorkflow, required=True),
     "reference": Section("reference", (Part("subscene.evaluation.reference:ReferenceOptions",
                                             ruled=("threads",)),)),
