@@ -1,8 +1,6 @@
-# reconstruct: one SfM run per object, variant and engine. The variants read the same views:
-#   raw            untouched frames            (objects/{object}/raw)
-#   masked         black outside the box       (objects/{object}/images)
-#   masked_colmap  untouched + COLMAP masks    (objects/{object}/raw + masks)
-#   controlled     untouched frames of a controlled (black background) video
+# reconstruct: one SfM run per object, variant and engine. What a variant reads from the
+# object's folder (images, masks, occluders, whether the views are cut out) is
+# subscene.core.vocab.VARIANTS; `subscene reconstruct OBJECT_DIR --variant NAME` picks it.
 
 
 def recon_images(wildcards):
@@ -10,16 +8,8 @@ def recon_images(wildcards):
 
 
 def recon_args(wildcards, input):
-    """Image folder, masks and known intrinsics of one variant, as arguments."""
-    images = f"{input[0]}/images" if wildcards.variant == "masked" else f"{input[0]}/raw"
-    args = [images]
-    if wildcards.variant == "masked_colmap":
-        args += ["--masks", f"{input[0]}/masks"]
-    if wildcards.variant in ("masked", "masked_colmap"):
-        args += ["--occluders", f"{input[0]}/occluders.png"]
-    if wildcards.variant != "masked":
-        # only the masked views are cut out in black; elsewhere black is the scene's own
-        args += ["--cut-margin", "0"]
+    """The object's folder, its variant and the known intrinsics, as arguments."""
+    args = [input[0], "--variant", wildcards.variant]
     g = gt_dir(wildcards.video)
     if config["reconstruct"]["known_intrinsics"] and g:
         args += ["--intrinsics", f"{g}/camera.json"]

@@ -28,9 +28,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from subscene.core import vocab
 from subscene.core.errors import InputError
 
-IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
+IMAGE_SUFFIXES = frozenset(vocab.IMAGE_SUFFIXES)
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,11 @@ from pathlib import Path
 # SfM engines, both in pycolmap: COLMAP's incremental mapper and GLOMAP's global one.
 ENGINES = ("incremental", "global")
 
-# Images that every reader of a photo set or a subscene folder accepts (COLMAP reads them all).
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
+# Images SfM reads (pycolmap's reader refuses .webp: "BITMAP_ERROR: Failed to read the image
+# file format"), and those a photo set given as a video may hold (OpenCV reads .webp too; the
+# mask stage writes every view it hands to SfM as .jpg or .png).
+COLMAP_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
+IMAGE_SUFFIXES = (*COLMAP_IMAGE_SUFFIXES, ".webp")
 
 # A sample sheet's `role` of a video; an orbit video (the camera circles a still object) gives
 # the same clouds as an uncontrolled one.

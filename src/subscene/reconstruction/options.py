@@ -8,8 +8,9 @@ from pathlib import Path
 
 from subscene.core.errors import ConfigError
 from subscene.core.options import opt, validate
+from subscene.core.vocab import ENGINES
 from subscene.reconstruction.outline import CutoutOptions
-from subscene.reconstruction.sfm.settings import ENGINES, parse_colmap_option
+from subscene.reconstruction.sfm.settings import parse_colmap_option
 
 
 @dataclass(frozen=True)

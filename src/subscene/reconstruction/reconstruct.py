@@ -30,10 +30,11 @@ from subscene.core.colmap_io import (
     points_arrays,
     write_cameras_csv,
 )
-from subscene.core.errors import InputError
+from subscene.core.errors import ConfigError, InputError
 from subscene.core.jsonio import read_json
 from subscene.core.options import add_options, from_args
 from subscene.core.plyio import write_ply
+from subscene.core.vocab import COLMAP_IMAGE_SUFFIXES, VARIANTS
 from subscene.reconstruction.dense import Dense, dense_mode, run_dense
 from subscene.reconstruction.options import CAMERA_MODELS, DensifyOptions, ReconstructOptions
 from subscene.reconstruction.sfm.run import run_sfm
@@ -45,7 +46,6 @@ __all__ = ["ReconResult", "ReconStatus", "ReconstructOptions", "configure_parser
 
 logger = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
 
 
 # --------------------------------------------------------------------------- inputs
@@ -54,9 +54,10 @@ def list_images(images: Path) -> list[str]:
     if not images.is_dir():
         raise InputError(f"images folder not found: {images}")
     names = sorted(p.name for p in images.iterdir()
-                   if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+                   if p.is_file() and p.suffix.lower() in COLMAP_IMAGE_SUFFIXES)
     if not names:
-        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {images}")
+        raise InputError(f"no images ({', '.join(COLMAP_IMAGE_SUFFIXES)}) in {images}"
+                         " (COLMAP reads no other kind: convert .webp and the like first)")
     return names
 
 
@@ -262,8 +263,15 @@ def reconstruct(images: Path, out: Path, options: ReconstructOptions | None = No
 # --------------------------------------------------------------------------- CLI
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("images", type=Path, help="folder of images (one subscene)")
+    p.add_argument("images", type=Path,
+                   help="folder of images (one subscene); with --variant the object's folder "
+                        "that `subscene mask` wrote")
     p.add_argument("--out", type=Path, required=True, help="reconstruction folder to write")
+    p.add_argument("--variant", choices=tuple(VARIANTS),
+                   help="read IMAGES as an object folder of `subscene mask` and take the "
+                        "variant's images, masks, occluders and cut from it: "
+                        + "; ".join(f"{v.name}: {v.images}/" + (f" + {v.masks}/" if v.masks else "")
+                                    + (", cut-out" if v.cut else "") for v in VARIANTS.values()))
     p.add_argument("--masks", type=Path, help="COLMAP masks folder (<image>.png, 0 = ignore)")
     add_options(p, ReconstructOptions)
     p.add_argument("--colmap-option", dest="colmap", action="append", default=[],
@@ -275,13 +283,34 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     add_options(p, DensifyOptions, group="CPU stereo (--dense cpu)", prefix="dense_")
 
 
+def variant_inputs(args: argparse.Namespace) -> tuple[Path, Path | None, dict[str, Any]]:
+    """(images, masks, option overrides) of the command line: what ``--variant`` reads from
+    an object folder, or the images and masks as given. Options given explicitly win."""
+    if args.variant is None:
+        return args.images, args.masks, {}
+    variant, folder = VARIANTS[args.variant], Path(args.images)
+    if not folder.is_dir():
+        raise InputError(f"object folder not found: {folder} (--variant {variant.name} reads "
+                         "the folder `subscene mask` wrote)")
+    if args.masks is not None:
+        raise ConfigError(f"--masks {args.masks}: --variant {variant.name} names its own masks; "
+                          "give one or the other")
+    overrides: dict[str, Any] = {}
+    if not hasattr(args, "occluders"):
+        overrides["occluders"] = variant.occluder_file(folder)
+    if not variant.cut and not hasattr(args, "cut_margin"):
+        overrides["cut_margin"] = 0.0  # black is the scene's own where nothing was cut out
+    return variant.image_dir(folder), variant.mask_dir(folder), overrides
+
+
 def run_cli(args: argparse.Namespace) -> int:
+    images, masks, overrides = variant_inputs(args)
     opts = from_args(ReconstructOptions, args, colmap=tuple(args.colmap),
-                     densify=from_args(DensifyOptions, args, prefix="dense_"))
+                     densify=from_args(DensifyOptions, args, prefix="dense_"), **overrides)
     import pycolmap  # noqa: F401 - its import installs glog's SIGTERM handler; ours goes over it
 
     with exit_on_sigterm():
-        result = reconstruct(args.images, args.out, opts, masks=args.masks)
+        result = reconstruct(images, args.out, opts, masks=masks)
     print(f"{result.status}: {result.n_registered}/{result.n_images} images registered, "
           f"{result.n_points} points ({result.dense}) -> {result.recon_dir}"
           + (f" [{result.reason}]" if result.reason else ""))

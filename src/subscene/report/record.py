@@ -28,13 +28,12 @@ from subscene.core.colmap_io import COLMAP_PARAMS
 from subscene.core.errors import InputError
 from subscene.core.groundtruth import DIMENSIONS, true_dimensions
 from subscene.core.options import add_options, from_args, opt, validate
+from subscene.core.vocab import ENGINES, RECORD_VARIANTS, SCENE_KINDS
 
 logger = logging.getLogger(__name__)
 
 RECORD_SCHEMA = "subscene.record/1"
-VARIANTS = ("raw", "masked", "masked_colmap", "controlled", "reference")
-ENGINES = ("incremental", "global")
-SCENE_KINDS = ("controlled", "uncontrolled", "multi", "orbit", "other")
+VARIANTS = RECORD_VARIANTS
 # Stages in pipeline order: the record's reason is the first of these that failed.
 STAGES = ("reconstruct", "cameras", "scale", "evaluate_ref", "evaluate_gt", "clean", "dimensions")
 INTRINSIC_KEYS = ("f", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2")

@@ -14,14 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 from subscene.core.errors import ConfigError
 from subscene.core.options import coerce
+from subscene.core.vocab import ENGINES
 
 if TYPE_CHECKING:
     from subscene.reconstruction.options import ReconstructOptions
 
 logger = logging.getLogger(__name__)
 
-ENGINES = ("incremental", "global")
-"""mapping engines: incremental (COLMAP) and global (GLOMAP)"""
 
 # what --colmap-option SECTION means: the pycolmap options object it is applied to
 COLMAP_SECTIONS: dict[str, str] = {
