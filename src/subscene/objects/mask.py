@@ -396,6 +396,27 @@ def _write_views(views: list[_View], tmp: Path, out: Path, options: MaskOptions,
     return records
 
 
+def _background_samples(region: tuple[int, int, int, int], options: MaskOptions) -> int:
+    """How many background crops of ``region`` the static refinement keeps in memory."""
+    rx0, ry0, rx1, ry1 = region
+    per_sample = (rx1 - rx0) * (ry1 - ry0) * 3
+    return int(np.clip(BACKGROUND_BUDGET // max(per_sample, 1), MIN_BACKGROUND_SAMPLES,
+                       options.background_samples))
+
+
+def _frames_to_add(order: list[int], tracked: np.ndarray, features: dict[int, Features],
+                   adaptive: float) -> list[int]:
+    """Tracked frames to add between neighbouring views that share few verified matches."""
+    matches = [shared_matches(features[a], features[b]) for a, b in pairwise(order)]
+    extra = added_frames(order, tracked, matches, adaptive)
+    log.info("neighbouring views share %s verified matches (median %.0f); %s",
+             f"{min(matches)}-{max(matches)}" if matches else "no",
+             float(np.median(matches)) if matches else 0.0,
+             f"adding {len(extra)} frames where they share under "
+             f"{adaptive:g} of it: {extra}" if extra else "no frames added")
+    return extra
+
+
 def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: str | Path,
                     options: MaskOptions) -> MaskResult:
     """Write ``images/``, ``masks/``, ``raw/`` and ``frames.csv`` for one merged track.
@@ -427,11 +448,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
     static = options.refine == "static"
     region = _union([v.crop_box for v in planned.values()])
     rx0, ry0, rx1, ry1 = region
-    bg_max = options.background_samples
-    if static:
-        per_sample = (rx1 - rx0) * (ry1 - ry0) * 3
-        bg_max = int(np.clip(BACKGROUND_BUDGET // max(per_sample, 1), MIN_BACKGROUND_SAMPLES,
-                             options.background_samples))
+    bg_max = _background_samples(region, options) if static else options.background_samples
     step = max(1, -(-info.n_frames // bg_max))
     params = [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality]
     with atomic_path(out) as tmp:
@@ -453,14 +470,7 @@ def sample_and_mask(video: str | Path, merged: str | Path, track_id: int, out: s
         records = _write_views([views[f] for f in sorted(views)], tmp, out, options, bg, (W, H),
                                params, False, features)
         if features is not None:
-            order = sorted(views)
-            matches = [shared_matches(features[a], features[b]) for a, b in pairwise(order)]
-            extra = added_frames(order, tracked, matches, options.adaptive)
-            log.info("neighbouring views share %s verified matches (median %.0f); %s",
-                     f"{min(matches)}-{max(matches)}" if matches else "no",
-                     float(np.median(matches)) if matches else 0.0,
-                     f"adding {len(extra)} frames where they share under "
-                     f"{options.adaptive:g} of it: {extra}" if extra else "no frames added")
+            extra = _frames_to_add(sorted(views), tracked, features, options.adaptive)
             if extra:
                 more = {f: planned[f] for f in extra}
                 _decode(video, more, tmp / "raw", params, static, options.static_threshold, None)
