@@ -16,12 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from subscene.core.errors import ConfigError
+from subscene.core.progress import Progress
 from subscene.core.video import probe
 from subscene.detect.common import (
     Backend,
     DetectOptions,
     FrameDetections,
-    Progress,
     format_rows,
     postprocess,
     write_detections,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import logging
-import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,8 +12,6 @@ import numpy as np
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import labels_path
-
-logger = logging.getLogger(__name__)
 
 # COCO label map of the TF model zoo (90 ids, 80 used); the gaps are ids the dataset dropped.
 COCO90: dict[int, str] = {
@@ -214,23 +210,3 @@ def write_detections(out: Path, mot_lines: list[str], label_lines: list[str]) ->
         tmp_mot.write_text("".join(ln + "\n" for ln in mot_lines))
     return out, lab_path
 
-
-class Progress:
-    """Logs processed frames and throughput every ``every`` frames."""
-
-    def __init__(self, what: str, total: int, every: int) -> None:
-        self.what, self.total, self.every = what, total, max(1, every)
-        self.n = 0
-        self.t0 = time.perf_counter()
-
-    def step(self, frame: int) -> None:
-        self.n += 1
-        if self.n % self.every == 0:
-            dt = time.perf_counter() - self.t0
-            logger.info("%s: frame %d/%d, %.1f frames/s", self.what, frame, self.total,
-                        self.n / dt if dt > 0 else float("nan"))
-
-    @property
-    def fps(self) -> float:
-        dt = time.perf_counter() - self.t0
-        return self.n / dt if dt > 0 else float("nan")

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from subscene.core.atomic import atomic_path
+from subscene.core.backbone import bundled_weights
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.options import add_options, from_args, opt, validate
 from subscene.detect.augment import BackgroundPool, Sample, composite, frame_sample
@@ -333,8 +334,6 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
                    opts: TrainOptions | None = None, mot: list[tuple[Path, Path, str]] | None = None,
                    backgrounds: list[Path] | None = None) -> TrainResult:
     """Train on ``controlled`` (class, video) pairs (+ MOT sources); write the folder ``out``."""
-    from subscene.tracking.embedder import bundled_weights
-
     opts = opts or TrainOptions()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -40,8 +40,8 @@ from subscene.core.errors import InputError
 from subscene.core.geometry import pairwise_iou
 from subscene.core.mot import format_mot, labels_path, read_mot
 from subscene.core.options import add_options, from_args, opt, validate
+from subscene.core.progress import Progress
 from subscene.core.video import iter_frames, probe
-from subscene.detect.common import Progress
 
 logger = logging.getLogger(__name__)
 
