@@ -118,7 +118,7 @@ def main() -> int:
 
     sys.path.insert(0, str(ROOT / "tests"))
     import numpy as np
-    from test_detect import constant_detector_onnx
+    from support.onnx_models import constant_detector_onnx
 
     raw = np.zeros((1, 84, 8400), np.float32)  # YOLOv8n-sized raw head, nothing above threshold
     onnx_model = constant_detector_onnx(work / "const640.onnx", raw, input_hw=(640, 640))

@@ -6,11 +6,12 @@ import argparse
 import logging
 from pathlib import Path
 
-import cv2
 import motmetrics as mm
 import numpy as np
 import pandas as pd
 import pytest
+from support.onnx_models import constant_detector_onnx
+from support.scenes import make_scene
 
 from subscene import detect
 from subscene.core.errors import ConfigError, InputError
@@ -19,46 +20,6 @@ from subscene.core.mot import labels_path, read_mot
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.coco_ssd import bundled_model_files
 from subscene.detect.common import COCO90
-
-
-def make_scene(path: Path, n: int = 24, w: int = 320, h: int = 240, seed: int = 0,
-               objects: tuple[str, ...] = ("slide", "spin")) -> pd.DataFrame:
-    """A static textured wall with a sliding patch (id 1) and a patch spinning in place like a
-    turntable object (id 2); returns the ground-truth boxes (frame,id,left,top,width,height)."""
-    rng = np.random.default_rng(seed)
-    bg = cv2.GaussianBlur(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), (0, 0), 3)
-    bg = cv2.normalize(bg, None, 40, 200, cv2.NORM_MINMAX)
-    tex1 = cv2.resize(rng.integers(0, 255, (8, 12, 3), dtype=np.uint8), (60, 40),
-                      interpolation=cv2.INTER_NEAREST)
-    tex2 = cv2.resize(rng.integers(0, 255, (10, 10, 3), dtype=np.uint8), (50, 50),
-                      interpolation=cv2.INTER_NEAREST)
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, (w, h))
-    gt = []
-    for f in range(1, n + 1):
-        img = bg.copy()
-        if "slide" in objects:
-            x, y = 20 + 6 * (f - 1), 30
-            img[y:y + 40, x:x + 60] = tex1
-            gt.append((f, 1, x, y, 60, 40))
-        if "spin" in objects:
-            cx, cy = 230, 160
-            rot_m = cv2.getRotationMatrix2D((25, 25), 10 * (f - 1), 1.0)
-            rot = cv2.warpAffine(tex2, rot_m, (50, 50))
-            mask = cv2.warpAffine(np.full((50, 50), 255, np.uint8), rot_m, (50, 50)) > 0
-            roi = img[cy - 25:cy + 25, cx - 25:cx + 25]
-            roi[mask] = rot[mask]
-            ys, xs = np.nonzero(mask)
-            gt.append((f, 2, cx - 25 + xs.min(), cy - 25 + ys.min(), np.ptp(xs) + 1, np.ptp(ys) + 1))
-        vw.write(img)
-    vw.release()
-    return pd.DataFrame(gt, columns=["frame", "id", "left", "top", "width", "height"])
-
-
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
-    d = tmp_path_factory.mktemp("scene")
-    gt = make_scene(d / "video.mp4")
-    return d / "video.mp4", gt
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +53,8 @@ def best_iou_per_gt(gt: pd.DataFrame, det: pd.DataFrame) -> np.ndarray:
     return np.asarray(out)
 
 
-def test_motion_finds_each_moving_object(scene, tmp_path):
-    video, gt = scene
+def test_motion_finds_each_moving_object(wall_scene, tmp_path):
+    video, gt = wall_scene
     res = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion"))
     df = check_well_formed(res.detections)
     assert res.n_frames == 24
@@ -127,8 +88,8 @@ def test_static_scene_gives_empty_files_and_a_warning(tmp_path, caplog):
     assert "no detections" in caplog.text
 
 
-def test_stride_processes_every_nth_frame(scene, tmp_path):
-    video, _ = scene
+def test_stride_processes_every_nth_frame(wall_scene, tmp_path):
+    video, _ = wall_scene
     res = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion", stride=5))
     assert sorted(read_mot(res.detections)["frame"].unique()) == [1, 6, 11, 16, 21]
 
@@ -148,9 +109,9 @@ def test_coco_ssd_runs_with_coco_labels_and_class_filter(short_scene, tmp_path):
     assert len(only) == int((df["label"] == wanted).sum())
 
 
-def test_threshold_class_filter_nms_and_top_k(scene, tmp_path):
+def test_threshold_class_filter_nms_and_top_k(wall_scene, tmp_path):
     """The shared post-processing, through the file backend (same code path for every backend)."""
-    video, _ = scene
+    video, _ = wall_scene
     src = tmp_path / "src.txt"
     src.write_text("1,-1,10,10,40,40,0.9,-1,-1,-1\n1,-1,12,12,40,40,0.8,-1,-1,-1\n"
                    "1,-1,100,100,40,40,0.4,-1,-1,-1\n1,-1,200,100,4,4,0.95,-1,-1,-1\n")
@@ -180,52 +141,7 @@ def test_tf_zoo_with_user_files_matches_bundled(short_scene, tmp_path):
     pd.testing.assert_frame_equal(a, b)
 
 
-# --- onnx: a tiny constant "detector" written as raw ONNX protobuf (no onnx package needed) ---
-
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b, n = n & 0x7F, n >> 7
-        out.append(b | (0x80 if n else 0))
-        if not n:
-            return bytes(out)
-
-
-def _pb_int(field: int, v: int) -> bytes:
-    return _varint(field << 3) + _varint(v)
-
-
-def _pb_bytes(field: int, payload: bytes | str) -> bytes:
-    payload = payload.encode() if isinstance(payload, str) else payload
-    return _varint((field << 3) | 2) + _varint(len(payload)) + payload
-
-
-def constant_detector_onnx(path: Path, raw: np.ndarray, input_hw: tuple[int, int] = (64, 64)) -> Path:
-    """ONNX model (opset 13) with an image input whose output is ``raw`` + 0 x mean(image)."""
-    def value_info(name: str, shape: list[int]) -> bytes:
-        dims = b"".join(_pb_bytes(1, _pb_int(1, d)) for d in shape)
-        return _pb_bytes(1, name) + _pb_bytes(2, _pb_bytes(1, _pb_int(1, 1) + _pb_bytes(2, dims)))
-
-    def tensor(name: str, arr: np.ndarray) -> bytes:
-        arr = np.ascontiguousarray(arr, dtype="<f4")
-        return (b"".join(_pb_int(1, d) for d in arr.shape) + _pb_int(2, 1) + _pb_bytes(8, name)
-                + _pb_bytes(9, arr.tobytes()))
-
-    def node(op: str, inputs: list[str], outputs: list[str], attrs: bytes = b"") -> bytes:
-        return (b"".join(_pb_bytes(1, i) for i in inputs) + b"".join(_pb_bytes(2, o) for o in outputs)
-                + _pb_bytes(4, op) + attrs)
-
-    keepdims = _pb_bytes(5, _pb_bytes(1, "keepdims") + _pb_int(3, 0) + _pb_int(20, 2))
-    graph = (_pb_bytes(1, node("ReduceMean", ["images"], ["m"], keepdims))
-             + _pb_bytes(1, node("Mul", ["m", "zero"], ["z"]))
-             + _pb_bytes(1, node("Add", ["raw", "z"], ["out"]))
-             + _pb_bytes(2, "constant_detector")
-             + _pb_bytes(5, tensor("raw", raw)) + _pb_bytes(5, tensor("zero", np.zeros((), np.float32)))
-             + _pb_bytes(11, value_info("images", [1, 3, *input_hw]))
-             + _pb_bytes(12, value_info("out", list(raw.shape))))
-    path.write_bytes(_pb_int(1, 8) + _pb_bytes(8, _pb_bytes(1, "") + _pb_int(2, 13)) + _pb_bytes(7, graph))
-    return path
-
+# --- onnx: a tiny constant "detector" (support/onnx_models.py) ---
 
 @pytest.fixture(scope="module")
 def wide_video(tmp_path_factory) -> Path:
@@ -273,8 +189,8 @@ def test_onnx_rejects_input_size_that_contradicts_model(wide_video, tmp_path):
     assert not (tmp_path / "det.txt").exists()
 
 
-def test_file_backend_round_trip(scene, tmp_path):
-    video, _ = scene
+def test_file_backend_round_trip(wall_scene, tmp_path):
+    video, _ = wall_scene
     src = run_detect(video, tmp_path / "src.txt", DetectOptions(backend="motion"))
     lab = pd.read_csv(src.labels)
     lab.loc[lab["det"] == 0, "label"] = "truck"  # labels travel through the sidecar
@@ -284,8 +200,8 @@ def test_file_backend_round_trip(scene, tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(src.labels), pd.read_csv(again.labels))
 
 
-def test_file_backend_unknown_scores_and_bad_frames(scene, tmp_path):
-    video, _ = scene
+def test_file_backend_unknown_scores_and_bad_frames(wall_scene, tmp_path):
+    video, _ = wall_scene
     mine = tmp_path / "mine.txt"
     mine.write_text("3,-1,10,10,30,20,-1,-1,-1,-1\n1,-1,50,60,40,40,0.3,-1,-1,-1\n")
     df = check_well_formed(run_detect(video, tmp_path / "out.txt", DetectOptions(
@@ -299,8 +215,8 @@ def test_file_backend_unknown_scores_and_bad_frames(scene, tmp_path):
     assert not (tmp_path / "bad.txt").exists()
 
 
-def test_bad_inputs_give_clear_errors_and_no_output(scene, tmp_path):
-    video, _ = scene
+def test_bad_inputs_give_clear_errors_and_no_output(wall_scene, tmp_path):
+    video, _ = wall_scene
     out = tmp_path / "det.txt"
     with pytest.raises(InputError, match="video not found"):
         run_detect(tmp_path / "missing.mp4", out, DetectOptions(backend="motion"))
@@ -332,8 +248,8 @@ def test_bad_inputs_give_clear_errors_and_no_output(scene, tmp_path):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-def test_cli_parses_options(scene, tmp_path):
-    video, _ = scene
+def test_cli_parses_options(wall_scene, tmp_path):
+    video, _ = wall_scene
     p = argparse.ArgumentParser()
     detect.configure_parser(p)
     args = p.parse_args([str(video), "--out", str(tmp_path / "d.txt"), "--backend", "motion",

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_register import _box_faces, toy_truck
+from support.meshes import toy_truck, toy_truck_mesh
 
 from subscene.cli import main
 from subscene.core.plyio import read_ply, write_ply
@@ -106,15 +106,9 @@ def _truck_mesh(path: Path, shift: float = 0.0) -> Path:
     """toy_truck's true surface as a triangle mesh (moved along x by ``shift``)."""
     import open3d as o3d
 
-    parts = [((-35, -15, 5), (35, 15, 20)), ((10, -14, 20), (35, 14, 32)),
-             ((30, 8, 0), (37, 15, 8)), ((-30, -16, 0), (-20, -12, 6))]
-    verts, faces = [], []
-    for lo, hi in parts:
-        v, f = _box_faces(lo, hi)
-        faces.append(f + sum(len(x) for x in verts))
-        verts.append(v + [shift, 0, 0])
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.concatenate(verts)),
-                                     o3d.utility.Vector3iVector(np.concatenate(faces)))
+    verts, faces = toy_truck_mesh(shift)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts),
+                                     o3d.utility.Vector3iVector(faces))
     o3d.io.write_triangle_mesh(str(path), mesh)
     return path
 

@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from test_video import moving_square
+from support.scenes import moving_square
+from support.tracks import one_track
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import write_mot
@@ -27,15 +28,6 @@ def _video(path: Path, n: int = 30, size=(160, 120)) -> list[tuple[int, int, int
     return boxes
 
 
-def _tracks(boxes, track_id: int = 7, frames=None) -> pd.DataFrame:
-    frames = frames or range(1, len(boxes) + 1)
-    return pd.DataFrame([
-        {"frame": f, "id": track_id, "left": boxes[f - 1][0], "top": boxes[f - 1][1],
-         "width": boxes[f - 1][2], "height": boxes[f - 1][3], "conf": 1.0, "x": -1, "y": -1, "z": -1}
-        for f in frames
-    ])
-
-
 def test_sample_frames_is_uniform_and_keeps_ends():
     got = sample_frames(np.arange(1, 101), 5)
     assert len(got) == 5 and got[0] == 1 and got[-1] == 100
@@ -48,7 +40,7 @@ def test_sample_frames_is_uniform_and_keeps_ends():
 def test_mask_blackens_outside_padded_box_and_writes_colmap_masks(tmp_path):
     video = tmp_path / "v.mp4"
     boxes = _video(video)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
                           MaskOptions(n_samples=6, pad=0.2, refine="none"))
     names = sorted(p.name for p in res.images.iterdir())
@@ -74,7 +66,7 @@ def test_mask_blackens_outside_padded_box_and_writes_colmap_masks(tmp_path):
 def test_mask_unknown_id_and_missing_video_are_clear_errors(tmp_path):
     video = tmp_path / "v.mp4"
     boxes = _video(video, n=5)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     with pytest.raises(InputError, match="no track with id 3"):
         sample_and_mask(video, merged, 3, tmp_path / "obj", MaskOptions(n_samples=3))
     with pytest.raises(InputError, match="video not found"):
@@ -87,7 +79,7 @@ def test_mask_unknown_id_and_missing_video_are_clear_errors(tmp_path):
 def test_grabcut_refinement_keeps_the_object(tmp_path):
     video = tmp_path / "v.mp4"
     boxes = _video(video, n=4)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
                           MaskOptions(n_samples=4, pad=0.5, refine="grabcut"))
     mask = cv2.imread(str(res.masks / "000001.jpg.png"), cv2.IMREAD_GRAYSCALE)
@@ -99,7 +91,7 @@ def test_static_refinement_drops_background_inside_the_box(tmp_path):
     """A fixed camera: background pixels inside the padded box are blacked out too."""
     video = tmp_path / "v.mp4"
     boxes = _video(video, n=30)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
                           MaskOptions(n_samples=5, pad=0.5, refine="static"))
     for row in pd.read_csv(res.frames_csv).itertuples():
@@ -136,7 +128,7 @@ def test_static_refinement_drops_a_static_occluder_inside_the_box(tmp_path):
     the object's box covers it in every frame (no frame shows the background there)."""
     video = tmp_path / "v.mp4"
     boxes, post = _turning_behind_a_post(video)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
                           MaskOptions(n_samples=8, pad=0.1, refine="static"))
     for row in pd.read_csv(res.frames_csv).itertuples():
@@ -179,7 +171,7 @@ def test_static_refinement_drops_background_a_loose_box_always_covers(tmp_path):
     patch barely changes between them either, but the object encloses it, so it stays."""
     video = tmp_path / "v.mp4"
     boxes, narrow = _turning_in_a_loose_box(video)
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 7, tmp_path / "obj",
                           MaskOptions(n_samples=20, pad=0.0, refine="static"))
     flanks = np.zeros((120, 160), bool)
@@ -289,7 +281,7 @@ def test_tracks_on_frames_the_video_lacks_are_a_clear_error(tmp_path):
     video = tmp_path / "v.mp4"
     boxes = _video(video, n=6)
     boxes += [boxes[-1]] * 4  # the tracks claim frames 7-10 too
-    merged = write_mot(_tracks(boxes), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes), tmp_path / "merged.txt")
     with pytest.raises(InputError, match=r"tracked on frames \[.*10\] .*no such frames"):
         sample_and_mask(video, merged, 7, tmp_path / "obj", MaskOptions(n_samples=3))
     assert not (tmp_path / "obj").exists()

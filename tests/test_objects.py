@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from support.tracks import one_track
 
 from subscene.cli import main
 from subscene.core import matching
@@ -14,15 +15,6 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.mot import labels_path, write_gt, write_mot
 from subscene.objects.objects import ObjectOptions, read_objects, select_objects
 from subscene.tracking.gantt import assign_ids
-
-
-def _tracks(boxes, track_id: int = 7, frames=None) -> pd.DataFrame:
-    frames = frames or range(1, len(boxes) + 1)
-    return pd.DataFrame([
-        {"frame": f, "id": track_id, "left": boxes[f - 1][0], "top": boxes[f - 1][1],
-         "width": boxes[f - 1][2], "height": boxes[f - 1][3], "conf": 1.0, "x": -1, "y": -1, "z": -1}
-        for f in frames
-    ])
 
 
 def _moving(n: int = 30) -> list[tuple[int, int, int, int]]:
@@ -42,11 +34,11 @@ def _gt(tmp_path: Path, rows: pd.DataFrame, names: dict | None = None) -> Path:
 
 def test_select_objects_skips_short_tracks_and_names_them_from_gt(tmp_path):
     boxes = _moving(30)
-    long = _tracks(boxes, 1)
-    short = _tracks([(100, 5, 20, 20)] * 30, 4, frames=range(1, 6))
-    dup = _tracks(boxes, 9, frames=range(1, 25))  # a second ID on the same object
+    long = one_track(boxes, 1)
+    short = one_track([(100, 5, 20, 20)] * 30, 4, frames=range(1, 6))
+    dup = one_track(boxes, 9, frames=range(1, 25))  # a second ID on the same object
     merged = write_mot(pd.concat([long, short, dup]), tmp_path / "merged.txt")
-    gt = _gt(tmp_path, _tracks(boxes, 1), {"1": {"name": "truck"}})
+    gt = _gt(tmp_path, one_track(boxes, 1), {"1": {"name": "truck"}})
     df = select_objects(merged, tmp_path / "objects.csv", ObjectOptions(min_frames=10), gt)
     by = df.set_index("object")
     assert by.loc["id1", "status"] == "ok" and by.loc["id1", "subject"] == "truck"
@@ -62,7 +54,7 @@ def test_select_objects_skips_short_tracks_and_names_them_from_gt(tmp_path):
 
 def test_select_objects_without_gt_names_the_longest(tmp_path):
     boxes = [(10, 10, 20, 20)] * 40
-    merged = write_mot(pd.concat([_tracks(boxes, 2), _tracks(boxes, 5, frames=range(1, 30))]),
+    merged = write_mot(pd.concat([one_track(boxes, 2), one_track(boxes, 5, frames=range(1, 30))]),
                        tmp_path / "m.txt")
     df = select_objects(merged, tmp_path / "o.csv", ObjectOptions(min_frames=10, subject="toy"))
     assert df.set_index("object").loc["id2", "subject"] == "toy"
@@ -78,10 +70,10 @@ def _two_objects_one_id() -> tuple[pd.DataFrame, pd.DataFrame]:
     """
     a = [(0.0, 0.0, 40.0, 40.0)] * 100
     b = [(300.0, 0.0, 40.0, 40.0)] * 100
-    gt = pd.concat([_tracks(a, 1), _tracks(b, 2)])
+    gt = pd.concat([one_track(a, 1), one_track(b, 2)])
     loose = (300.0, 0.0, 40.0, 64.0)  # IoU 40*40 / (40*64) = 0.625 with B
     track_boxes = [a[0]] * 45 + [loose] * 55
-    return _tracks(track_boxes, 3), gt
+    return one_track(track_boxes, 3), gt
 
 
 def test_objects_and_gantt_name_an_id_by_the_object_of_most_of_its_frames(tmp_path):
@@ -107,7 +99,7 @@ def test_an_id_on_no_single_object_for_most_of_its_frames_is_other():
 
 
 def test_objects_with_a_missing_gt_is_an_error_not_an_empty_match(tmp_path, capsys):
-    merged = write_mot(_tracks(_moving(30), 1), tmp_path / "merged.txt")
+    merged = write_mot(one_track(_moving(30), 1), tmp_path / "merged.txt")
     with pytest.raises(InputError, match="gt.txt"):
         select_objects(merged, tmp_path / "o.csv", gt_dir=tmp_path / "missing")
     assert main(["objects", str(merged), "--out", str(tmp_path / "o.csv"),
@@ -117,8 +109,8 @@ def test_objects_with_a_missing_gt_is_an_error_not_an_empty_match(tmp_path, caps
 
 
 def test_objects_json_that_is_malformed_names_the_file(tmp_path):
-    merged = write_mot(_tracks(_moving(30), 1), tmp_path / "merged.txt")
-    gt = _gt(tmp_path, _tracks(_moving(30), 1))
+    merged = write_mot(one_track(_moving(30), 1), tmp_path / "merged.txt")
+    gt = _gt(tmp_path, one_track(_moving(30), 1))
     (gt / "objects.json").write_text('{"1": {"nom": "truck"}}')
     with pytest.raises(InputError, match="objects.json.*name"):
         select_objects(merged, tmp_path / "o.csv", gt_dir=gt)
@@ -143,8 +135,8 @@ def _with_labels(tmp_path: Path, tracks: pd.DataFrame, labels: dict[int, str]) -
 
 def test_a_hand_holding_the_box_does_not_become_the_subject(tmp_path):
     # the person (hand and arm) is tracked longest; the box it holds is the subject
-    tracks = pd.concat([_tracks([(0, 0, 80, 120)] * 90, 1), _tracks([(30, 60, 40, 30)] * 70, 2),
-                        _tracks([(200, 0, 90, 60)] * 60, 3)])
+    tracks = pd.concat([one_track([(0, 0, 80, 120)] * 90, 1), one_track([(30, 60, 40, 30)] * 70, 2),
+                        one_track([(200, 0, 90, 60)] * 60, 3)])
     merged = _with_labels(tmp_path, tracks, {1: "person", 2: "cell phone", 3: "dining table"})
     df = select_objects(merged, tmp_path / "o.csv", ObjectOptions(min_frames=10, subject="box"))
     by = df.set_index("object")
@@ -166,7 +158,8 @@ def test_a_hand_holding_the_box_does_not_become_the_subject(tmp_path):
 
 
 def test_classes_from_the_cli_and_without_labels(tmp_path, capsys):
-    tracks = pd.concat([_tracks([(0, 0, 80, 120)] * 60, 1), _tracks([(30, 60, 40, 30)] * 60, 2)])
+    tracks = pd.concat([one_track([(0, 0, 80, 120)] * 60, 1),
+                        one_track([(30, 60, 40, 30)] * 60, 2)])
     merged = _with_labels(tmp_path, tracks, {1: "cell phone", 2: "cup"})
     out = tmp_path / "o.csv"
     assert main(["objects", str(merged), "--out", str(out), "--classes", "cell phone,cup",

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_register import toy_truck
+from support.meshes import toy_truck
 
 from subscene.cli import main
 from subscene.core.plyio import read_ply, write_ply

@@ -10,7 +10,7 @@ import motmetrics as mm
 import numpy as np
 import pandas as pd
 import pytest
-from test_detect import make_scene
+from support.scenes import make_scene
 
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import pairwise_iou
@@ -22,11 +22,11 @@ from subscene.tracking.track import TrackOptions, infer_stride, run_track
 
 
 @pytest.fixture(scope="module")
-def two_objects(tmp_path_factory) -> tuple[Path, Path, pd.DataFrame]:
-    d = tmp_path_factory.mktemp("two")
-    gt = make_scene(d / "video.mp4")
-    det = run_detect(d / "video.mp4", d / "det.txt", DetectOptions(backend="motion")).detections
-    return d / "video.mp4", det, gt
+def two_objects(wall_scene, tmp_path_factory) -> tuple[Path, Path, pd.DataFrame]:
+    video, gt = wall_scene
+    det = run_detect(video, tmp_path_factory.mktemp("two") / "det.txt",
+                     DetectOptions(backend="motion")).detections
+    return video, det, gt
 
 
 @pytest.fixture(scope="module")

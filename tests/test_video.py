@@ -16,6 +16,8 @@ from mp4edit import (
     set_rotation,
     write_video,
 )
+from support.scenes import moving_square
+from support.tracks import one_track
 
 from subscene.core.errors import InputError
 from subscene.core.mot import write_mot
@@ -29,27 +31,6 @@ def _grey_number(img: np.ndarray) -> int:
     bottom-right corner, which no rotation moves the red block to."""
     h, w = img.shape[:2]
     return int(round(float(np.median(img[h - 10:, w - 10:])) / 10)) + 1
-
-
-def moving_square(n: int, size=(160, 120)) -> tuple[list[np.ndarray], list[tuple]]:
-    """A textured 30 px square moving right over a textured background, and its true boxes."""
-    rng = np.random.default_rng(0)
-    bg = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
-    tex = rng.integers(0, 255, (30, 30, 3), dtype=np.uint8)
-    frames, boxes = [], []
-    for i in range(n):
-        img = bg.copy()
-        x, y = 10 + 3 * i, 40
-        img[y:y + 30, x:x + 30] = tex
-        frames.append(img)
-        boxes.append((x, y, 30, 30))
-    return frames, boxes
-
-
-def _tracks(boxes, frames) -> pd.DataFrame:
-    return pd.DataFrame([{"frame": f, "id": 1, "left": boxes[f - 1][0], "top": boxes[f - 1][1],
-                          "width": boxes[f - 1][2], "height": boxes[f - 1][3], "conf": 1.0,
-                          "x": -1, "y": -1, "z": -1} for f in frames])
 
 
 def test_header_count_one_too_many_decoding_decides(tmp_path: Path):
@@ -74,12 +55,12 @@ def test_motion_detect_and_static_mask_on_a_file_whose_header_overcounts(tmp_pat
     assert probe(video).header_frames == 30 and count_frames(video) == 29
     det = run_detect(video, tmp_path / "det.txt", DetectOptions(backend="motion"))
     assert det.n_frames == 29 and det.n_detections > 0
-    merged = write_mot(_tracks(boxes, range(1, 30)), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes, 1, range(1, 30)), tmp_path / "merged.txt")
     res = sample_and_mask(video, merged, 1, tmp_path / "obj",
                           MaskOptions(n_samples=6, refine="static"))
     assert res.n_images == 6
     # A track on a frame that does not decode is named, not silently dropped.
-    merged = write_mot(_tracks(boxes, range(1, 31)), tmp_path / "merged30.txt")
+    merged = write_mot(one_track(boxes, 1, range(1, 31)), tmp_path / "merged30.txt")
     with pytest.raises(InputError, match=r"frames \[30\]"):
         sample_and_mask(video, merged, 1, tmp_path / "obj30", MaskOptions(n_samples=30))
 
@@ -162,7 +143,7 @@ def test_detect_and_mask_accept_a_folder_of_images(tmp_path: Path):
     row = found[found[0] == 12].iloc[0]
     x, y, w, h = boxes[11]
     assert abs(row[2] - x) < 8 and abs(row[3] - y) < 8  # the moving square, frame 12
-    merged = write_mot(_tracks(boxes, range(1, 25)), tmp_path / "merged.txt")
+    merged = write_mot(one_track(boxes, 1, range(1, 25)), tmp_path / "merged.txt")
     res = sample_and_mask(folder, merged, 1, tmp_path / "obj",
                           MaskOptions(n_samples=5, refine="static"))
     assert res.n_images == 5
