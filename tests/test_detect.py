@@ -138,6 +138,7 @@ def test_tf_zoo_with_user_files_matches_bundled(short_scene, tmp_path):
     a = read_mot(run_detect(short_scene, tmp_path / "a.txt", DetectOptions(backend="coco-ssd", **opts)).detections)
     b = read_mot(run_detect(short_scene, tmp_path / "b.txt", DetectOptions(
         backend="tf-zoo", model=graph, config=config, **opts)).detections)
+    assert len(a) > 0, "at score 0.05 SSD has candidates on the textured wall: something to compare"
     pd.testing.assert_frame_equal(a, b)
 
 
@@ -196,6 +197,7 @@ def test_file_backend_round_trip(wall_scene, tmp_path):
     lab.loc[lab["det"] == 0, "label"] = "truck"  # labels travel through the sidecar
     lab.to_csv(src.labels, index=False)
     again = run_detect(video, tmp_path / "again.txt", DetectOptions(backend="file", detections=src.detections))
+    assert src.n_detections > 0  # two empty files would be equal too
     pd.testing.assert_frame_equal(read_mot(src.detections), read_mot(again.detections))
     pd.testing.assert_frame_equal(pd.read_csv(src.labels), pd.read_csv(again.labels))
 

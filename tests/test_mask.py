@@ -274,6 +274,7 @@ def test_adaptive_sampling_adds_views_where_the_banana_is_seen_end_on(tmp_path):
     for name in base["image"]:
         a = cv2.imread(str(uniform.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
         b = cv2.imread(str(adaptive.masks / f"{name}.png"), cv2.IMREAD_GRAYSCALE)
+        assert a is not None and a.any(), name  # two missing (None) or blank masks are equal too
         assert np.array_equal(a, b)
 
 

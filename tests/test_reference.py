@@ -160,7 +160,7 @@ def test_scale_report_scales_the_camera_centres(tmp_path: Path) -> None:
     by_report = json.loads((tmp_path / "a.json").read_text())
     by_factor = json.loads((tmp_path / "b.json").read_text())
     assert by_report["camera_scale"] == 10.0 and by_report["up_from"] == "cameras"
-    assert by_report["n_output"] == by_factor["n_output"]
+    assert by_report["n_output"] == by_factor["n_output"] > 0
     # an NA scale: the cameras are left out, the cleaning still runs
     (tmp_path / "na.json").write_text(json.dumps({"status": "NA", "scale_factor": None}))
     assert main([*base, "--report", str(tmp_path / "c.json"),

@@ -78,7 +78,8 @@ def test_generate_is_deterministic_on_disk(controlled: SceneFiles, tmp_path: Pat
     again = generate("controlled", tmp_path / "again", SynthOptions(seed=1, **TINY))
     for rel in ("gt/gt.txt", "gt/measurements.json", "gt/poses.json", "gt/masks/000007.png",
                 "gt/meshes/truck.ply"):
-        assert (again.root / rel).read_bytes() == (controlled.root / rel).read_bytes(), rel
+        first = (controlled.root / rel).read_bytes()
+        assert first and (again.root / rel).read_bytes() == first, rel
     a, b = read_frames(controlled.video, [1, 12]), read_frames(again.video, [1, 12])
     assert all(np.array_equal(a[k], b[k]) for k in (1, 12))
 
