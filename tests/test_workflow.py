@@ -151,18 +151,46 @@ def test_reconstruction_half_end_to_end_fills_every_table(truck_run: Path):
     assert (workdir / "results/figures/figure11_cameras.png").stat().st_size > 0
 
 
+# How far a figure of reconstruction.csv may move on a rerun (mm, or the figure's own unit).
+# SfM is seeded and the registration transform is snapped (register.snap_transform), so reruns
+# were byte-identical (4 of 4 on 2026-12-22). What is left free is the coarse hypothesis that
+# Open3D's threaded FPFH-RANSAC hands ICP: on 2026-12-15 one pytest run differed. Forcing
+# RANSAC to other draws (seeds 0-7 on the three truck clouds) made it win over PCA twice, and
+# ICP then ended at the same optimum within its convergence criteria: distances moved by at
+# most 6e-8 mm, and no count, fraction or text changed. 1e-6 mm is 17 times that, and far
+# below the 0.01 mm the tables print.
+RERUN_TOLERANCE = 1e-6
+
+
+def _differing_cells(a: pd.DataFrame, b: pd.DataFrame, tol: float) -> list[str]:
+    """Cells of two tables of strings that differ: as text, unless both are numbers within
+    ``tol`` of each other."""
+    out = []
+    for col in a.columns:
+        for i, (x, y) in enumerate(zip(a[col], b[col], strict=True)):
+            if x == y:
+                continue
+            try:
+                if abs(float(x) - float(y)) <= tol:
+                    continue
+            except ValueError:
+                pass
+            out.append(f"row {i} {col}: {x} vs {y}")
+    return out
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="identical in 4 manual reruns after the registration "
-                   "transform was snapped (register.snap_transform), but one pytest run on "
-                   "2026-12-15 still differed; suspect Open3D's threaded FPFH-RANSAC picking "
-                   "another coarse hypothesis. Make strict once that is found")
-def test_rerun_gives_byte_identical_reconstruction_csv(truck_run: Path):
+def test_rerun_gives_the_same_reconstruction_csv(truck_run: Path):
     """Same input and config, SfM run again: the same clouds and tables (pycolmap gets the
-    rule's threads and a fixed seed)."""
-    first = (truck_run / "results/tables/reconstruction.csv").read_bytes()
+    rule's threads and a fixed seed), to within RERUN_TOLERANCE."""
+    csv = truck_run / "results/tables/reconstruction.csv"
+    first = pd.read_csv(csv, dtype=str, keep_default_na=False)
     res = _smk(truck_run, "--forcerun", "reconstruct", "results/tables/reconstruction.csv")
     assert "reconstruct" in res.stdout + res.stderr
-    assert (truck_run / "results/tables/reconstruction.csv").read_bytes() == first
+    again = pd.read_csv(csv, dtype=str, keep_default_na=False)
+    assert len(first) > 0 and list(again.columns) == list(first.columns)
+    assert len(again) == len(first)
+    assert not _differing_cells(first, again, RERUN_TOLERANCE)
 
 
 def test_own_video_without_controlled_video_gets_na_rows_with_reasons(truck_run: Path,
