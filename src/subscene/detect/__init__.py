@@ -17,13 +17,13 @@ from pathlib import Path
 
 from subscene.core.errors import ConfigError
 from subscene.core.options import add_options, from_args
+from subscene.core.progress import Progress
 from subscene.core.video import probe
 from subscene.detect.common import (
     BACKENDS,
     Backend,
     DetectOptions,
     FrameDetections,
-    Progress,
     format_rows,
     postprocess,
     write_detections,
