@@ -243,10 +243,3 @@ def test_a_point_counts_as_often_outside_in_five_views_or_a_quarter_of_a_small_m
     from subscene.reconstruction.outline import often_views
 
     assert [often_views(n) for n in (4, 8, 12, 20, 51, 200)] == [2, 2, 3, 5, 5, 5]
-
-
-def test_cutout_defaults_are_the_stereo_options():
-    """The outline check and the keypoints at the cut read views as CPU stereo does."""
-    from subscene.reconstruction.outline import CutoutOptions
-
-    assert DensifyOptions().cutout() == CutoutOptions()

@@ -106,7 +106,7 @@ def test_status_json_has_every_key_of_the_contract(incremental):
     """status.json is ReconStatus, every key always present (None where it does not apply)."""
     status = json.loads((incremental / "status.json").read_text())
     assert list(status) == [f.name for f in dataclasses.fields(ReconStatus)]
-    assert status["units"] == "sfm" and status["threads"] == -1
+    assert status["units"] == "sfm" and status["threads"] == 0
     assert status["dense_stereo"]["pairs"] > 0 and status["dense_error"] is None
     assert 0 <= status["dense_stereo"]["outside_fraction"] < 0.2  # a model that fits its images
     documented = (Path(__file__).parents[1] / "docs" / "contracts.md").read_text()

@@ -624,7 +624,7 @@ properties:
         - cuda
         - cpu
         - none
-        description: 'cuda (COLMAP patch-match MVS), cpu (rectified stereo pairs, subscene.reconstruction.densify),
+        description: 'cuda (COLMAP patch-match MVS), cpu (rectified stereo pairs, subscene.reconstruction.stereo),
           none, or auto (cuda when pycolmap has it, else cpu) (stage default: auto)'
         x-flag: --dense
       min_registered:

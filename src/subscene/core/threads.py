@@ -6,7 +6,8 @@ import os
 
 
 def thread_count(threads: int) -> int:
-    """``threads``, or the cores this process may run on when it is 0 or -1 (all cores)."""
+    """``threads``, or the cores this process may run on when it is 0 (all cores; -1, scipy's
+    spelling, means the same)."""
     if threads > 0:
         return threads
     try:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from subscene.core.threads import thread_count
 from subscene.reconstruction.options import DensifyOptions
 from subscene.reconstruction.outline import ViewImages, outline_misses
 from subscene.reconstruction.views import View, angle
@@ -136,5 +137,6 @@ def fuse(xyz: np.ndarray, rgb: np.ndarray, extent: float, opts: DensifyOptions
     if len(xyz) == 0:
         return xyz, rgb.astype(np.uint8)
     xyz, rgb = _voxel_mean(xyz, rgb, max(opts.voxel_fraction * extent, 1e-9))
-    keep = statistical_outliers(xyz, opts.outlier_k, opts.outlier_std, opts.threads)
+    keep = statistical_outliers(xyz, opts.outlier_k, opts.outlier_std,
+                                thread_count(opts.threads))
     return xyz[keep], rgb[keep]

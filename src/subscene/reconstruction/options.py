@@ -66,8 +66,8 @@ class DensifyOptions:
     """outline tolerance of the carving (pixels at stereo resolution): one pixel for pose
     error; stereo's flaps past an edge reach about two (demo car at 2: 74.4 x 30.4 mm for
     73 x 29, at 1: 74.3 x 30.3, at 0: 74.1 x 30.0 but 12 % of the points gone)"""
-    threads: int = opt(-1, min=-1, cli=False)
-    """OpenCV and KD-tree threads (-1: all cores); reconstruct passes its own --threads"""
+    threads: int = opt(0, min=0, cli=False)
+    """OpenCV and KD-tree threads (0: all cores); reconstruct passes its own --threads"""
 
     def __post_init__(self) -> None:
         validate(self, "densify")
@@ -139,15 +139,15 @@ class ReconstructOptions:
     full-resolution pixels); none: full size"""
     dense: str = opt("auto", choices=DENSE_MODES)
     """cuda (COLMAP patch-match MVS), cpu (rectified stereo pairs,
-    subscene.reconstruction.densify), none, or auto (cuda when pycolmap has it, else cpu)"""
+    subscene.reconstruction.stereo), none, or auto (cuda when pycolmap has it, else cpu)"""
     min_registered: int | None = opt(None, min=1)
     """fewest registered images for status ok; none: max(5, half the images)"""
     max_map_seconds: int | None = opt(None, min=1)
     """stop incremental mapping after this long and keep what it has (a struggling mapper on
     a bad subscene can take many minutes); none: no limit"""
-    threads: int = opt(-1, min=-1)
+    threads: int = opt(0, min=0)
     """CPU threads for feature extraction, matching, global mapping and CPU stereo (incremental
-    mapping runs on one, where it is repeatable); -1: all cores (give the workflow rule's
+    mapping runs on one, where it is repeatable); 0: all cores (give the workflow rule's
     threads so that parallel jobs do not oversubscribe the machine)"""
     seed: int = opt(0, min=0)
     """random seed of RANSAC and mapping (a mapping retry uses seed + attempt)"""
@@ -182,9 +182,6 @@ class ReconstructOptions:
 
     def __post_init__(self) -> None:
         validate(self, "reconstruct")
-        if self.threads == 0:
-            raise ConfigError("reconstruct threads (--threads): 0 threads; give a positive "
-                              "number or -1 for all cores")
         object.__setattr__(self, "colmap", tuple(self.colmap))
         for item in self.colmap:
             parse_colmap_option(item)

@@ -24,21 +24,17 @@ from subscene.reconstruction.views import View, model_views
 
 @dataclass(frozen=True)
 class CutoutOptions:
-    """How a cut-out view's pixels are read: built from the --dense-* options
-    (:meth:`~subscene.reconstruction.options.DensifyOptions.cutout`), the defaults are theirs."""
+    """How a cut-out view's pixels are read, shared by CPU stereo, the outline check that
+    judges a model and the keypoints at the cut. Built only by
+    :meth:`~subscene.reconstruction.options.DensifyOptions.cutout`: the options (defaults,
+    help, --dense-* flags) are declared there, once."""
 
-    black_threshold: int = 10
-    """pixels whose channels are all at or below this are masked background (ignored)"""
-    mask_erode_px: int = 2
-    """shrink the region stereo matches so windows at the outline do not straddle the black"""
-    occluder_margin_px: int = 6
-    """also leave out of stereo the pixels this close to a static occluder"""
-    carve_margin_px: int = 1
-    """outline tolerance (pixels at stereo resolution) of the outline check and the carving"""
-    max_image_size: int = 640
-    """longest side of the object in the views as they are read (stereo resolution)"""
-    threads: int = -1
-    """threads the views are checked on (-1: all cores)"""
+    black_threshold: int
+    mask_erode_px: int
+    occluder_margin_px: int
+    carve_margin_px: int
+    max_image_size: int
+    threads: int
 
 
 class ViewImages:
@@ -242,7 +238,12 @@ def outline_check(rec, images: Path, masks: Path | None = None,
     degrees off, at most 0.09 for the others). Cheap: the sparse points, one image read per
     view.
     """
-    opts = cutout or CutoutOptions()
+    if cutout is None:
+        # imported here: the options module imports this one for CutoutOptions
+        from subscene.reconstruction.options import DensifyOptions
+
+        cutout = DensifyOptions().cutout()
+    opts = cutout
     xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
     if len(xyz) == 0:
         return None

@@ -332,7 +332,7 @@ def densify(rec, images: Path, masks: Path | None = None,
     pairs = select_pairs(views, sparse.centre, opts)                       # phase 1
     logger.info("CPU stereo: %d pairs from %d views", len(pairs), len(views))
     source = ViewImages(images, masks, opts.cutout(), occluders)
-    with _opencv_threads(opts.threads):
+    with _opencv_threads(thread_count(opts.threads)):
         clouds = match_pairs(views, pairs, source, sparse, opts)                  # phase 2
         if not clouds:
             return DenseCloud.empty(time.perf_counter() - t0)

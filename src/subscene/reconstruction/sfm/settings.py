@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from subscene.core.errors import ConfigError
 from subscene.core.options import coerce
+from subscene.core.threads import thread_count
 from subscene.core.vocab import ENGINES
 
 if TYPE_CHECKING:
@@ -77,13 +78,13 @@ def colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] | 
         reader.mask_path = str(masks)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.use_gpu = pycolmap.has_cuda
-    extraction.num_threads = opts.threads
+    extraction.num_threads = thread_count(opts.threads)
     extraction.sift.max_num_features = opts.max_features or (16384 if masks else 8192)
     if opts.max_image_size:
         extraction.max_image_size = opts.max_image_size
     matching = pycolmap.FeatureMatchingOptions()
     matching.use_gpu = pycolmap.has_cuda
-    matching.num_threads = opts.threads
+    matching.num_threads = thread_count(opts.threads)
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = opts.seed
     verification.filter_stationary_matches = opts.filter_stationary
@@ -97,7 +98,7 @@ def colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] | 
     sequential.quadratic_overlap = True
     # loop detection needs a vocabulary tree file, which we do not ship
     sequential.loop_detection = False
-    sequential.num_threads = opts.threads
+    sequential.num_threads = thread_count(opts.threads)
     if opts.engine == "incremental":
         pipeline = pycolmap.IncrementalPipelineOptions()
         if opts.max_map_seconds:
@@ -121,7 +122,7 @@ def colmap_settings(opts: ReconstructOptions, camera: tuple[str, list[float]] | 
     # truck: 4406 or 4407 points on one matched database, and two different models
     # downstream); on one it is, at 0-17 % more mapping time (truck 10.0 -> 10.2 s, broccoli
     # 21.5 -> 25.3 s).
-    pipeline.num_threads = 1 if opts.engine == "incremental" else opts.threads
+    pipeline.num_threads = 1 if opts.engine == "incremental" else thread_count(opts.threads)
     settings = ColmapSettings(reader, extraction, matching, verification, sequential,
                        pycolmap.ExhaustivePairingOptions(), pipeline)
     for item in opts.colmap:
