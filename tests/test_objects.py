@@ -183,8 +183,9 @@ def test_objects_defaults_are_the_configs():
     d = ObjectOptions()
     assert config["objects"] == {"min_frames": d.min_frames, "classes": list(d.classes),
                                  "exclude": list(d.exclude)}
-    # a config written before these keys existed gets the same defaults from the schema
+    # a config written before these keys existed passes no flag for them, so the stage's own
+    # defaults apply: the schema gives them none of its own that could differ
     schema = yaml.safe_load((repo / "workflow" / "schemas" / "config.schema.yaml").read_text())
     keys = schema["properties"]["objects"]["properties"]
-    assert (keys["classes"]["default"], keys["exclude"]["default"]) == (
-        list(d.classes), list(d.exclude))
+    assert "default" not in keys["classes"] and "default" not in keys["exclude"]
+    assert (keys["classes"]["x-flag"], keys["exclude"]["x-flag"]) == ("--classes", "--exclude")
