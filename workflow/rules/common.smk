@@ -1,5 +1,7 @@
-# Validation of config and sample sheet, how rules start the package, and the input functions
-# every rule shares.
+# Validation of config and sample sheet, how rules start the package, the helpers that turn
+# config sections into a stage's options and resources, and every rule's input and params
+# functions (the rule files hold only rules).
+
 import os
 import re
 import shlex
@@ -306,3 +308,183 @@ def tracking_outputs():
         if gt_dir(v):
             out.append(f"results/{v}/tracking_metrics.csv")
     return out
+
+
+# Input and params functions of workflow/rules/synth.smk
+
+
+def synth_scene(wildcards):
+    _, kind, objs = SAMPLES[wildcards.video]["source"].split(":")
+    s = config["synth"]
+    multi = kind == "multi"
+    return {
+        "kind": kind,
+        "objects": objs,
+        "frames": s["multi_frames"] if multi else s["frames"],
+        "size": s["multi_size"] if multi else s["size"],
+    }
+
+
+# Input and params functions of workflow/rules/train_detector.smk
+
+
+DETECTOR = "results/detector"
+
+
+def training_videos():
+    return {v: f"results/synth/{v}/video.mp4" if is_synth(v) else row["source"]
+            for v, row in SAMPLES.items() if row["role"] == "controlled"}
+
+
+def training_sources(wildcards, input):
+    args = []
+    for video, path in zip(training_videos(), input.videos):
+        args += ["--controlled", f"{SAMPLES[video]['subject'] or video}={path}"]
+    return args
+
+
+def detector_model():
+    """The detector folder that `detect.backend: trained` runs: config `detect.model` when
+    set (a detector trained elsewhere), else the one this workflow trains."""
+    return config["detect"].get("model") or DETECTOR
+
+
+def detector_files(wildcards):
+    if config["detect"]["backend"] != "trained":
+        return []
+    if config["detect"].get("model"):
+        return []
+    return [f"{DETECTOR}/model.onnx", f"{DETECTOR}/names.txt"]
+
+
+# Input and params functions of workflow/rules/detect.smk
+
+
+def detect_model():
+    """The model the detect rule runs: for `backend: trained` the detector folder."""
+    d = config["detect"]
+    return detector_model() if d["backend"] == "trained" else d.get("model")
+
+
+# Input and params functions of workflow/rules/reconstruct.smk
+
+
+def recon_images(wildcards):
+    return f"results/{wildcards.video}/objects/{wildcards.object}"
+
+
+def recon_args(wildcards, input):
+    """The object's folder, its variant and the known intrinsics, as arguments."""
+    args = [input[0], "--variant", wildcards.variant]
+    g = gt_dir(wildcards.video)
+    if config["reconstruct"]["known_intrinsics"] and g:
+        args += ["--intrinsics", f"{g}/camera.json"]
+    return args
+
+
+# Input and params functions of workflow/rules/scale.smk
+
+
+def measurements_input(wildcards):
+    m = measurements_file(wildcards.video)
+    return [m] if m else gt_input(wildcards)
+
+
+# Input and params functions of workflow/rules/reference.smk
+
+
+def reference_cloud(subject, engine):
+    """Folders of the controlled cloud that becomes the reference of ``subject``."""
+    video = controlled_video(subject)
+    if video is None:
+        raise ValueError(f"no controlled video for subject '{subject}' in the sample sheet")
+    rows = [r for r in ok_objects(video) if r["subject"] == subject]
+    if not rows:
+        raise ValueError(
+            f"the controlled video '{video}' has no tracked object named '{subject}'"
+            f" (see results/{video}/objects.csv)"
+        )
+    return video, cloud_dirs(video, rows[0]["object"], "controlled", engine)
+
+
+def reference_source(wildcards):
+    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
+    return {"cloud": f"{ev}/scaled.ply", "scale": f"{ev}/scale.json",
+            "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json",
+            "gt": gt_list(video)}
+
+
+# Input and params functions of workflow/rules/evaluate.smk
+
+
+def evaluate_inputs(wildcards):
+    subject = subject_of(wildcards.video, wildcards.object)
+    return {"cloud": f"{EVAL.format(**wildcards)}/scaled.ply",
+            "scale": f"{EVAL.format(**wildcards)}/scale.json",
+            "reference": f"results/reference/{subject}/{wildcards.engine}/reference.ply",
+            "reference_report": f"results/reference/{subject}/{wildcards.engine}/clean.json",
+            "gt": gt_input(wildcards)}
+
+
+def mesh_arg(wildcards, input):
+    args = mesh_option(input.get("gt", []), subject_of(wildcards.video, wildcards.object))
+    # the reference's own registration to the mesh starts this cloud's
+    return args + ["--reference-report", input.reference_report] if args else []
+
+
+# Input and params functions of workflow/rules/record.smk
+
+
+def no_reference_reason(video, obj):
+    """Why a cloud has no reference to be compared with, or '' when it has one."""
+    subject = subject_of(video, obj)
+    if controlled_video(subject) is None:
+        return f"no reference: the sample sheet has no controlled video of subject '{subject}'"
+    return ""
+
+
+def record_inputs(wildcards):
+    recon, ev = cloud_dirs(wildcards.video, wildcards.object, wildcards.variant, wildcards.engine)
+    inputs = {"recon_status": f"{recon}/status.json", "cameras": f"{recon}/cameras.csv",
+              "scale": f"{ev}/scale.json", "objects": f"results/{wildcards.video}/objects.csv",
+              "gt": gt_input(wildcards)}
+    if not no_reference_reason(wildcards.video, wildcards.object):
+        inputs["eval"] = f"{ev}/eval.json"
+    return inputs
+
+
+def reference_record_inputs(wildcards):
+    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
+    return {"clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
+            "scale": f"{ev}/scale.json", "cameras": f"{recon}/cameras.csv",
+            "recon_status": f"{recon}/status.json", "gt": gt_list(video)}
+
+
+# Input and params functions of workflow/rules/tables.smk
+
+
+def all_records(wildcards):
+    """A record per cloud of every object with a subject (NA where it has no reference), and
+    one per reference cloud."""
+    records = []
+    subjects = set()
+    for video in VIDEOS:
+        for row in ok_objects(video):
+            if not row["subject"]:
+                continue
+            if controlled_video(row["subject"]) is not None:
+                subjects.add(row["subject"])
+            for variant in variants(video):
+                for engine in ENGINES:
+                    records.append(f"{cloud_dirs(video, row['object'], variant, engine)[1]}/record.json")
+    for subject in sorted(subjects):
+        for engine in ENGINES:
+            records.append(f"results/reference/{subject}/{engine}/record.json")
+    return records
+
+
+def all_reconstructions(wildcards):
+    """Objects without a subject are still reconstructed, only not evaluated."""
+    return [f"{cloud_dirs(video, row['object'], variant, engine)[0]}/status.json"
+            for video in VIDEOS for row in ok_objects(video)
+            for variant in variants(video) for engine in ENGINES]

@@ -1,12 +1,6 @@
 # detect: boxes frame by frame (MOT text + class labels).
 
 
-def detect_model():
-    """The model the detect rule runs: for `backend: trained` the detector folder."""
-    d = config["detect"]
-    return detector_model() if d["backend"] == "trained" else d.get("model")
-
-
 rule detect:
     input:
         video=video_file,

@@ -1,21 +1,6 @@
 # evaluate: register a cloud to its reference and measure C2C distances.
 
 
-def evaluate_inputs(wildcards):
-    subject = subject_of(wildcards.video, wildcards.object)
-    return {"cloud": f"{EVAL.format(**wildcards)}/scaled.ply",
-            "scale": f"{EVAL.format(**wildcards)}/scale.json",
-            "reference": f"results/reference/{subject}/{wildcards.engine}/reference.ply",
-            "reference_report": f"results/reference/{subject}/{wildcards.engine}/clean.json",
-            "gt": gt_input(wildcards)}
-
-
-def mesh_arg(wildcards, input):
-    args = mesh_option(input.get("gt", []), subject_of(wildcards.video, wildcards.object))
-    # the reference's own registration to the mesh starts this cloud's
-    return args + ["--reference-report", input.reference_report] if args else []
-
-
 rule evaluate:
     input:
         unpack(evaluate_inputs),

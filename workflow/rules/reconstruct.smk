@@ -3,19 +3,6 @@
 # subscene.core.vocab.VARIANTS; `subscene reconstruct OBJECT_DIR --variant NAME` picks it.
 
 
-def recon_images(wildcards):
-    return f"results/{wildcards.video}/objects/{wildcards.object}"
-
-
-def recon_args(wildcards, input):
-    """The object's folder, its variant and the known intrinsics, as arguments."""
-    args = [input[0], "--variant", wildcards.variant]
-    g = gt_dir(wildcards.video)
-    if config["reconstruct"]["known_intrinsics"] and g:
-        args += ["--intrinsics", f"{g}/camera.json"]
-    return args
-
-
 rule reconstruct:
     input:
         recon_images,

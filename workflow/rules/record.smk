@@ -1,24 +1,6 @@
 # record: one JSON per cloud gathering what every stage said about it (subscene record).
 
 
-def no_reference_reason(video, obj):
-    """Why a cloud has no reference to be compared with, or '' when it has one."""
-    subject = subject_of(video, obj)
-    if controlled_video(subject) is None:
-        return f"no reference: the sample sheet has no controlled video of subject '{subject}'"
-    return ""
-
-
-def record_inputs(wildcards):
-    recon, ev = cloud_dirs(wildcards.video, wildcards.object, wildcards.variant, wildcards.engine)
-    inputs = {"recon_status": f"{recon}/status.json", "cameras": f"{recon}/cameras.csv",
-              "scale": f"{ev}/scale.json", "objects": f"results/{wildcards.video}/objects.csv",
-              "gt": gt_input(wildcards)}
-    if not no_reference_reason(wildcards.video, wildcards.object):
-        inputs["eval"] = f"{ev}/eval.json"
-    return inputs
-
-
 rule record:
     input:
         unpack(record_inputs),
@@ -44,13 +26,6 @@ rule record:
         " --objects {input.objects:q} --recon-status {input.recon_status:q}"
         " --cameras {input.cameras:q} --scale {input.scale:q} {params.eval:q} {params.gt:q}"
         " {params.no_reference:q} > {log:q} 2>&1"
-
-
-def reference_record_inputs(wildcards):
-    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
-    return {"clean": f"results/reference/{wildcards.subject}/{wildcards.engine}/clean.json",
-            "scale": f"{ev}/scale.json", "cameras": f"{recon}/cameras.csv",
-            "recon_status": f"{recon}/status.json", "gt": gt_list(video)}
 
 
 rule reference_record:

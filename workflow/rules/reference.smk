@@ -1,27 +1,6 @@
 # reference: the cleaned controlled cloud of a subject, what the others are compared with.
 
 
-def reference_cloud(subject, engine):
-    """Folders of the controlled cloud that becomes the reference of ``subject``."""
-    video = controlled_video(subject)
-    if video is None:
-        raise ValueError(f"no controlled video for subject '{subject}' in the sample sheet")
-    rows = [r for r in ok_objects(video) if r["subject"] == subject]
-    if not rows:
-        raise ValueError(
-            f"the controlled video '{video}' has no tracked object named '{subject}'"
-            f" (see results/{video}/objects.csv)"
-        )
-    return video, cloud_dirs(video, rows[0]["object"], "controlled", engine)
-
-
-def reference_source(wildcards):
-    video, (recon, ev) = reference_cloud(wildcards.subject, wildcards.engine)
-    return {"cloud": f"{ev}/scaled.ply", "scale": f"{ev}/scale.json",
-            "cameras": f"{recon}/cameras.csv", "status": f"{recon}/status.json",
-            "gt": gt_list(video)}
-
-
 rule reference:
     input:
         unpack(reference_source),

@@ -1,11 +1,6 @@
 # scale: a cloud in millimetres from the measured pairs.
 
 
-def measurements_input(wildcards):
-    m = measurements_file(wildcards.video)
-    return [m] if m else gt_input(wildcards)
-
-
 rule scale:
     input:
         cloud=RECON + "/cloud.ply",

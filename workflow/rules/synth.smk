@@ -1,18 +1,6 @@
 # synth: generated demo scenes, the embedded default input and the source of ground truth.
 
 
-def synth_scene(wildcards):
-    _, kind, objs = SAMPLES[wildcards.video]["source"].split(":")
-    s = config["synth"]
-    multi = kind == "multi"
-    return {
-        "kind": kind,
-        "objects": objs,
-        "frames": s["multi_frames"] if multi else s["frames"],
-        "size": s["multi_size"] if multi else s["size"],
-    }
-
-
 rule synth:
     output:
         video="results/synth/{video}/video.mp4",

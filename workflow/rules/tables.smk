@@ -1,33 +1,6 @@
 # tables: the paper's tables and figures over every record.
 
 
-def all_records(wildcards):
-    """A record per cloud of every object with a subject (NA where it has no reference), and
-    one per reference cloud."""
-    records = []
-    subjects = set()
-    for video in VIDEOS:
-        for row in ok_objects(video):
-            if not row["subject"]:
-                continue
-            if controlled_video(row["subject"]) is not None:
-                subjects.add(row["subject"])
-            for variant in variants(video):
-                for engine in ENGINES:
-                    records.append(f"{cloud_dirs(video, row['object'], variant, engine)[1]}/record.json")
-    for subject in sorted(subjects):
-        for engine in ENGINES:
-            records.append(f"results/reference/{subject}/{engine}/record.json")
-    return records
-
-
-def all_reconstructions(wildcards):
-    """Objects without a subject are still reconstructed, only not evaluated."""
-    return [f"{cloud_dirs(video, row['object'], variant, engine)[0]}/status.json"
-            for video in VIDEOS for row in ok_objects(video)
-            for variant in variants(video) for engine in ENGINES]
-
-
 rule tables:
     input:
         records=all_records,

@@ -3,34 +3,6 @@
 # subject. `detect.backend: trained` runs it on every video; it never sees the frames of the
 # uncontrolled or multi videos it is measured on.
 
-DETECTOR = "results/detector"
-
-
-def training_videos():
-    return {v: f"results/synth/{v}/video.mp4" if is_synth(v) else row["source"]
-            for v, row in SAMPLES.items() if row["role"] == "controlled"}
-
-
-def training_sources(wildcards, input):
-    args = []
-    for video, path in zip(training_videos(), input.videos):
-        args += ["--controlled", f"{SAMPLES[video]['subject'] or video}={path}"]
-    return args
-
-
-def detector_model():
-    """The detector folder that `detect.backend: trained` runs: config `detect.model` when
-    set (a detector trained elsewhere), else the one this workflow trains."""
-    return config["detect"].get("model") or DETECTOR
-
-
-def detector_files(wildcards):
-    if config["detect"]["backend"] != "trained":
-        return []
-    if config["detect"].get("model"):
-        return []
-    return [f"{DETECTOR}/model.onnx", f"{DETECTOR}/names.txt"]
-
 
 rule train_detector:
     input:
