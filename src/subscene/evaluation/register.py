@@ -203,6 +203,34 @@ def _full_resolution_icp(source: np.ndarray, target: np.ndarray, t: np.ndarray, 
     return np.asarray(_icp(_pcd(src), tgt_p, t, dist, 30).transformation)
 
 
+def _best_coarse(src_d, tgt_d, voxel: float, opt: RegisterOptions, init: np.ndarray | None
+                 ) -> tuple[str, np.ndarray]:
+    """The coarse hypothesis (name, transform) whose short ICP pairs most of both clouds:
+    ``init`` alone when given, else identity, PCA axes and FPFH+RANSAC as ``opt.method`` says."""
+    if init is not None:
+        hyps: list[tuple[str, np.ndarray]] = [("given", np.asarray(init, dtype=np.float64))]
+    else:
+        hyps = [("identity", np.eye(4))]
+        if opt.method in ("auto", "pca"):
+            hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
+        if opt.method in ("auto", "fpfh"):
+            t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
+            if t is not None:
+                hyps.append(("fpfh", t))
+    best = None
+    for name, t0 in hyps:
+        res = _icp(src_d, tgt_d, t0, 3 * voxel, 20)
+        t = snap_transform(np.asarray(res.transformation))
+        fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel, thread_count(opt.threads))
+        score = (fit + cov) / 2
+        if best is None or score > best[0] + 1e-9 or (abs(score - best[0]) <= 1e-9 and rmse < best[3]):
+            best = (score, name, t, rmse)
+    assert best is not None
+    logger.info("registration: best coarse hypothesis %s (score %.3f of %d)", best[1], best[0],
+                len(hyps))
+    return best[1], best[2]
+
+
 def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | None = None,
              init: np.ndarray | None = None) -> Registration:
     """Find the rigid transform (optionally with scale) that maps ``source`` onto ``target``.
@@ -226,28 +254,7 @@ def register(source: np.ndarray, target: np.ndarray, options: RegisterOptions | 
     if len(src_d.points) < 6 or len(tgt_d.points) < 6:
         return Registration("NA", f"too few points after {voxel:.4g} voxel downsampling")
 
-    if init is not None:
-        hyps: list[tuple[str, np.ndarray]] = [("given", np.asarray(init, dtype=np.float64))]
-    else:
-        hyps = [("identity", np.eye(4))]
-        if opt.method in ("auto", "pca"):
-            hyps += _pca_hypotheses(np.asarray(src_d.points), np.asarray(tgt_d.points))
-        if opt.method in ("auto", "fpfh"):
-            t = _fpfh_hypothesis(src_d, tgt_d, voxel, opt.seed)
-            if t is not None:
-                hyps.append(("fpfh", t))
-
-    best = None
-    for name, t0 in hyps:
-        res = _icp(src_d, tgt_d, t0, 3 * voxel, 20)
-        t = snap_transform(np.asarray(res.transformation))
-        fit, cov, rmse = _two_way(src_d, tgt_d, t, 1.5 * voxel, thread_count(opt.threads))
-        score = (fit + cov) / 2
-        if best is None or score > best[0] + 1e-9 or (abs(score - best[0]) <= 1e-9 and rmse < best[3]):
-            best = (score, name, t, rmse)
-    assert best is not None
-    _, name, t, _ = best
-    logger.info("registration: best coarse hypothesis %s (score %.3f of %d)", name, best[0], len(hyps))
+    name, t = _best_coarse(src_d, tgt_d, voxel, opt, init)
 
     # Coarse-to-fine refinement on denser clouds. Normals need a few point spacings of
     # support, so the refinement voxel stays at a quarter of the coarse one; a final
