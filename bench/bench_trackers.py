@@ -35,6 +35,21 @@ it, while the ``motion`` backend's score is a blob's fill fraction, not a confid
 SORT ignores scores. The best peer is the best of both runs. Metrics are
 :func:`subscene.tracking.metrics.compute_metrics` (HOTA as TrackEval defines it).
 
+Merge modes on the held-out scenes (issue 25), one row per scene and merge variant and a
+summary per variant (CSV + Markdown):
+
+    nice -n 10 .venv/bin/python bench/bench_trackers.py --heldout tuning
+        [--backends trained --model /work/det/detector] [--size 480x270 --frames 180]
+        [--merge-variant handoff --merge-variant predict:iou=0.4,history=5 ...]
+
+renders the multi scenes of one half of ``bench/heldout_scenes.py``, detects and tracks each
+once (Deep SORT at its defaults, which writes the appearance sidecar), then merges the same
+tracks with every variant (default: each of ``subscene.tracking.merge.MODES`` at its
+defaults; a variant is ``MODE[:field=value,...]`` of ``MergeOptions`` fields). Per row: IDs
+after merge on true objects and other IDs, each object's best-ID coverage (mean and lowest),
+HOTA, and the joins that crossed two true objects (a merged-away ID and its survivor assigned
+to different objects). ``--merge-mode`` sets the mode of "DeepSORT+merge" in the other runs.
+
 ``trackers`` is not a project dependency: ``pip install --no-deps -r bench/requirements.txt``
 (its own requirements would add opencv-python beside opencv-python-headless).
 """
@@ -129,11 +144,12 @@ def peers(video: Path, detections: Path, work: Path) -> dict[str, tuple[Path, fl
     return out
 
 
-def deep_sort(video: Path, det: Path, work: Path, reuse: bool = False
-              ) -> tuple[dict[str, tuple[Path, float]], object]:
+def deep_sort(video: Path, det: Path, work: Path, reuse: bool = False, *,
+              merge_mode: str = "handoff") -> tuple[dict[str, tuple[Path, float]], object]:
     """Deep SORT and Deep SORT + merge at the workflow's defaults: {name: (tracks, seconds)}.
 
-    ``reuse`` keeps tracks already in ``work`` (seconds NaN then); returns the merge result too.
+    ``reuse`` keeps tracks already in ``work`` (seconds NaN then); returns the merge result
+    too. ``merge_mode`` is the merge's mode (the other merge options at their defaults).
     """
     from subscene.tracking.merge import MergeOptions, merge_tracks
     from subscene.tracking.track import TrackOptions, run_track
@@ -144,7 +160,8 @@ def deep_sort(video: Path, det: Path, work: Path, reuse: bool = False
         tracks = run_track(video, det, tracks, TrackOptions()).tracks
         seconds = time.perf_counter() - t0
     t0 = time.perf_counter()
-    merged = merge_tracks(tracks, work / "merged.txt", MergeOptions(), work / "merges.csv")
+    merged = merge_tracks(tracks, work / "merged.txt", MergeOptions(mode=merge_mode),
+                          work / "merges.csv")
     return ({"DeepSORT": (tracks, seconds),
              "DeepSORT+merge": (merged.tracks, time.perf_counter() - t0)}, merged)
 
@@ -165,7 +182,7 @@ def one_scene(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
             ap.error("give --detections or --model")
         det = run_detect(video, args.work / "detections.txt",
                          DetectOptions(backend="trained", model=args.model)).detections
-    ours, merged = deep_sort(video, det, args.work)
+    ours, merged = deep_sort(video, det, args.work, merge_mode=args.merge_mode)
     tracks = ours["DeepSORT"][0]
     runs = {name: path for name, (path, _) in {**ours, **peers(video, det, args.work)}.items()}
     gt = read_gt_boxes(gt_dir)
@@ -232,7 +249,7 @@ def sweep(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
             if not det.is_file():
                 model = {"model": args.model} if backend == "trained" else {}
                 run_detect(video, det, DetectOptions(backend=backend, **model))
-            ours, _ = deep_sort(video, det, work, reuse=True)
+            ours, _ = deep_sort(video, det, work, reuse=True, merge_mode=args.merge_mode)
             for tracker, (path, seconds) in {**ours, **peers(video, det, work)}.items():
                 m = compute_metrics(gt, path)
                 row = {"video": name, "kind": kind, "object": obj, "detector": backend,
@@ -282,6 +299,151 @@ def sweep_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+HELDOUT_FIELDS = ["half", "scene", "detector", "variant", "gt_objects", "object_ids",
+                  "other_ids", "n_merges", "mean_coverage", "min_coverage", "hota", "crossed"]
+
+
+def merge_variant(text: str) -> tuple[str, object]:
+    """``predict`` or ``predict:iou=0.4,gaps=0,1,2,5,10`` -> (the text, its MergeOptions)."""
+    import dataclasses
+    import re
+    import typing
+
+    from subscene.core.options import coerce
+    from subscene.tracking.merge import MergeOptions
+
+    mode, _, rest = text.partition(":")
+    hints = typing.get_type_hints(MergeOptions)
+    values: dict[str, object] = {"mode": mode.strip()}
+    for item in filter(None, re.split(r",(?=\s*\w+=)", rest)):
+        key, _, raw = item.partition("=")
+        key = key.strip()
+        if key not in {f.name for f in dataclasses.fields(MergeOptions)}:
+            raise SystemExit(f"--merge-variant {text}: {key!r} is not a MergeOptions field")
+        values[key] = coerce(hints[key], raw.strip(), key)
+    return text, MergeOptions(**values)
+
+
+def crossed_joins(before: pd.DataFrame, log: pd.DataFrame, gt: pd.DataFrame) -> int:
+    """Joins whose merged-away ID and surviving ID follow two different true objects."""
+    from subscene.tracking.gantt import assign_ids
+
+    owner = assign_ids(before, gt)
+    pairs = zip(log["old_id"].astype(int), log["new_id"].astype(int), strict=True)
+    return sum(1 for a, b in pairs
+               if owner.get(a) is not None and owner.get(b) is not None and owner[a] != owner[b])
+
+
+def merge_rows(tracks: Path, gt_dir: Path, variants: list[tuple[str, object]], work: Path
+               ) -> list[dict]:
+    """Merge one tracks file with every variant; one row of HELDOUT_FIELDS (less the scene's
+    own columns) per variant, the unmerged tracks first as "DeepSORT"."""
+    from subscene.core.groundtruth import read_gt_boxes
+    from subscene.core.mot import read_mot
+    from subscene.tracking.gantt import OTHER, id_table
+    from subscene.tracking.merge import merge_tracks
+    from subscene.tracking.metrics import compute_metrics
+
+    gt, before = read_gt_boxes(gt_dir), read_mot(tracks)
+    runs: list[tuple[str, Path, pd.DataFrame]] = [("DeepSORT", tracks, pd.DataFrame(
+        {"old_id": [], "new_id": []}))]
+    for k, (name, options) in enumerate(variants):
+        res = merge_tracks(tracks, work / f"merged-{k}.txt", options, work / f"merges-{k}.csv")
+        runs.append((name, res.tracks, pd.read_csv(res.log)))
+    rows = []
+    for name, path, log in runs:
+        table = id_table(before, read_mot(path), gt)
+        objects = table.loc[table["object"] != OTHER]
+        cover = objects["best_id_coverage"].astype(float)
+        rows.append({"variant": name, "gt_objects": len(objects),
+                     "object_ids": int(objects["n_ids_after"].sum()),
+                     "other_ids": int(table.loc[table["object"] == OTHER, "n_ids_after"].iloc[0]),
+                     "n_merges": len(log), "mean_coverage": float(cover.mean()),
+                     "min_coverage": float(cover.min()),
+                     "hota": float(compute_metrics(gt_dir, path)["hota"]),
+                     "crossed": crossed_joins(before, log, gt)})
+    return rows
+
+
+def heldout_folder(scene, work: Path, size: tuple[int, int], frames: int) -> Path:
+    """Render one ``heldout_scenes.Scene`` (multi) small, once."""
+    from subscene.synth.generate import SynthOptions, generate
+
+    folder = work / f"{scene.name}_{size[0]}x{size[1]}_{frames}f"
+    if not (folder / "video.mp4").is_file():
+        o = scene.options
+        generate(scene.kind, folder, SynthOptions(
+            objects=scene.objects, seed=scene.texture_seed, scene_seed=scene.scene_seed,
+            frames=frames, width=size[0], height=size[1], elevation_deg=o.get("elevation"),
+            **{k: o[k] for k in ("fill", "revolutions") if k in o}))
+    return folder
+
+
+def heldout(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
+    """Every merge variant on the multi scenes of one held-out half: CSV + Markdown."""
+    import sys
+
+    from subscene.core.atomic import atomic_path
+    from subscene.detect import DetectOptions, run_detect
+    from subscene.tracking.merge import MODES
+    from subscene.tracking.track import TrackOptions, run_track
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from heldout_scenes import scenes
+
+    if "trained" in args.backends and args.model is None:
+        ap.error("--backends trained needs --model (a subscene train-detector folder)")
+    variants = [merge_variant(v) for v in (args.merge_variant or MODES)]
+    size = tuple(int(v) for v in (args.size or "480x270").lower().split("x"))
+    rows: list[dict] = []
+    for scene in scenes(args.heldout, kinds=("multi",)):
+        folder = heldout_folder(scene, args.work, size, args.frames or 180)
+        for backend in args.backends:
+            work = folder / backend
+            det, tracks = work / "detections.txt", work / "tracks.txt"
+            if not det.is_file():
+                model = {"model": args.model} if backend == "trained" else {}
+                run_detect(folder / "video.mp4", det, DetectOptions(backend=backend, **model))
+            if not tracks.is_file():
+                run_track(folder / "video.mp4", det, tracks, TrackOptions())
+            for row in merge_rows(tracks, folder / "gt", variants, work):
+                rows.append({"half": args.heldout, "scene": scene.name, "detector": backend,
+                             **row})
+                logging.info("%s %s %s", scene.name, backend, row)
+    with atomic_path(args.out) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=HELDOUT_FIELDS)
+        w.writeheader()
+        w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}
+                    for r in rows)
+    md = args.out.with_suffix(".md")
+    with atomic_path(md) as tmp:
+        tmp.write_text(heldout_markdown(rows))
+    print(md.read_text())
+    print(f"wrote {args.out} and {md}")
+
+
+def heldout_markdown(rows: list[dict]) -> str:
+    """Per variant (and detector) over the half's scenes, then one line per scene."""
+    df = pd.DataFrame(rows)
+    lines = ["| Detector | Merge | Scenes | IDs on objects (objects) | Other IDs | Merges | "
+             "Best-ID coverage, mean (lowest) | HOTA, mean | Joins across two objects |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (det, variant), g in df.groupby(["detector", "variant"], sort=False):
+        lines.append(f"| {det} | {variant} | {len(g)} | {g['object_ids'].sum()} "
+                     f"({g['gt_objects'].sum()}) | {g['other_ids'].sum()} | "
+                     f"{g['n_merges'].sum()} | {100 * g['mean_coverage'].mean():.1f} "
+                     f"({100 * g['min_coverage'].min():.1f}) | {100 * g['hota'].mean():.1f} | "
+                     f"{g['crossed'].sum()} |")
+    lines += ["", "| Scene | Detector | Merge | IDs on objects (objects) | Other IDs | Merges | "
+              "Coverage mean (lowest) | HOTA | Crossed |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['detector']} | {r['variant']} | {r['object_ids']} "
+                     f"({r['gt_objects']}) | {r['other_ids']} | {r['n_merges']} | "
+                     f"{100 * r['mean_coverage']:.1f} ({100 * r['min_coverage']:.1f}) | "
+                     f"{100 * r['hota']:.1f} | {r['crossed']} |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     names = lambda s: [x.strip() for x in s.split(",") if x.strip()]  # noqa: E731
@@ -298,18 +460,26 @@ def main() -> None:
     ap.add_argument("--size", help="sweep: WIDTHxHEIGHT of every kind (default multi 480x270, others 320x240)")
     ap.add_argument("--frames", type=int, help="sweep: frames of every kind (default multi 180, others 120)")
     ap.add_argument("--scene-seed", type=int, help="sweep: synth scene seed (default: the demo layout)")
+    ap.add_argument("--heldout", choices=("tuning", "test"),
+                    help="every merge variant on the multi scenes of this held-out half")
+    ap.add_argument("--merge-mode", default="handoff",
+                    help="--scene/--sweep: mode of DeepSORT+merge (default handoff)")
+    ap.add_argument("--merge-variant", action="append",
+                    help="--heldout: MODE[:field=value,...] of MergeOptions, repeatable "
+                         "(default: every mode at its defaults)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/bench_trackers"))
     ap.add_argument("--out", type=Path, help="JSON (--scene) or CSV (--sweep, Markdown beside it); "
                                              "default /tmp/bench_trackers.json or .csv")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    if args.sweep == (args.scene is not None):
-        ap.error("give --scene (one scene, Table 9) or --sweep (every generated video)")
+    if sum((args.sweep, args.scene is not None, args.heldout is not None)) != 1:
+        ap.error("give --scene (one scene, Table 9), --sweep (every generated video) or "
+                 "--heldout HALF (merge modes on held-out scenes)")
     bad = [k for k in args.kinds if k not in KINDS]
     if bad:
         ap.error(f"--kinds: unknown {', '.join(bad)} (choose from {', '.join(KINDS)})")
-    args.out = args.out or Path(f"/tmp/bench_trackers.{'csv' if args.sweep else 'json'}")
-    (sweep if args.sweep else one_scene)(args, ap)
+    args.out = args.out or Path(f"/tmp/bench_trackers.{'json' if args.scene else 'csv'}")
+    (sweep if args.sweep else heldout if args.heldout else one_scene)(args, ap)
 
 
 if __name__ == "__main__":

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from subscene.core.errors import ConfigError, InputError
-from subscene.core.mot import read_mot
+from subscene.core.mot import read_mot, write_mot
 from subscene.tracking import merge
+from subscene.tracking.appearance import TrackEmbeddings, embeddings_path, write_embeddings
 from subscene.tracking.merge import MODES, MergeOptions, merge_dataframe, merge_tracks, parse_gaps
 
 
@@ -362,3 +364,133 @@ def test_each_handoff_is_found_from_both_ids(second_start: int, case: str) -> No
     assert seen_from_b == {(4, second_start)}, case
     # beyond the gap neither side sees it
     assert not list(merge._handoff_events(st, 4, 1)) and not list(merge._handoff_events(st, 9, 1))
+
+
+# --- predict mode: A carried across the gap, and the appearance gate ---------------------------
+
+PREDICT = MergeOptions(gaps=(0, 1, 2, 5, 10), mode="predict")
+
+
+def fast_pair(gap: int = 8, vx: float = 10.0) -> pd.DataFrame:
+    """4 moves right by ``vx`` px a frame and is lost at frame 30; 9 starts ``gap`` frames
+    later where 4 has got to by then, far beyond 4's last box (40 px wide)."""
+    return frame_of(track(4, range(1, 31), vx=vx), track(9, range(30 + gap, 61), vx=vx))
+
+
+def embeddings_of(last_of_4: list[float], first_of_9: list[float]) -> TrackEmbeddings:
+    vectors = np.array([last_of_4, first_of_9], dtype=np.float32)
+    vectors /= np.linalg.norm(vectors, axis=1, keepdims=True)
+    return TrackEmbeddings(np.array([4, 9]), vectors, vectors)  # 4 ends as [0], 9 starts as [1]
+
+
+def test_predict_joins_a_moving_object_across_a_gap_that_handoff_misses() -> None:
+    df = fast_pair()
+    handoff, _ = merge_dataframe(df, replace(PREDICT, mode="handoff"))
+    assert final_ids(handoff) == {4, 9}  # A's last box and B's first do not overlap
+    merged, log = merge_dataframe(df, PREDICT)
+    assert final_ids(merged) == {4}
+    assert log[["old_id", "new_id", "gap", "frame"]].values.tolist() == [[9, 4, 10, 38]]
+    assert float(log["iou"].iloc[0]) == pytest.approx(1.0)  # the carried box is B's first
+    assert len(merged) == len(df)
+
+
+def test_predict_carries_size_and_takes_the_best_of_the_last_boxes() -> None:
+    # 4 grows 2 px a frame while it moves; carried at constant size the IoU would be lower
+    grow = [dict(r, width=40.0 + 2 * r["frame"], height=30.0 + r["frame"])
+            for r in track(4, range(1, 31), vx=6)]
+    after = [dict(r, width=40.0 + 2 * r["frame"], height=30.0 + r["frame"],
+                  left=6.0 * r["frame"] - r["frame"]) for r in track(9, range(38, 61), vx=6)]
+    for rows in (grow, after):  # the box grows about its centre
+        for r in rows:
+            r["left"] = 6.0 * r["frame"] - (r["width"] - 40) / 2
+            r["top"] = -(r["height"] - 30) / 2
+    merged, log = merge_dataframe(frame_of(grow, after), PREDICT)
+    assert final_ids(merged) == {4}
+    assert float(log["iou"].iloc[0]) == pytest.approx(1.0)
+    # an object that stops (or turns back) is found by its last boxes, not by the prediction
+    stop = frame_of(track(4, range(1, 31), vx=10), track(9, range(38, 61), x0=280, vx=0))
+    merged, log = merge_dataframe(stop, PREDICT)
+    assert final_ids(merged) == {4}
+    assert float(log["iou"].iloc[0]) == pytest.approx(1.0)  # 4's box at frame 28
+
+
+def test_predict_never_joins_ids_that_coexist_apart() -> None:
+    # 9 starts where 4 is predicted, but 4 comes back at frame 50 elsewhere while 9 is still
+    # there: two objects in the same frames, never one ID
+    a = track(4, [*range(1, 31), *range(50, 61)], vx=10)
+    a = [dict(r, top=200.0) if r["frame"] >= 50 else r for r in a]
+    df = frame_of(a, track(9, range(38, 61), vx=10))
+    merged, log = merge_dataframe(df, PREDICT)
+    assert final_ids(merged) == {4, 9}
+    assert log.empty
+
+
+def test_predict_prefers_the_true_successor_over_a_neighbour_that_coexists_with_it() -> None:
+    # 4 is lost at 30; 9 continues it at 38, 7 starts beside 9 at 36 and stays with it: only
+    # one of them can be 4, the better placed one, and never both
+    df = frame_of(track(4, range(1, 31), vx=10), track(9, range(38, 61), vx=10),
+                  track(7, range(36, 61), x0=25, vx=10))
+    merged, log = merge_dataframe(df, PREDICT)
+    assert log[["old_id", "new_id"]].values.tolist() == [[9, 4]]
+    assert not merged.duplicated(["frame", "id"]).any()
+
+
+def test_appearance_gate_blocks_a_join_between_dissimilar_tracks() -> None:
+    df = fast_pair()
+    alike = embeddings_of([1, 0, 0], [0.95, 0.3, 0])
+    merged, _ = merge_dataframe(df, PREDICT, embeddings=alike)
+    assert final_ids(merged) == {4}
+    unlike = embeddings_of([1, 0, 0], [0, 1, 0])  # cosine distance 1 > 0.3
+    merged, log = merge_dataframe(df, PREDICT, embeddings=unlike)
+    assert final_ids(merged) == {4, 9} and log.empty
+    merged, _ = merge_dataframe(df, replace(PREDICT, max_appearance_distance=1.0),
+                                embeddings=unlike)
+    assert final_ids(merged) == {4}
+    # handoff and paper ignore appearance
+    merged, _ = merge_dataframe(frame_of(track(4, range(1, 31)), track(9, range(32, 61))),
+                                replace(PREDICT, mode="handoff"), embeddings=unlike)
+    assert final_ids(merged) == {4}
+
+
+def test_appearance_breaks_a_tie_between_equally_placed_successors() -> None:
+    # 7 and 9 both start exactly where 4 would be (the same boxes, the same score); without
+    # appearance the smaller ID goes first, with it the one that looks more like 4
+    df = frame_of(track(4, range(1, 31), vx=10), track(9, range(38, 61), vx=10),
+                  track(7, range(38, 61), vx=10))
+    only_gap = replace(PREDICT, gaps=(10,))
+    _, log = merge_dataframe(df, only_gap)
+    assert log[["old_id", "new_id"]].values.tolist()[0] == [7, 4]
+    vectors = {4: [1, 0, 0], 7: [0.9, 0.43, 0], 9: [0.99, 0.1, 0]}  # both within the gate
+    ids = np.array(sorted(vectors))
+    v = np.array([vectors[i] for i in ids], dtype=np.float32)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    _, log = merge_dataframe(df, only_gap, embeddings=TrackEmbeddings(ids, v, v))
+    assert log[["old_id", "new_id"]].values.tolist()[0] == [9, 4]
+
+
+def test_merge_tracks_reads_the_embeddings_sidecar(tmp_path, caplog) -> None:
+    tracks = tmp_path / "tracks.txt"
+    write_mot(fast_pair(), tracks)
+    unlike = embeddings_of([1, 0, 0], [0, 1, 0])
+    arrays = {"ids": unlike.ids, "first": unlike.first, "last": unlike.last}
+    write_embeddings(embeddings_path(tracks), arrays)
+    assert embeddings_path(tracks).name == "tracks.embeddings.npz"
+    res = merge_tracks(tracks, tmp_path / "merged.txt", PREDICT)
+    assert res.n_merges == 0  # the sidecar beside the tracks gates the join
+    # --embeddings elsewhere; a missing file means no gate, said in an info line
+    with caplog.at_level("INFO", logger="subscene.tracking.appearance"):
+        res = merge_tracks(tracks, tmp_path / "merged.txt", PREDICT,
+                           embeddings=tmp_path / "none.npz")
+    assert res.n_merges == 1
+    assert "no appearance embeddings" in caplog.text and "none.npz" in caplog.text
+    p = argparse.ArgumentParser()
+    merge.configure_parser(p)
+    args = p.parse_args([str(tracks), "--out", str(tmp_path / "cli.txt"), "--mode", "predict",
+                         "--embeddings", str(embeddings_path(tracks)), "--history", "3",
+                         "--max-appearance-distance", "1.5"])
+    assert merge.from_args(MergeOptions, args).history == 3
+    assert merge.run_cli(args) == 0
+    assert read_mot(tmp_path / "cli.txt")["id"].nunique() == 1  # the gate at 1.5 lets it by
+    (tmp_path / "bad.npz").write_text("not an npz")
+    with pytest.raises(InputError, match="bad.npz"):
+        merge_tracks(tracks, tmp_path / "merged.txt", PREDICT, embeddings=tmp_path / "bad.npz")

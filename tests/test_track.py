@@ -15,8 +15,10 @@ from support.scenes import make_scene
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import pairwise_iou
 from subscene.core.mot import labels_path, read_mot, write_mot
+from subscene.core.video import iter_frames
 from subscene.detect import DetectOptions, run_detect
 from subscene.tracking import track
+from subscene.tracking.appearance import ENDS, embeddings_path, read_embeddings
 from subscene.tracking.embedder import Embedder
 from subscene.tracking.track import TrackOptions, infer_stride, run_track
 
@@ -72,6 +74,35 @@ def test_two_objects_two_consistent_ids(two_objects, tmp_path, appearance):
     assert sorted(ids) == [1, 2]
     assert sorted(tuple(v) for v in ids.values()) == [(1,), (2,)]
     assert (tracks.groupby("id").size() == 24).all()
+
+
+def test_appearance_sidecar_holds_each_tracks_first_and_last_embeddings(two_objects, tmp_path,
+                                                                         embedder):
+    video, det, _ = two_objects
+    res = run_track(video, det, tmp_path / "tracks.txt")
+    assert res.embeddings == embeddings_path(res.tracks) == tmp_path / "tracks.embeddings.npz"
+    tracks = read_mot(res.tracks)
+    emb = read_embeddings(res.embeddings)
+    assert emb is not None and emb.ids.tolist() == [1, 2]
+    assert emb.first.shape == emb.last.shape == (2, 1280)
+    assert np.allclose(np.linalg.norm(emb.first, axis=1), 1.0, atol=1e-5)
+    # the mean of the track's first ENDS crops, as the embedder sees them
+    frame_of = dict(iter_frames(video, 1))
+    for tid in (1, 2):
+        rows = tracks[tracks["id"] == tid].sort_values("frame").head(ENDS)
+        feats = np.stack([embedder.embed(frame_of[int(r.frame)],
+                                         np.array([[r.left, r.top, r.width, r.height]]))[0]
+                          for r in rows.itertuples()])
+        mean = feats.mean(axis=0)
+        assert np.allclose(emb.first[tid - 1], mean / np.linalg.norm(mean), atol=1e-4)
+    # one object looks like itself at both ends more than like the other one
+    dist = 1 - emb.last @ emb.first.T
+    assert dist[0, 0] < dist[0, 1] and dist[1, 1] < dist[1, 0]
+    with np.load(res.embeddings) as z:
+        assert z["n_first"].tolist() == z["n_last"].tolist() == [ENDS, ENDS]
+    # without appearance features the sidecar is there but empty: merge reads it as none
+    res = run_track(video, det, tmp_path / "plain.txt", TrackOptions(appearance=False))
+    assert res.embeddings.is_file() and read_embeddings(res.embeddings) is None
 
 
 def test_tracker_steps_at_the_detection_stride(two_objects, tmp_path):
@@ -154,6 +185,7 @@ def test_bad_inputs_leave_no_output(two_objects, tmp_path):
         with pytest.raises(InputError, match=rf"nan.txt:2: {field} not a finite number"):
             run_track(video, holed, out)
     assert not out.exists() and not labels_path(out).exists()
+    assert not embeddings_path(out).exists()
 
 
 def test_cli(two_objects, tmp_path):

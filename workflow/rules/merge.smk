@@ -3,7 +3,8 @@
 
 rule merge:
     input:
-        "results/{video}/tracks.txt",
+        tracks="results/{video}/tracks.txt",
+        embeddings="results/{video}/tracks.embeddings.npz",
     output:
         mot="results/{video}/merged.txt",
         log="results/{video}/merges.csv",
@@ -19,5 +20,5 @@ rule merge:
     resources:
         **rule_resources("merge"),
     shell:
-        "{SUBSCENE} merge {input:q} --out {output.mot:q} {params.options:q}"
-        " --log {output.log:q} > {log:q} 2>&1"
+        "{SUBSCENE} merge {input.tracks:q} --out {output.mot:q} {params.options:q}"
+        " --embeddings {input.embeddings:q} --log {output.log:q} > {log:q} 2>&1"

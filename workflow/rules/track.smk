@@ -8,6 +8,7 @@ rule track:
     output:
         mot="results/{video}/tracks.txt",
         labels="results/{video}/tracks.labels.csv",
+        embeddings="results/{video}/tracks.embeddings.npz",
     params:
         options=stage_args("track"),
     conda:

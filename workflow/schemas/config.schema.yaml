@@ -366,9 +366,11 @@ properties:
         enum:
         - handoff
         - paper
+        - predict
         description: 'handoff: gap g covers an ID reappearing 1..g frames later (or overlapping its end
           by fewer than g frames), boxes compared at A''s last and B''s first frame; paper: the literal
-          Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t (stage default: handoff)'
+          Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t; predict: handoff''s pairs, scored against A''s box carried
+          across the gap at its recent velocity, with an appearance gate (stage default: handoff)'
         x-flag: --mode
       min_coexist_fraction:
         type: number
@@ -377,6 +379,19 @@ properties:
         description: 'gap 0 only: fraction of the shorter ID''s frames the two must share (so two objects
           that merely cross each other are not merged) (stage default: 0.5)'
         x-flag: --min-coexist
+      history:
+        type: integer
+        minimum: 1
+        description: 'predict mode: A''s last N boxes fit its constant velocity across the gap, and each
+          is compared with B''s first box (stage default: 5)'
+        x-flag: --history
+      max_appearance_distance:
+        type: number
+        minimum: 0.0
+        maximum: 2.0
+        description: 'predict mode: cosine distance between A''s last and B''s first mean appearance embeddings
+          (the tracks'' .embeddings.npz sidecar) above which they never merge (stage default: 0.3)'
+        x-flag: --max-appearance-distance
       extra:
         type: string
         description: further options of the stage as one shell-like string, e.g. "--mode paper" (every

@@ -15,7 +15,15 @@ For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
   list such as ``1,2,5,10`` a sequence of ever more tolerant passes (the shortest gaps get
   merged first) instead of a set of exact distances with holes between them. ``"paper"``
   mode is the literal formula for every ``g``: ``Γ = O_t − O_{t+g}``, ``Ω = O_{t+g} − O_t``,
-  boxes compared at ``t`` and ``t+g``.
+  boxes compared at ``t`` and ``t+g``. ``"predict"`` mode takes ``"handoff"``'s pairs but
+  scores a pair across a gap by where ``A`` would be: the better of the IoU of ``B``'s first
+  box with ``A``'s box carried on to ``B``'s first frame at the constant velocity (of centre
+  and size) fitted over ``A``'s last ``history`` boxes, as OC-SORT's observation-centric
+  recovery does, and the best IoU of ``B``'s first box with any of those last boxes (an
+  object that stopped, or turned back). With the appearance sidecar of ``subscene track``
+  (:mod:`subscene.tracking.appearance`) a pair whose mean embeddings (``A``'s last, ``B``'s
+  first detections) are further apart than ``max_appearance_distance`` is never merged, and
+  on equal scores the closer appearance wins.
   A gap inside one track (the ID itself comes back) is not a candidate: the ID is the same.
 - ``g = 0`` (duplicate detections of one object). Γ and Ω are empty at ``g = 0``, so gap 0
   means: two IDs that coexist in at least ``min_coexist_fraction`` of the shorter one's
@@ -53,11 +61,12 @@ from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import box_iou
 from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, read_track_labels, write_mot
 from subscene.core.options import add_options, from_args, opt, parse_list, validate
+from subscene.tracking.appearance import TrackEmbeddings, embeddings_path, read_embeddings
 
 logger = logging.getLogger(__name__)
 
 LOG_COLUMNS = ["old_id", "new_id", "gap", "frame", "iou"]
-MODES = ("handoff", "paper")
+MODES = ("handoff", "paper", "predict")
 
 
 @dataclass(frozen=True)
@@ -71,10 +80,17 @@ class MergeOptions:
     mode: str = opt("handoff", choices=MODES)
     """handoff: gap g covers an ID reappearing 1..g frames later (or overlapping its end by
     fewer than g frames), boxes compared at A's last and B's first frame; paper: the literal
-    Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t"""
+    Γ = O_t − O_{t+g}, Ω = O_{t+g} − O_t; predict: handoff's pairs, scored against A's box
+    carried across the gap at its recent velocity, with an appearance gate"""
     min_coexist_fraction: float = opt(0.5, gt=0.0, max=1.0, flag="--min-coexist")
     """gap 0 only: fraction of the shorter ID's frames the two must share (so two objects that
     merely cross each other are not merged)"""
+    history: int = opt(5, min=1)
+    """predict mode: A's last N boxes fit its constant velocity across the gap, and each is
+    compared with B's first box"""
+    max_appearance_distance: float = opt(0.3, min=0.0, max=2.0)
+    """predict mode: cosine distance between A's last and B's first mean appearance
+    embeddings (the tracks' .embeddings.npz sidecar) above which they never merge"""
 
     def __post_init__(self) -> None:
         if not self.gaps:
@@ -109,10 +125,11 @@ _EMPTY: frozenset[int] = frozenset()
 class _State:
     """Union-find over track IDs plus, per current root, the row kept in each frame."""
 
-    def __init__(self, df: pd.DataFrame) -> None:
+    def __init__(self, df: pd.DataFrame, embeddings: TrackEmbeddings | None = None) -> None:
         self.boxes = df[["left", "top", "width", "height"]].to_numpy(dtype=float)
-        frames = df["frame"].to_numpy(dtype=np.int64)
-        ids = df["id"].to_numpy(dtype=np.int64)
+        self.frames = frames = df["frame"].to_numpy(dtype=np.int64)
+        self.ids = ids = df["id"].to_numpy(dtype=np.int64)
+        self.embeddings = embeddings
         self.rows: dict[int, dict[int, int]] = defaultdict(dict)
         # frame -> current root IDs with a box there, kept up to date by union()
         self.at: dict[int, set[int]] = defaultdict(set)
@@ -183,14 +200,14 @@ class _State:
 
 
 def _duplicate_candidates(st: _State, r: int, opts: MergeOptions
-                          ) -> Iterator[tuple[int, float, int]]:
+                          ) -> Iterator[tuple[int, float, int, float]]:
     others = set().union(*(st.roots_at(f) for f in st.rows[r])) - {r}
     for x in sorted(others):
         common = st.common(r, x)
         shorter = min(len(st.rows[r]), len(st.rows[x]))
         if len(common) < opts.min_coexist_fraction * shorter:
             continue
-        yield x, sum(st.ious(r, x, common).tolist()) / len(common), common[0]
+        yield x, sum(st.ious(r, x, common).tolist()) / len(common), common[0], 0.0
 
 
 # A candidate merge of two IDs, A vanishing and B taking over (paper §3's Γ and Ω):
@@ -286,44 +303,102 @@ def _paper_events(st: _State, r: int, g: int) -> Iterator[_Event]:
                     yield (a, st.row(a, t - g), st.row(r, t), t)
 
 
+def _history_rows(st: _State, row: int, n: int) -> list[int]:
+    """Rows of the last ``n`` boxes of ``row``'s current track up to ``row``'s frame, oldest first."""
+    rows, frame = st.rows[st.find(int(st.ids[row]))], int(st.frames[row])
+    return [rows[f] for f in sorted(heapq.nlargest(n, (f for f in rows if f <= frame)))]
+
+
+def _carried_box(st: _State, hist: list[int], frame: int) -> np.ndarray:
+    """The last box of ``hist`` carried to ``frame`` at the constant velocity of its centre and
+    size fitted (least squares) over ``hist``."""
+    b = st.boxes[hist]
+    state = np.column_stack([b[:, :2] + b[:, 2:] / 2, b[:, 2:]])  # cx, cy, w, h
+    t = st.frames[hist].astype(float)
+    velocity = np.zeros(4)
+    if len(t) > 1:
+        dt = t - t.mean()
+        velocity = dt @ (state - state.mean(axis=0)) / float(dt @ dt)
+    cx, cy, w, h = state[-1] + velocity * (frame - t[-1])
+    # a size rate carried over a long gap shrinks boxes to nothing or blows them up
+    w, h = np.clip([w, h], state[-1, 2:] / 2, state[-1, 2:] * 2)
+    return np.array([cx - w / 2, cy - h / 2, w, h])
+
+
+def _predicted_scores(st: _State, rows_a: np.ndarray, rows_b: np.ndarray, history: int
+                      ) -> np.ndarray:
+    """Predict mode's score of each event: the better of B's first box against A carried on
+    to B's first frame and against each of A's last ``history`` boxes. Events inside one frame
+    (a handoff with overlap) keep the IoU of the two boxes there."""
+    scores = st.iou_of_rows(rows_a.tolist(), rows_b.tolist())
+    across = np.flatnonzero(st.frames[rows_b] > st.frames[rows_a])
+    if len(across):
+        hist = {ra: _history_rows(st, ra, history) for ra in set(rows_a[across].tolist())}
+        carried = np.array([_carried_box(st, hist[int(rows_a[i])], int(st.frames[rows_b[i]]))
+                            for i in across])
+        np.maximum.at(scores, across, box_iou(carried, st.boxes[rows_b[across]]))
+        pairs = [(i, h) for i in across.tolist() for h in hist[int(rows_a[i])]]
+        events, past = (np.array(v, dtype=np.int64) for v in zip(*pairs, strict=True))
+        np.maximum.at(scores, events, box_iou(st.boxes[past], st.boxes[rows_b[events]]))
+    return scores
+
+
+def _event_scores(st: _State, rows_a: list[int], rows_b: list[int], opts: MergeOptions
+                  ) -> tuple[list[float], list[float]]:
+    """(score, appearance distance) of every event; the distance is 0 where there is none
+    (handoff, paper, or no embeddings) and NaN marks an event the appearance gate refuses."""
+    if opts.mode != "predict":
+        # one vectorised IoU for all events: they number millions on long crowded videos
+        return st.iou_of_rows(rows_a, rows_b).tolist(), [0.0] * len(rows_a)
+    ra, rb = np.asarray(rows_a, dtype=np.int64), np.asarray(rows_b, dtype=np.int64)
+    scores = _predicted_scores(st, ra, rb, opts.history)
+    dist = np.zeros(len(ra))
+    if st.embeddings is not None:
+        dist = np.nan_to_num(st.embeddings.end_to_start_distance(st.ids[ra], st.ids[rb]))
+        dist[dist > opts.max_appearance_distance] = np.nan
+    return scores.tolist(), dist.tolist()
+
+
 def _gap_candidates(st: _State, r: int, g: int, opts: MergeOptions
-                    ) -> Iterator[tuple[int, float, int]]:
-    events = _handoff_events if opts.mode == "handoff" else _paper_events
+                    ) -> Iterator[tuple[int, float, int, float]]:
+    events = _paper_events if opts.mode == "paper" else _handoff_events
     found = list(events(st, r, g))
     if not found:
         return
     partners, rows_a, rows_b, frames = zip(*found, strict=True)
-    # one vectorised IoU for all events: they number millions on long crowded videos
-    scores = st.iou_of_rows(list(rows_a), list(rows_b)).tolist()
-    best: dict[int, tuple[float, int]] = {}
-    for x, iou, frame in zip(partners, scores, frames, strict=True):
-        if x not in best or (iou, -frame) > (best[x][0], -best[x][1]):
-            best[x] = (iou, frame)
+    scores, dists = _event_scores(st, list(rows_a), list(rows_b), opts)
+    best: dict[int, tuple[float, float, int]] = {}
+    for x, iou, dist, frame in zip(partners, scores, dists, frames, strict=True):
+        if dist != dist:  # NaN: they look too different
+            continue
+        if x not in best or (iou, -dist, -frame) > (best[x][0], -best[x][1], -best[x][2]):
+            best[x] = (iou, dist, frame)
     for x in sorted(best):
-        iou, frame = best[x]
+        iou, dist, frame = best[x]
         if iou < opts.iou:
             continue
         if (st.ious(r, x, st.common(r, x)) < opts.iou).any():
             continue  # they coexist on different objects somewhere: never one ID
-        yield x, iou, frame
+        yield x, iou, frame, dist
 
 
 def _run_gap(st: _State, g: int, opts: MergeOptions, merges: list[tuple[int, int, int, int, float]]
              ) -> None:
-    heap: list[tuple[float, int, int, int, int, int]] = []
+    heap: list[tuple[float, float, int, int, int, int, int]] = []
 
     def push(r: int) -> None:
         cands = (_duplicate_candidates(st, r, opts) if g == 0
                  else _gap_candidates(st, r, g, opts))
-        for x, score, frame in cands:
+        for x, score, frame, dist in cands:
             if score >= opts.iou:
                 a, b = min(r, x), max(r, x)
-                heapq.heappush(heap, (-score, frame, a, b, st.stamp[a], st.stamp[b]))
+                # equal scores: the closer appearance first (always 0 outside predict mode)
+                heapq.heappush(heap, (-score, dist, frame, a, b, st.stamp[a], st.stamp[b]))
 
     for r in st.roots():
         push(r)
     while heap:
-        neg, frame, a, b, sa, sb = heapq.heappop(heap)
+        neg, _, frame, a, b, sa, sb = heapq.heappop(heap)
         # Entries made before either ID last changed are stale; fresh ones were pushed then.
         if st.parent[a] != a or st.parent[b] != b or st.stamp[a] != sa or st.stamp[b] != sb:
             continue
@@ -343,8 +418,11 @@ def _check_tracks(df: pd.DataFrame, source: str) -> None:
 
 
 def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
-                    source: str = "tracks") -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Pure version of the correction: tracks (MOT columns) -> (merged tracks, merge log)."""
+                    source: str = "tracks", embeddings: TrackEmbeddings | None = None
+                    ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Pure version of the correction: tracks (MOT columns) -> (merged tracks, merge log).
+
+    ``embeddings`` (per input track ID) gate predict mode's joins; other modes ignore them."""
     options = options or MergeOptions()
     missing = [c for c in ("frame", "id", "left", "top", "width", "height") if c not in df]
     if missing:
@@ -357,7 +435,7 @@ def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
         return df[columns].reset_index(drop=True), empty_log
     _check_tracks(df, source)
     df = df.reset_index(drop=True)
-    st = _State(df)
+    st = _State(df, embeddings)
     merges: list[tuple[int, int, int, int, float]] = []
     for g in options.gaps:
         before = len(st.rows)
@@ -404,15 +482,21 @@ def _merge_labels(tracks: Path, merged: pd.DataFrame, log_df: pd.DataFrame) -> p
 
 
 def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | None = None,
-                 log: str | Path | None = None) -> MergeResult:
+                 log: str | Path | None = None, embeddings: str | Path | None = None
+                 ) -> MergeResult:
     """Read MOT tracks, apply the correction, write merged MOT tracks (and the merge log).
 
     A ``<tracks>.labels.csv`` sidecar, when present, is carried over to ``<out>.labels.csv``.
+    Predict mode reads the appearance sidecar ``embeddings`` (default
+    ``<tracks>.embeddings.npz``); without it there is no appearance gate.
     """
     options = options or MergeOptions()
     tracks, out = Path(tracks), Path(out)
     df = read_mot(tracks)
-    merged, log_df = merge_dataframe(df, options, source=str(tracks))
+    appearance = None
+    if options.mode == "predict":
+        appearance = read_embeddings(embeddings or embeddings_path(tracks))
+    merged, log_df = merge_dataframe(df, options, str(tracks), appearance)
     labels_df = _merge_labels(tracks, merged, log_df)  # fail before writing
     write_mot(merged, out)
     written_log = labels = None
@@ -435,10 +519,14 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="merged tracks (MOT text)")
     p.add_argument("--log", type=Path, default=None, dest="log_path", metavar="CSV",
                    help="merge log CSV: old_id,new_id,gap,frame,iou")
+    p.add_argument("--embeddings", type=Path, default=None, metavar="NPZ",
+                   help="appearance embeddings of the tracks, for --mode predict (default: "
+                        "the .embeddings.npz beside TRACKS; missing: no appearance gate)")
     add_options(p, MergeOptions)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    res = merge_tracks(args.tracks, args.out, from_args(MergeOptions, args), args.log_path)
+    res = merge_tracks(args.tracks, args.out, from_args(MergeOptions, args), args.log_path,
+                       args.embeddings)
     print(f"{res.n_ids_before} IDs -> {res.n_ids_after} IDs ({res.n_merges} merges): {res.tracks}")
     return 0
