@@ -19,7 +19,8 @@ For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
   scores a pair across a gap by where ``A`` would be: the better of the IoU of ``B``'s first
   box with ``A``'s box carried on to ``B``'s first frame at the constant velocity (of centre
   and size) fitted over ``A``'s last ``history`` boxes, as OC-SORT's observation-centric
-  recovery does, and the best IoU of ``B``'s first box with any of those last boxes (an
+  recovery does (:mod:`subscene.tracking.predict`), and the best IoU of ``B``'s first box
+  with any of those last boxes (an
   object that stopped, or turned back). With the appearance sidecar of ``subscene track``
   (:mod:`subscene.tracking.appearance`) a pair whose mean embeddings (``A``'s last, ``B``'s
   first detections) are further apart than ``max_appearance_distance`` is never merged, and
@@ -62,6 +63,7 @@ from subscene.core.geometry import box_iou
 from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, read_track_labels, write_mot
 from subscene.core.options import add_options, from_args, opt, parse_list, validate
 from subscene.tracking.appearance import TrackEmbeddings, embeddings_path, read_embeddings
+from subscene.tracking.predict import predicted_ious
 
 logger = logging.getLogger(__name__)
 
@@ -309,40 +311,6 @@ def _history_rows(st: _State, row: int, n: int) -> list[int]:
     return [rows[f] for f in sorted(heapq.nlargest(n, (f for f in rows if f <= frame)))]
 
 
-def _carried_box(st: _State, hist: list[int], frame: int) -> np.ndarray:
-    """The last box of ``hist`` carried to ``frame`` at the constant velocity of its centre and
-    size fitted (least squares) over ``hist``."""
-    b = st.boxes[hist]
-    state = np.column_stack([b[:, :2] + b[:, 2:] / 2, b[:, 2:]])  # cx, cy, w, h
-    t = st.frames[hist].astype(float)
-    velocity = np.zeros(4)
-    if len(t) > 1:
-        dt = t - t.mean()
-        velocity = dt @ (state - state.mean(axis=0)) / float(dt @ dt)
-    cx, cy, w, h = state[-1] + velocity * (frame - t[-1])
-    # a size rate carried over a long gap shrinks boxes to nothing or blows them up
-    w, h = np.clip([w, h], state[-1, 2:] / 2, state[-1, 2:] * 2)
-    return np.array([cx - w / 2, cy - h / 2, w, h])
-
-
-def _predicted_scores(st: _State, rows_a: np.ndarray, rows_b: np.ndarray, history: int
-                      ) -> np.ndarray:
-    """Predict mode's score of each event: the better of B's first box against A carried on
-    to B's first frame and against each of A's last ``history`` boxes. Events inside one frame
-    (a handoff with overlap) keep the IoU of the two boxes there."""
-    scores = st.iou_of_rows(rows_a.tolist(), rows_b.tolist())
-    across = np.flatnonzero(st.frames[rows_b] > st.frames[rows_a])
-    if len(across):
-        hist = {ra: _history_rows(st, ra, history) for ra in set(rows_a[across].tolist())}
-        carried = np.array([_carried_box(st, hist[int(rows_a[i])], int(st.frames[rows_b[i]]))
-                            for i in across])
-        np.maximum.at(scores, across, box_iou(carried, st.boxes[rows_b[across]]))
-        pairs = [(i, h) for i in across.tolist() for h in hist[int(rows_a[i])]]
-        events, past = (np.array(v, dtype=np.int64) for v in zip(*pairs, strict=True))
-        np.maximum.at(scores, events, box_iou(st.boxes[past], st.boxes[rows_b[events]]))
-    return scores
-
-
 def _event_scores(st: _State, rows_a: list[int], rows_b: list[int], opts: MergeOptions
                   ) -> tuple[list[float], list[float]]:
     """(score, appearance distance) of every event; the distance is 0 where there is none
@@ -351,7 +319,8 @@ def _event_scores(st: _State, rows_a: list[int], rows_b: list[int], opts: MergeO
         # one vectorised IoU for all events: they number millions on long crowded videos
         return st.iou_of_rows(rows_a, rows_b).tolist(), [0.0] * len(rows_a)
     ra, rb = np.asarray(rows_a, dtype=np.int64), np.asarray(rows_b, dtype=np.int64)
-    scores = _predicted_scores(st, ra, rb, opts.history)
+    scores = predicted_ious(st.boxes, st.frames, ra, rb,
+                            lambda row: _history_rows(st, row, opts.history))
     dist = np.zeros(len(ra))
     if st.embeddings is not None:
         dist = np.nan_to_num(st.embeddings.end_to_start_distance(st.ids[ra], st.ids[rb]))
