@@ -20,8 +20,7 @@ For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
   box with ``A``'s box carried on to ``B``'s first frame at the constant velocity (of centre
   and size) fitted over ``A``'s last ``history`` boxes, as OC-SORT's observation-centric
   recovery does (:mod:`subscene.tracking.predict`), and the best IoU of ``B``'s first box
-  with any of those last boxes (an
-  object that stopped, or turned back). With the appearance sidecar of ``subscene track``
+  with any of those last boxes (an object that stopped, or turned back). With the appearance sidecar of ``subscene track``
   (:mod:`subscene.tracking.appearance`) a pair whose mean embeddings (``A``'s last, ``B``'s
   first detections) are further apart than ``max_appearance_distance`` is never merged, and
   on equal scores the closer appearance wins.
