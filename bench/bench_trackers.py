@@ -232,7 +232,6 @@ def sweep_scenes(args: argparse.Namespace):
 
 def sweep(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
     """Every generated video and backend: CSV + Markdown."""
-    from subscene.core.atomic import atomic_path
     from subscene.core.mot import read_mot
     from subscene.detect import DetectOptions, run_detect
     from subscene.tracking.metrics import compute_metrics
@@ -258,16 +257,23 @@ def sweep(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
                 rows.append(row)
                 logging.info("%-24s %-8s %-22s HOTA %.3f IDF1 %.3f IDs %d/%d", name, backend,
                              tracker, m["hota"], m["idf1"], m["num_ids"], n_gt)
-    with atomic_path(args.out) as tmp, tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
+    write_tables(args.out, FIELDS, rows, sweep_markdown(rows))
+
+
+def write_tables(out: Path, fields: list[str], rows: list[dict], markdown: str) -> None:
+    """``rows`` as CSV at ``out`` and ``markdown`` beside it (``.md``); both printed about."""
+    from subscene.core.atomic import atomic_path
+
+    with atomic_path(out) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}
                     for r in rows)
-    md = args.out.with_suffix(".md")
+    md = out.with_suffix(".md")
     with atomic_path(md) as tmp:
-        tmp.write_text(sweep_markdown(rows))
+        tmp.write_text(markdown)
     print(md.read_text())
-    print(f"wrote {args.out} and {md}")
+    print(f"wrote {out} and {md}")
 
 
 def sweep_markdown(rows: list[dict]) -> str:
@@ -383,7 +389,6 @@ def heldout(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
     """Every merge variant on the multi scenes of one held-out half: CSV + Markdown."""
     import sys
 
-    from subscene.core.atomic import atomic_path
     from subscene.detect import DetectOptions, run_detect
     from subscene.tracking.merge import MODES
     from subscene.tracking.track import TrackOptions, run_track
@@ -410,16 +415,7 @@ def heldout(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
                 rows.append({"half": args.heldout, "scene": scene.name, "detector": backend,
                              **row})
                 logging.info("%s %s %s", scene.name, backend, row)
-    with atomic_path(args.out) as tmp, tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=HELDOUT_FIELDS)
-        w.writeheader()
-        w.writerows({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}
-                    for r in rows)
-    md = args.out.with_suffix(".md")
-    with atomic_path(md) as tmp:
-        tmp.write_text(heldout_markdown(rows))
-    print(md.read_text())
-    print(f"wrote {args.out} and {md}")
+    write_tables(args.out, HELDOUT_FIELDS, rows, heldout_markdown(rows))
 
 
 def heldout_markdown(rows: list[dict]) -> str:
