@@ -47,8 +47,8 @@ once (Deep SORT at its defaults, which writes the appearance sidecar), then merg
 tracks with every variant (default: each of ``subscene.tracking.merge.MODES`` at its
 defaults; a variant is ``MODE[:field=value,...]`` of ``MergeOptions`` fields). Per row: IDs
 after merge on true objects and other IDs, each object's best-ID coverage (mean and lowest),
-HOTA, and the joins that crossed two true objects (a merged-away ID and its survivor assigned
-to different objects). ``--merge-mode`` sets the mode of "DeepSORT+merge" in the other runs.
+HOTA, and the joins that crossed two true objects (per merged ID, the number of true objects
+its tracks followed before merging, less one). ``--merge-mode`` sets the mode of "DeepSORT+merge" in the other runs.
 
 ``trackers`` is not a project dependency: ``pip install --no-deps -r bench/requirements.txt``
 (its own requirements would add opencv-python beside opencv-python-headless).
@@ -331,13 +331,17 @@ def merge_variant(text: str) -> tuple[str, object]:
 
 
 def crossed_joins(before: pd.DataFrame, log: pd.DataFrame, gt: pd.DataFrame) -> int:
-    """Joins whose merged-away ID and surviving ID follow two different true objects."""
+    """Joins that put two true objects under one ID: per merged ID, the true objects its
+    tracks followed before merging (each track's mostly overlapped object), less one."""
     from subscene.tracking.gantt import assign_ids
 
     owner = assign_ids(before, gt)
-    pairs = zip(log["old_id"].astype(int), log["new_id"].astype(int), strict=True)
-    return sum(1 for a, b in pairs
-               if owner.get(a) is not None and owner.get(b) is not None and owner[a] != owner[b])
+    final = dict(zip(log["old_id"].astype(int), log["new_id"].astype(int), strict=True))
+    objects: dict[int, set[int]] = {}
+    for track, obj in owner.items():
+        if obj is not None:
+            objects.setdefault(final.get(int(track), int(track)), set()).add(obj)
+    return sum(len(objs) - 1 for objs in objects.values())
 
 
 def merge_rows(tracks: Path, gt_dir: Path, variants: list[tuple[str, object]], work: Path
