@@ -28,6 +28,15 @@ HALVES = {"tuning": TUNING_SEEDS, "test": TEST_SEEDS}
 ELEVATIONS = (10.0, 16.0, 22.0, 28.0, 35.0)
 FILLS = (0.25, 0.3, 0.4, 0.5, 0.6)
 REVOLUTIONS = (0.75, 1.0, 1.5)
+# Multi scenes: frames the panel hides the last object (4-40) and frames it is out of view
+# after its exit (5-30), cycled so each half has every length.
+OCCLUSIONS = (4, 8, 15, 25, 40)
+EXITS = (5, 10, 15, 20, 30)
+# Per half one three-object scene and one with two look-alike vehicles (the same subject,
+# two texture seeds), on these positions of the half's seeds.
+THREE = (4, ("broccoli", "truck", "airplane"))
+LOOKALIKE = (7, ("truck", "truck"))
+LOOKALIKE_SEED_OFFSET = 50  # the second look-alike's texture seed: 1150-1159 tuning, 1250-
 
 
 @dataclass(frozen=True)
@@ -64,9 +73,16 @@ def _pick(values: tuple, seed: int, salt: int):
     return values[(seed + salt) % len(values)]
 
 
+def _multi_options(i: int) -> dict:
+    return {"elevation": _pick(ELEVATIONS, i, 1), "occlusion": _pick(OCCLUSIONS, i, 0),
+            "exit": _pick(EXITS, i, 2)}
+
+
 def scenes(half: str, kinds: tuple[str, ...] = ("uncontrolled", "orbit", "multi")) -> list[Scene]:
     """The scenes of one half: per seed one uncontrolled and one orbit video of a subject, and
-    multi videos that together cover every pair of the five subjects in each half."""
+    multi videos that together cover every pair of the five subjects in each half, occlusions
+    by the panel of 4-40 frames and exits of 5-30 frames, plus one three-object scene and one
+    of two look-alike trucks."""
     if half not in HALVES:
         raise ValueError(f"half must be one of {', '.join(HALVES)}, got {half!r}")
     seeds = HALVES[half]
@@ -84,5 +100,12 @@ def scenes(half: str, kinds: tuple[str, ...] = ("uncontrolled", "orbit", "multi"
                              {"elevation": _pick(ELEVATIONS, i, 3)}))
         if "multi" in kinds:
             out.append(Scene(half, "multi", pairs[i % len(pairs)], seed, texture,
-                             {"elevation": _pick(ELEVATIONS, i, 1)}))
+                             _multi_options(i)))
+    if "multi" in kinds:
+        for i, objects, extra in (
+                (THREE[0], THREE[1], {}),
+                (LOOKALIKE[0], LOOKALIKE[1], {"object_seeds": f"{1000 + seeds[LOOKALIKE[0]]},"
+                                              f"{1000 + seeds[LOOKALIKE[0]] + LOOKALIKE_SEED_OFFSET}"})):
+            out.append(Scene(half, "multi", objects, seeds[i], 1000 + seeds[i],
+                             {**_multi_options(i + 1), **extra}))
     return out

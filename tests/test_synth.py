@@ -32,6 +32,15 @@ def multi(tmp_path_factory) -> SceneFiles:
                     SynthOptions(seed=2, width=320, height=180, frames=48))
 
 
+@pytest.fixture(scope="module")
+def variety(tmp_path_factory) -> SceneFiles:
+    """Three objects, two of them look-alike trucks, with a longer exit and occlusion."""
+    return generate("multi", tmp_path_factory.mktemp("v") / "scene",
+                    SynthOptions(objects=("truck", "car", "truck"), object_seeds=(1, 2, 3),
+                                 width=240, height=136, frames=60, exit_frames=7,
+                                 occlusion_frames=6, log_every=0))
+
+
 def _masks(files: SceneFiles) -> dict[int, np.ndarray]:
     return {int(p.stem): cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
             for p in sorted(files.masks_dir.glob("*.png"))}
@@ -84,7 +93,7 @@ def test_generate_is_deterministic_on_disk(controlled: SceneFiles, tmp_path: Pat
     assert all(np.array_equal(a[k], b[k]) for k in (1, 12))
 
 
-@pytest.mark.parametrize("scene_name", ["controlled", "multi"])
+@pytest.mark.parametrize("scene_name", ["controlled", "multi", "variety"])
 def test_gt_boxes_are_tight_boxes_of_the_instance_masks(scene_name: str, request):
     files: SceneFiles = request.getfixturevalue(scene_name)
     gt = read_gt(files.gt_txt)
@@ -144,7 +153,7 @@ def test_mesh_ply_is_a_coloured_triangle_mesh_in_mm(controlled: SceneFiles):
     assert len(np.unique(np.round(np.asarray(m.vertex_colors) * 255), axis=0)) > 500
 
 
-@pytest.mark.parametrize("scene_name", ["controlled", "multi"])
+@pytest.mark.parametrize("scene_name", ["controlled", "multi", "variety"])
 def test_measurement_pairs_reproject_onto_the_object(scene_name: str, request):
     files: SceneFiles = request.getfixturevalue(scene_name)
     cam = json.loads(files.camera_json.read_text())
@@ -226,8 +235,20 @@ def test_bad_inputs_give_clear_errors(tmp_path: Path):
         generate("controlled", tmp_path / "x", SynthOptions(objects=("tractor",), **TINY))
     with pytest.raises(ConfigError, match="unknown scene kind"):
         generate("spiral", tmp_path / "x", SynthOptions(**TINY))
-    with pytest.raises(ConfigError, match="exactly two objects"):
+    with pytest.raises(ConfigError, match="two or three objects"):
         generate("multi", tmp_path / "x", SynthOptions(objects=("truck",), **TINY))
+    with pytest.raises(ConfigError, match="two or three objects"):
+        generate("multi", tmp_path / "x", SynthOptions(objects=("truck",) * 4, **TINY))
+    with pytest.raises(ConfigError, match="one texture seed per object"):
+        generate("multi", tmp_path / "x", SynthOptions(object_seeds=(1,), **TINY))
+    with pytest.raises(ConfigError, match="--exit shapes the multi scene"):
+        generate("controlled", tmp_path / "x", SynthOptions(exit_frames=5, **TINY))
+    with pytest.raises(ConfigError, match="--occlusion must be at least 1"):
+        generate("multi", tmp_path / "x", SynthOptions(occlusion_frames=0, **TINY))
+    with pytest.raises(ConfigError, match="give more --frames"):
+        generate("multi", tmp_path / "x", SynthOptions(occlusion_frames=30, **TINY))
+    with pytest.raises(ConfigError, match="integers separated by commas"):
+        _cli("--kind", "multi", "--out", str(tmp_path / "x"), "--object-seeds", "a,b")
     with pytest.raises(ConfigError, match="frames must be at least 1"):
         generate("controlled", tmp_path / "x", SynthOptions(frames=0, width=160, height=120))
     with pytest.raises(ConfigError, match="WIDTHxHEIGHT"):
@@ -320,3 +341,48 @@ def test_scene_seed_changes_background_and_placement_not_the_object():
     fb = [fr.rgb for _, fr in render_frames(build_scene("uncontrolled", ["car"], 0, 1, 160, 120,
                                                         1.0, 0.5, None, scene_seed=5))]
     assert np.abs(fa[0].astype(int) - fb[0].astype(int)).mean() > 10
+
+
+def _lost_runs(files: SceneFiles, obj_id: int) -> list[np.ndarray]:
+    gt = read_gt(files.gt_txt)
+    n = json.loads(files.scene_json.read_text())["frames"]
+    gone = sorted(set(range(1, n + 1)) - set(gt[gt.id == obj_id].frame))
+    return np.split(np.array(gone), np.flatnonzero(np.diff(gone) > 1) + 1) if gone else []
+
+
+def test_three_objects_look_alikes_and_asked_exit_and_occlusion(variety: SceneFiles):
+    objs = json.loads(variety.objects_json.read_text())
+    assert [objs[k]["name"] for k in ("1", "2", "3")] == ["truck", "car", "truck"]
+    assert [objs[k]["texture_seed"] for k in ("1", "2", "3")] == [1, 2, 3]
+    # Each look-alike has its own mesh file, coloured by its own texture; the car keeps its name.
+    assert [objs[k]["mesh"] for k in ("1", "2", "3")] == [
+        "meshes/truck-1.ply", "meshes/car.ply", "meshes/truck-3.ply"]
+    assert sorted(variety.meshes) == ["car", "truck-1", "truck-3"]
+    a, b = (variety.meshes[k].read_bytes() for k in ("truck-1", "truck-3"))
+    assert len(a) == len(b) and a != b
+    scene = json.loads(variety.scene_json.read_text())
+    assert (scene["object_seeds"], scene["exit_frames"], scene["occlusion_frames"]) == (
+        [1, 2, 3], 7, 6)
+    gt = read_gt(variety.gt_txt)
+    assert (gt[gt.id == 1].frame.nunique(), gt[gt.id == 2].frame.nunique()) == (60, 60)
+    # The last object: out of view at the right edge, then hidden by the panel, each for the
+    # asked number of frames (within two: a sliver thinner than a pixel shows nothing).
+    exit_run, hidden_run = _lost_runs(variety, 3)
+    assert abs(len(exit_run) - 7) <= 2 and abs(len(hidden_run) - 6) <= 2
+    last = gt[gt.id == 3].set_index("frame")
+    assert last.loc[exit_run[0] - 1, "left"] + last.loc[exit_run[0] - 1, "width"] == 240
+    before = last.loc[hidden_run[0] - 1]
+    assert before.left + before.width < 240
+
+
+def test_look_alikes_differ_and_default_scene_json_is_unchanged(tmp_path: Path):
+    scene = build_scene("multi", ["car", "car"], 0, 2, 64, 36, 1.0, 0.5, None,
+                        object_seeds=[4, 5])
+    try:
+        assert not np.array_equal(scene.objects[0].volume.rgb, scene.objects[1].volume.rgb)
+    finally:
+        scene.release()
+    f = generate("multi", tmp_path / "m", SynthOptions(width=64, height=36, frames=2))
+    keys = set(json.loads(f.scene_json.read_text()))
+    assert not keys & {"object_seeds", "exit_frames", "occlusion_frames"}
+    assert "texture_seed" not in json.loads(f.objects_json.read_text())["2"]

@@ -23,11 +23,13 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                          for k, v in DEFAULTS.items())
     p.add_argument("--kind", required=True, choices=KINDS,
                    help="controlled: turntable on black; uncontrolled: turntable before a "
-                        "textured table and wall; multi: two objects, occlusion, exit and "
-                        "re-entry; orbit: camera circles a still object")
+                        "textured table and wall; multi: two or three objects, occlusion, exit "
+                        "and re-entry; orbit: camera circles a still object")
     p.add_argument("--object", default=None,
-                   help=f"object name ({', '.join(OBJECTS)}); for multi two names separated "
-                        "by a comma (default truck, or truck,car for multi)")
+                   help=f"object name ({', '.join(OBJECTS)}); for multi two or three names "
+                        "separated by commas, left to right: the first stands behind the "
+                        "pillar, the last exits and is hidden by the panel (default truck, or "
+                        "truck,car for multi)")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
     p.add_argument("--seed", type=int, default=0, help="object texture seed (default 0)")
     p.add_argument("--scene-seed", type=int, default=None,
@@ -46,6 +48,18 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "multi 12)")
     p.add_argument("--antialias", type=int, default=1,
                    help="supersample colour N x N per pixel (1 = off; ground truth is unchanged)")
+    p.add_argument("--object-seeds", default=None, metavar="S1,S2[,S3]",
+                   help="one texture seed per object (default: --seed for every object); the "
+                        "same name twice with two seeds is two look-alike toys, e.g. --object "
+                        "truck,truck --object-seeds 1,2")
+    p.add_argument("--exit", type=int, default=None, metavar="FRAMES", dest="exit_frames",
+                   help="multi: frames the last object is wholly out of view after it slides "
+                        "out on the right (default: the demo's, a few frames; within a frame "
+                        "of the asked length)")
+    p.add_argument("--occlusion", type=int, default=None, metavar="FRAMES",
+                   dest="occlusion_frames",
+                   help="multi: frames the panel hides the last object completely (default: "
+                        "the demo's, a few frames; within a frame of the asked length)")
     p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
 
 
@@ -53,13 +67,22 @@ def run_cli(args: argparse.Namespace) -> int:
     objects = None
     if args.object:
         objects = tuple(s.strip() for s in args.object.split(",") if s.strip())
+    object_seeds = None
+    if args.object_seeds:
+        try:
+            object_seeds = tuple(int(s) for s in args.object_seeds.split(",") if s.strip())
+        except ValueError:
+            raise ConfigError(f"--object-seeds must be integers separated by commas (e.g. 1,2), "
+                              f"got {args.object_seeds!r}") from None
     width = height = None
     if args.size:
         width, height = parse_size(args.size)
-    opts = SynthOptions(objects=objects, seed=args.seed, scene_seed=args.scene_seed, frames=args.frames, width=width,
-                        height=height, fps=args.fps, revolutions=args.revolutions,
-                        fill=args.fill, elevation_deg=args.elevation,
-                        antialias=args.antialias, log_every=args.log_every)
+    opts = SynthOptions(objects=objects, seed=args.seed, scene_seed=args.scene_seed,
+                        frames=args.frames, width=width, height=height, fps=args.fps,
+                        revolutions=args.revolutions, fill=args.fill,
+                        elevation_deg=args.elevation, antialias=args.antialias,
+                        log_every=args.log_every, object_seeds=object_seeds,
+                        exit_frames=args.exit_frames, occlusion_frames=args.occlusion_frames)
     files = generate(args.kind, args.out, opts)
     print(files.root)
     return 0

@@ -48,6 +48,11 @@ class SynthOptions:
     elevation_deg: float | None = None  # camera above the table: 25 (orbit 15, multi 12)
     antialias: int = 1  # colour supersampling factor (2 = 2x2 samples per pixel, ~3x slower)
     log_every: int = 30
+    # One texture seed per object (None: ``seed`` for every one); truck,truck with two seeds
+    # is two look-alike trucks.
+    object_seeds: tuple[int, ...] | None = None
+    exit_frames: int | None = None  # multi: frames the last object is out of view (None: demo)
+    occlusion_frames: int | None = None  # multi: frames the panel hides it (None: demo)
 
     def resolved(self, kind: str) -> SynthOptions:
         if kind not in KINDS:
@@ -72,6 +77,19 @@ class SynthOptions:
             raise ConfigError(f"fill must be in (0, 1.5], got {out.fill}")
         if out.elevation_deg is not None and not 0 <= out.elevation_deg < 90:
             raise ConfigError(f"elevation must be in [0, 90) degrees, got {out.elevation_deg}")
+        if out.object_seeds is not None:
+            out.object_seeds = tuple(int(s) for s in out.object_seeds)
+            if len(out.object_seeds) != len(out.objects):
+                raise ConfigError(f"--object-seeds: give one texture seed per object "
+                                  f"({len(out.objects)} for {','.join(out.objects)}), got "
+                                  f"{len(out.object_seeds)}")
+        for key, flag in (("exit_frames", "--exit"), ("occlusion_frames", "--occlusion")):
+            value = getattr(out, key)
+            if value is not None and kind != "multi":
+                raise ConfigError(f"{flag} shapes the multi scene; kind {kind!r} has no exit "
+                                  "or panel")
+            if value is not None and value < 1:
+                raise ConfigError(f"{flag} must be at least 1 frame, got {value}")
         return out
 
 
@@ -95,8 +113,10 @@ class SceneFiles:
         gt = root / "gt"
         meshes = {}
         if (gt / "objects.json").is_file():
+            # Keyed by the mesh file's stem: the object's name, or name-ID where a scene holds
+            # the same name twice (look-alikes, each with its own texture).
             for info in json.loads((gt / "objects.json").read_text()).values():
-                meshes[info["name"]] = gt / info["mesh"]
+                meshes[Path(info["mesh"]).stem] = gt / info["mesh"]
         return cls(root=root, video=root / "video.mp4", scene_json=root / "scene.json",
                    gt_dir=gt, gt_txt=gt / "gt.txt", masks_dir=gt / "masks",
                    camera_json=gt / "camera.json", poses_json=gt / "poses.json",
@@ -214,7 +234,8 @@ def generate(kind: str, out: str | Path, options: SynthOptions | None = None) ->
     assert opts.frames and opts.width and opts.height and opts.objects
     scene = build_scene(kind, list(opts.objects), opts.seed, opts.frames, opts.width,
                         opts.height, opts.revolutions, opts.fill, opts.elevation_deg,
-                        opts.scene_seed)
+                        opts.scene_seed, object_seeds=opts.object_seeds,
+                        exit_frames=opts.exit_frames, occlusion_frames=opts.occlusion_frames)
     t0 = time.perf_counter()
     try:
         with atomic_path(out) as tmp:
@@ -224,6 +245,28 @@ def generate(kind: str, out: str | Path, options: SynthOptions | None = None) ->
     log.info("synth %s: %d frames %dx%d in %.1f s -> %s", kind, opts.frames, opts.width,
              opts.height, time.perf_counter() - t0, out)
     return SceneFiles.at(out)
+
+
+def _write_objects(scene: Scene, gt: Path, opts: SynthOptions) -> dict:
+    """objects.json's entries, with each object's coloured mesh written beside it.
+
+    Look-alikes (a name the scene holds twice, with ``object_seeds``) get one mesh per ID
+    (``meshes/truck-2.ply``): they differ in their textures, and the mesh colours are the
+    texture's. Without object seeds the same name twice is the same toy, and one mesh.
+    """
+    names = [o.name for o in scene.objects]
+    objects = {}
+    for k, o in enumerate(scene.objects):
+        own = opts.object_seeds is not None and names.count(o.name) > 1
+        stem = f"{o.name}-{o.obj_id}" if own else o.name
+        objects[str(o.obj_id)] = {"name": o.name, "mesh": f"meshes/{stem}.ply",
+                                  "size_mm": [round(float(s), 4) for s in o.mesh.size]}
+        if opts.object_seeds is not None:
+            objects[str(o.obj_id)]["texture_seed"] = opts.object_seeds[k]
+        ply = gt / "meshes" / f"{stem}.ply"
+        if not ply.exists():
+            write_mesh_ply(ply, o.mesh, vertex_colours(o.mesh, o.volume))
+    return objects
 
 
 def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
@@ -277,11 +320,15 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
     def dump(path: Path, obj: object) -> None:
         path.write_text(json.dumps(obj, indent=1) + "\n")
 
+    # The scene-variety options are written only when given: a demo scene.json stays as it was.
+    variety = {k: list(v) if isinstance(v, tuple) else v for k, v in (
+        ("object_seeds", opts.object_seeds), ("exit_frames", opts.exit_frames),
+        ("occlusion_frames", opts.occlusion_frames)) if v is not None}
     dump(tmp / "scene.json", {
         "kind": scene.kind, "objects": [o.name for o in scene.objects], "seed": opts.seed,
         "scene_seed": opts.scene_seed,
         "frames": scene.n_frames, "width": cam.width, "height": cam.height, "fps": opts.fps,
-        "revolutions": opts.revolutions, "antialias": opts.antialias,
+        "revolutions": opts.revolutions, "antialias": opts.antialias, **variety,
         "generator": "subscene.synth",
     })
     dump(gt / "camera.json", {
@@ -292,13 +339,6 @@ def _write(scene: Scene, tmp: Path, opts: SynthOptions) -> None:
     })
     dump(gt / "poses.json", {"units": "mm", "convention": "T_cam_obj, OpenCV camera axes",
                              "frames": poses})
-    objects = {}
-    for o in scene.objects:
-        objects[str(o.obj_id)] = {"name": o.name, "mesh": f"meshes/{o.name}.ply",
-                                  "size_mm": [round(float(s), 4) for s in o.mesh.size]}
-        ply = gt / "meshes" / f"{o.name}.ply"
-        if not ply.exists():
-            write_mesh_ply(ply, o.mesh, vertex_colours(o.mesh, o.volume))
-    dump(gt / "objects.json", objects)
+    dump(gt / "objects.json", _write_objects(scene, gt, opts))
     pairs = [p for o, tr in zip(scene.objects, trackers, strict=True) for p in tr.pairs(o.name)]
     dump(gt / "measurements.json", {"units": "mm", "pairs": pairs})

@@ -268,160 +268,41 @@ def _orbit_scenery(seed: int, cam: Camera, n: int, dist: float) -> list[Part]:
     return parts
 
 
-def _smooth_path(u: np.ndarray, keys: list[tuple]) -> np.ndarray:
-    """Piecewise path between keyframes (u, x, y[, "linear"]) -> (len(u), 2).
-
-    A segment eases in and out (smoothstep) unless its starting key says ``"linear"``: then it
-    moves at constant speed.
-    """
-    ku = np.array([k[0] for k in keys])
-    kxy = np.array([k[1:3] for k in keys])
-    linear = np.array([len(k) > 3 and k[3] == "linear" for k in keys])
-    i = np.clip(np.searchsorted(ku, u, side="right") - 1, 0, len(keys) - 2)
-    s = np.clip((u - ku[i]) / (ku[i + 1] - ku[i]), 0, 1)
-    s = np.where(linear[i], s, s * s * (3 - 2 * s))
-    return kxy[i] + s[:, None] * (kxy[i + 1] - kxy[i])
-
-
-# The multi choreography (fractions of the video, so any frame count plays the same scene).
-MULTI_SPACING_MM = 60.0  # between the turntables' rims: the two objects' blobs never touch
-MULTI_LEAVE = (0.10, 0.15)  # the car slides from its place to the right edge ...
-MULTI_CROSS = 0.1  # ... slides out of the picture and back in, over this long ...
-MULTI_OUT = 0.012  # ... waiting this long outside ...
-MULTI_BACK = 0.05  # ... and slides back to its place
-MULTI_POST_WIDTH = 0.4  # pillar in front of the truck, as a fraction of the truck's width
-MULTI_POST_GAP_MM = 15.0  # between the truck's turntable and the pillar
-# A panel slides in from the right edge in front of the car, hides it completely, and slides
-# back out the way it came: (start, in, hold, out) as fractions of the video.
-MULTI_PANEL = (0.58, 0.04, 0.005, 0.04)
-MULTI_PANEL_GAP_MM = 12.0  # between the car's turntable and the panel
-
-
-def _panel_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
-                height: float, half_w_mm: float) -> Part:
-    """A board in front of the object at ``x_obj`` that slides in from the right image edge,
-    covers the object whole, waits and slides back out to the right.
-
-    Going and coming back the same way, the object's last visible part before it is hidden
-    and its first one after are the same side: what a tracker sees when a hand or a sheet is
-    held in front of the turntable for a moment.
-    """
-    y = -(radius + MULTI_PANEL_GAP_MM)
-    z_panel = (view @ np.array([0.0, y, 0.0, 1.0]))[2]
-    z_obj = (view @ np.array([0.0, 0.0, 0.0, 1.0]))[2]
-    half = 1.25 * radius  # wider than the object seen from the camera (it is nearer)
-    cover = x_obj * z_panel / z_obj
-    away = half_w_mm * z_panel / z_obj + 1.2 * half  # wholly out of the picture
-    start, t_in, hold, t_out = MULTI_PANEL
-    keys = [(0.0, away, 0.0), (start, away, 0.0), (start + t_in, cover, 0.0),
-            (start + t_in + hold, cover, 0.0), (start + t_in + hold + t_out, away, 0.0),
-            (1.0, away, 0.0)]
-    path = _smooth_path(np.arange(n) / max(1, n - 1), keys)
-    mesh = box((-half, y - 4.0, -DISC_MM), (half, y + 4.0, height), step=height / 4)
-    t = max(256, _tex_px(cam) // 4)
-    models = np.stack([translate(px, 0.0) for px, _ in path])
-    return Part(Drawable(mesh, image=_clutter(seed, 24, t, t, 1.2, False), ambient=0.65),
-                models, 0, np.stack(mesh.bounds))
-
-
-def _post_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
-               obj_width: float, height: float) -> Part:
-    """A pillar standing in front of the object at ``x_obj`` (seen in front of its axis)."""
-    y = -(radius + MULTI_POST_GAP_MM)
-    z_post = (view @ np.array([0.0, y, 0.0, 1.0]))[2]
-    z_obj = (view @ np.array([0.0, 0.0, 0.0, 1.0]))[2]
-    x = x_obj * z_post / z_obj
-    half = 0.5 * MULTI_POST_WIDTH * obj_width * z_post / z_obj
-    mesh = box((x - half, y - half, -DISC_MM), (x + half, y + half, height), step=height)
-    t = max(256, _tex_px(cam) // 4)
-    return Part(Drawable(mesh, image=_clutter(seed, 23, t, t, 0.8, True), ambient=0.6),
-                _static(n), 0, np.stack(mesh.bounds))
-
-
-def _multi(names: list[str], seed: int, n: int, width: int, height: int, revolutions: float,
-           elevation_deg: float, bg_seed: int, place: np.random.Generator | None) -> Scene:
-    """Truck and car on two turntables turning at different rates, with what made the paper's
-    tracker lose its objects: a pillar in front of the truck hides part of it (most when it
-    faces the camera; a detector may miss it there); the car's turntable slides out of the
-    picture on the right and comes back where it left (exit and re-entry); later a panel
-    slides in front of the car, hides it completely for a moment and slides away again.
-
-    The losses are short on purpose, as in the paper's video: the car is out of view or hidden
-    for a few frames only, and comes back the way it left, so its last box before and first
-    box after are alike, which is what the merge correction's IoU test can repair. The pillar
-    is thin enough that the truck's blob halves on either side of it are still one object to
-    the motion detector.
-    """
-    specs = [get_object(nm) for nm in names]
-    radii = [0.5 * math.hypot(s.size_mm[0], s.size_mm[1]) + 6.0 for s in specs]
-    gap = radii[0] + radii[1] + MULTI_SPACING_MM
-    half_span = gap / 2 + max(radii)
-    dist = 5.0 * half_span
-    f = 0.8 * width * dist / (2 * half_span)
-    cam = _intrinsics(width, height, f, near=0.2 * dist, far=30 * dist)
-    e = math.radians(elevation_deg)
-    hmax = max(s.size_mm[2] for s in specs)
-    target = np.array([0.0, 0.0, 0.5 * hmax])
-    eye = target + dist * np.array([0.0, -math.cos(e), math.sin(e)])
-    view = look_at(eye, target)
-    views = np.repeat(view[None], n, 0)
-    half_w_mm = (width / 2) / f * dist
-    x1, x2 = -gap / 2, gap / 2
-    # The car's turntable touches the right edge at edge_x and has left the picture (its near
-    # rim included, which perspective widens) at exit_x.
-    edge_x = half_w_mm - radii[1]
-    exit_x = half_w_mm + 1.15 * radii[1]
-    u0, u1 = MULTI_LEAVE
-    u2 = u1 + MULTI_CROSS
-    um = (u1 + u2) / 2
-    keys = [(0.0, x2, 0.0), (u0, x2, 0.0), (u1, edge_x, 0.0, "linear"),
-            (um - MULTI_OUT / 2, exit_x, 0.0), (um + MULTI_OUT / 2, exit_x, 0.0, "linear"),
-            (u2, edge_x, 0.0), (u2 + MULTI_BACK, x2, 0.0), (1.0, x2, 0.0)]
-    u = np.arange(n) / max(1, n - 1)
-    path = _smooth_path(u, keys)
-    t = np.arange(n)
-    p1, p2 = (place.uniform(0, 2 * np.pi, 2) if place else (0.0, np.pi / 3))
-    m1 = np.stack([translate(x1, 0.0) @ rot_z(p1 + 2 * np.pi * revolutions * k / n) for k in t])
-    m2 = np.stack([translate(px, py) @ rot_z(p2 - 2 * np.pi * 1.5 * revolutions * k / n)
-                   for k, (px, py) in zip(t, path, strict=True)])
-    objs = [_scene_object(1, names[0], seed, m1, dist / f),
-            _scene_object(2, names[1], seed, m2, dist / f)]
-    parts = [_object_part(o) for o in objs]
-    parts += [_disc_part(seed, 21, radii[0], m1, cam, 1), _disc_part(seed, 22, radii[1], m2, cam, 2)]
-    # Discs translate with their object but their models also spin, which is what a turntable does.
-    parts += _table_and_wall(bg_seed, cam, n, x_half=2.5 * dist, y_front=-1.2 * dist,
-                             wall_y=max(radii) + 0.35 * dist, wall_h=1.5 * dist)
-    parts.append(_panel_part(bg_seed, cam, view, n, x2, radii[1], 2.2 * hmax, half_w_mm))
-    # The pillar stays the last part (tests and tools find it there).
-    parts.append(_post_part(bg_seed, cam, view, n, x1, radii[0], specs[0].size_mm[1], 4 * hmax))
-    light = np.array([0.3, -0.6, 0.74])
-    return Scene("multi", cam, views, objs, parts, light,
-                 extra={"exit_x_mm": exit_x, "keyframes": keys})
-
-
 def build_scene(kind: str, names: list[str], seed: int, n: int, width: int, height: int,
                 revolutions: float, fill: float, elevation_deg: float | None,
-                scene_seed: int | None = None) -> Scene:
+                scene_seed: int | None = None, *, object_seeds: list[int] | None = None,
+                exit_frames: int | None = None, occlusion_frames: int | None = None) -> Scene:
     """``seed`` gives the objects' textures (the physical toys); ``scene_seed`` the background
     textures and the placement (start angles, size and position in the picture). Without a
     scene seed the background follows ``seed`` and the placement is the fixed demo layout, so
-    a held-out scene shows the same objects before backgrounds and in poses never seen."""
+    a held-out scene shows the same objects before backgrounds and in poses never seen.
+
+    ``object_seeds`` gives each object its own texture seed (default ``seed`` for all: the same
+    name twice is the same toy twice); ``exit_frames`` and ``occlusion_frames`` (multi only) how
+    many frames the last object is out of view and hidden by the panel."""
     if kind not in KINDS:
         raise ConfigError(f"unknown scene kind {kind!r}; choose one of {', '.join(KINDS)}")
     for nm in names:
         get_object(nm)
+    seeds = [seed] * len(names) if object_seeds is None else [int(s) for s in object_seeds]
+    if len(seeds) != len(names):
+        raise ConfigError(f"--object-seeds: give one texture seed per object ({len(names)} for "
+                          f"{','.join(names)}), got {len(seeds)}")
     bg_seed = seed if scene_seed is None else scene_seed
     place = None if scene_seed is None else np.random.default_rng([scene_seed, 5])
     if kind == "multi":
-        if len(names) != 2:
-            raise ConfigError(f"kind 'multi' needs exactly two objects (e.g. truck,car), got "
-                              f"{','.join(names) or 'none'}")
+        from subscene.synth.multi import multi_scene  # built on the helpers above
+
         # Low camera: the pillar in front of the truck hides a slice of its whole height.
-        return _multi(names, seed, n, width, height, revolutions,
-                      12.0 if elevation_deg is None else elevation_deg, bg_seed, place)
+        return multi_scene(names, seeds, n, width, height, revolutions,
+                           12.0 if elevation_deg is None else elevation_deg, bg_seed, place,
+                           exit_frames, occlusion_frames)
+    if exit_frames is not None or occlusion_frames is not None:
+        raise ConfigError(f"--exit and --occlusion shape the multi scene; kind {kind!r} has "
+                          "no exit or panel")
     if len(names) != 1:
         raise ConfigError(f"kind {kind!r} renders exactly one object, got {','.join(names)}")
     # Orbit looks lower so the walls and boxes behind the object are in view (parallax).
     default_elev = 15.0 if kind == "orbit" else 25.0
-    return _single(kind, names[0], seed, n, width, height, revolutions, fill,
+    return _single(kind, names[0], seeds[0], n, width, height, revolutions, fill,
                    default_elev if elevation_deg is None else elevation_deg, bg_seed, place)
