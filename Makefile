@@ -12,7 +12,7 @@ APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1 opencv-doc
 SLURM_PACKAGES := munge slurmctld slurmd slurm-client
 STAMP := $(VENV)/.installed
 
-.PHONY: install system-packages slurm-packages run test lint dryrun report bench clean
+.PHONY: install system-packages slurm-packages run test lint dryrun report bench bench-heldout clean
 
 # apt_install(packages, extra apt-get flags): install those not installed yet.
 define apt_install
@@ -56,6 +56,12 @@ bench: install
 	$(BIN)/python bench/bench_detect_track.py
 	$(BIN)/python bench/bench_c2c.py
 	@if [ -d benchmarks ]; then $(BIN)/python bench/bench_stages.py; else echo "run 'make run' first for the per-stage timings"; fi
+
+# The held-out benchmark's quick part (bench/heldout.py; the trained detector once `make run`
+# has made one, else the motion backend). The whole: bench/heldout.py --half both.
+bench-heldout: install
+	$(BIN)/python bench/heldout.py --quick --half both --work /tmp/heldout-quick \
+		--out /tmp/heldout-quick.csv $(if $(wildcard results/detector/model.onnx),--model results/detector,--backend motion)
 
 clean:
 	rm -rf results logs benchmarks .snakemake
