@@ -54,12 +54,12 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "truck,truck --object-seeds 1,2")
     p.add_argument("--exit", type=int, default=None, metavar="FRAMES", dest="exit_frames",
                    help="multi: frames the last object is wholly out of view after it slides "
-                        "out on the right (default: the demo's, a few frames; within a frame "
-                        "of the asked length)")
+                        "out on the right (default: the demo's, a few frames; within two "
+                        "frames of the asked length: thin parts leave slivers)")
     p.add_argument("--occlusion", type=int, default=None, metavar="FRAMES",
                    dest="occlusion_frames",
                    help="multi: frames the panel hides the last object completely (default: "
-                        "the demo's, a few frames; within a frame of the asked length)")
+                        "the demo's, a few frames; within two frames of the asked length)")
     p.add_argument("--log-every", type=int, default=30, help="log progress every N frames")
 
 

@@ -5,8 +5,9 @@ picture on the right and back (exit and re-entry), and later a panel slides in f
 hides it whole for a moment; a middle object (three-object scenes) only turns. By default the
 choreography is in fractions of the video (any frame count plays the demo's scene); with
 ``exit_frames`` or ``occlusion_frames`` the object is out of view, or hidden by the panel, for
-that many frames, fitted on the projected mesh (so within a frame of what the renderer shows;
-the ground truth always comes from the rendered pixels).
+that many frames, fitted on the projected mesh (within two frames of what the renderer shows,
+which may leave a sliver of a wing tip narrower than a pixel out; the ground truth always comes
+from the rendered pixels).
 """
 
 from __future__ import annotations
