@@ -34,11 +34,12 @@ def multi(tmp_path_factory) -> SceneFiles:
 
 @pytest.fixture(scope="module")
 def variety(tmp_path_factory) -> SceneFiles:
-    """Three objects, two of them look-alike trucks, with a longer exit and occlusion."""
+    """Three objects, two of them look-alike trucks, a longer exit and occlusion, seen from
+    high enough that the demo's panel would not hide the last one."""
     return generate("multi", tmp_path_factory.mktemp("v") / "scene",
                     SynthOptions(objects=("truck", "car", "truck"), object_seeds=(1, 2, 3),
                                  width=240, height=136, frames=60, exit_frames=7,
-                                 occlusion_frames=6, log_every=0))
+                                 occlusion_frames=6, elevation_deg=30.0, log_every=0))
 
 
 def _masks(files: SceneFiles) -> dict[int, np.ndarray]:

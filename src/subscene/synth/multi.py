@@ -178,6 +178,14 @@ def _corners(bounds: np.ndarray) -> np.ndarray:
     return np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)])
 
 
+def _hiding_height(view: np.ndarray, y_panel: float, radius: float, obj_height: float) -> float:
+    """How tall a board at ``y_panel`` must be to hide an object of ``obj_height`` standing
+    within ``radius`` of its turntable's centre: a high camera sees over the demo's board."""
+    eye = -view[:3, :3].T @ view[:3, 3]
+    s = (y_panel - eye[1]) / (radius - eye[1])  # along the ray from the eye to the far top
+    return 1.1 * float(eye[2] + s * (obj_height - eye[2])) + 2.0
+
+
 def _panel_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, radius: float,
                 height: float, half_w_mm: float, target: SceneObject,
                 occlusion_frames: int | None = None) -> Part:
@@ -192,6 +200,8 @@ def _panel_part(seed: int, cam: Camera, view: np.ndarray, n: int, x_obj: float, 
     z_panel = (view @ np.array([0.0, y, 0.0, 1.0]))[2]
     z_obj = (view @ np.array([0.0, 0.0, 0.0, 1.0]))[2]
     half = 1.25 * radius  # wider than the object seen from the camera (it is nearer)
+    if occlusion_frames is not None:
+        height = max(height, _hiding_height(view, y, radius, float(target.mesh.bounds[1][2])))
     cover = x_obj * z_panel / z_obj
     away = half_w_mm * z_panel / z_obj + 1.2 * half  # wholly out of the picture
     mesh = box((-half, y - 4.0, -DISC_MM), (half, y + 4.0, height), step=height / 4)
