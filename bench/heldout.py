@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import hashlib
 import json
 import logging
 import math
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -329,6 +331,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true",
                     help="only the first uncontrolled and the first multi scene of each half")
     ap.add_argument("--only", default="", help="comma-separated scene names (default all)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="scenes run side by side in this many processes (default 1)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/heldout"),
                     help="cache of scenes, detections and tracks")
     ap.add_argument("--out", type=Path, default=Path("/tmp/heldout.csv"),
@@ -343,14 +347,22 @@ def main() -> None:
         logging.warning("no peers: the HOTA check needs them (see bench/requirements.txt)")
     halves = list(HALVES) if args.half == "both" else [args.half]
     only = {s for s in args.only.split(",") if s}
-    rows: list[dict] = []
+    todo = []
     for half in halves:
-        todo = scenes(half)
+        own = scenes(half)
         if args.quick:
-            todo = [next(s for s in todo if s.kind == k) for k in ("uncontrolled", "multi")]
+            own = [next(s for s in own if s.kind == k) for k in ("uncontrolled", "multi")]
+        todo += [s for s in own if not only or s.name in only]
+    rows: list[dict] = []
+    run = functools.partial(scene_rows, backend=args.backend, model=model, work=args.work)
+    if args.jobs > 1:
+        # Scenes are independent (each has its own cache folder): one process per scene.
+        with ProcessPoolExecutor(args.jobs) as pool:
+            for r in pool.map(run, todo):
+                rows += r
+    else:
         for scene in todo:
-            if not only or scene.name in only:
-                rows += scene_rows(scene, args.backend, model, args.work)
+            rows += run(scene)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_csv(rows, args.out)
     md, png = args.out.with_suffix(".md"), args.out.with_suffix(".png")
