@@ -39,7 +39,7 @@ Merge modes on the held-out scenes (issue 25), one row per scene and merge varia
 summary per variant (CSV + Markdown):
 
     nice -n 10 .venv/bin/python bench/bench_trackers.py --heldout tuning
-        [--backends trained --model /work/det/detector] [--size 480x270 --frames 180]
+        [--backends trained --model results/detector] [--size 480x270 --frames 180]
         [--merge-variant handoff --merge-variant predict:iou=0.4,history=5 ...]
 
 renders the multi scenes of one half of ``bench/heldout_scenes.py``, detects and tracks each
