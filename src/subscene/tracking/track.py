@@ -31,6 +31,7 @@ import argparse
 import logging
 import math
 from collections import Counter, defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import reduce
 from pathlib import Path
@@ -143,6 +144,50 @@ def _read_det_labels(det_path: Path, dets: pd.DataFrame) -> list[str]:
     return [lookup.get((int(f), int(j)), "object") for f, j in zip(dets["frame"], det_idx, strict=True)]
 
 
+def _decode_until(frames: Iterator[tuple[int, np.ndarray]], frame: int) -> np.ndarray | None:
+    """The image of ``frame``: frames are decoded in order even where a frame has no detection,
+    to stay in sync; None when the video ends first."""
+    for f, img in frames:
+        if f == frame:
+            return img
+    return None
+
+
+def _tracker_inputs(g: pd.DataFrame | None, bgr: np.ndarray | None, embedder, video: Path,
+                    frame: int) -> tuple[list, list, list]:
+    """Deep SORT's detections, appearance features (or boxes without appearance) and indices
+    into ``g`` of one frame."""
+    if g is None or not len(g):
+        return [], [], []
+    boxes = g[["left", "top", "width", "height"]].to_numpy(float)
+    conf = g["conf"].to_numpy(float)
+    raw = [(b.tolist(), float(c), lab) for b, c, lab in zip(boxes, conf, g["label"], strict=True)]
+    if embedder is not None:
+        if bgr is None:
+            raise InputError(f"{video}: frame {frame} could not be read for appearance features")
+        embeds = list(embedder.embed(bgr, boxes))
+    else:
+        embeds = list(boxes)
+    return raw, embeds, list(range(len(g)))
+
+
+def _numbered_tracks(rows: dict[str, list[tuple]], confirmed: set[str]
+                     ) -> tuple[list[str], pd.DataFrame, list[tuple]]:
+    """Confirmed tracks numbered 1.. by first frame: (tracker ids in that order, MOT rows,
+    label rows ``(id, most frequent label, frames)``)."""
+    kept = sorted((tid for tid in rows if tid in confirmed),
+                  key=lambda t: (rows[t][0][0], int(t.split("_")[-1])))
+    out_rows, lab_rows = [], []
+    for new_id, tid in enumerate(kept, start=1):
+        for fr, left, top, w, h, c, _ in rows[tid]:
+            out_rows.append((fr, new_id, left, top, w, h, c, -1.0, -1.0, -1.0))
+        labels = Counter(r[6] for r in rows[tid])
+        lab_rows.append((new_id, labels.most_common(1)[0][0], len(rows[tid])))
+    df = pd.DataFrame(out_rows, columns=["frame", "id", "left", "top", "width", "height", "conf",
+                                         "x", "y", "z"])
+    return kept, df.sort_values(["frame", "id"], kind="stable"), lab_rows
+
+
 def run_track(video: str | Path, detections: str | Path, out: str | Path,
               opts: TrackOptions | None = None) -> TrackResult:
     """Track ``detections`` through ``video``; write MOT tracks to ``out``, ``<out>.labels.csv``
@@ -189,26 +234,10 @@ def run_track(video: str | Path, detections: str | Path, out: str | Path,
         g = by_frame.get(frame)
         bgr = None
         if frame_iter is not None:
-            # Frames are decoded in order even where a frame has no detection, to stay in sync.
-            for f, img in frame_iter:
-                if f == frame:
-                    bgr = img
-                    break
-            else:
+            bgr = _decode_until(frame_iter, frame)
+            if bgr is None:
                 frame_iter = None
-        if g is None or not len(g):
-            raw, embeds, others = [], [], []
-        else:
-            boxes = g[["left", "top", "width", "height"]].to_numpy(float)
-            conf = g["conf"].to_numpy(float)
-            raw = [(b.tolist(), float(c), lab) for b, c, lab in zip(boxes, conf, g["label"], strict=True)]
-            if embedder is not None:
-                if bgr is None:
-                    raise InputError(f"{video}: frame {frame} could not be read for appearance features")
-                embeds = list(embedder.embed(bgr, boxes))
-            else:
-                embeds = list(boxes)
-            others = list(range(len(g)))
+        raw, embeds, others = _tracker_inputs(g, bgr, embedder, video, frame)
         tracks = tracker.update_tracks(raw, embeds=embeds, others=others)
         for t in tracks:
             if t.is_confirmed():
@@ -221,15 +250,7 @@ def run_track(video: str | Path, detections: str | Path, out: str | Path,
                     ends.add(t.track_id, embeds[int(t.others)])
         progress.step(frame)
 
-    kept = sorted((tid for tid in rows if tid in confirmed), key=lambda t: (rows[t][0][0], int(t.split("_")[-1])))
-    out_rows, lab_rows = [], []
-    for new_id, tid in enumerate(kept, start=1):
-        for fr, left, top, w, h, c, _ in rows[tid]:
-            out_rows.append((fr, new_id, left, top, w, h, c, -1.0, -1.0, -1.0))
-        labels = Counter(r[6] for r in rows[tid])
-        lab_rows.append((new_id, labels.most_common(1)[0][0], len(rows[tid])))
-    df = pd.DataFrame(out_rows, columns=["frame", "id", "left", "top", "width", "height", "conf", "x", "y", "z"])
-    df = df.sort_values(["frame", "id"], kind="stable")
+    kept, df, lab_rows = _numbered_tracks(rows, confirmed)
     if not len(df):
         logger.warning("no confirmed tracks from %s (%d detections); writing an empty %s",
                        det_path, len(dets), out)
