@@ -17,7 +17,7 @@ from subscene.core.mot import read_gt, read_mot
 from subscene.core.video import read_frames
 from subscene.detect import DetectOptions, run_detect
 from subscene.detect.ap import average_precision, evaluate_detections
-from subscene.detect.augment import BackgroundPool, Sample, _turntable, composite
+from subscene.detect.augment import BackgroundPool, Sample, Variation, _turntable, composite
 from subscene.detect.labels import (
     controlled_crops,
     mask_box,
@@ -107,6 +107,38 @@ def test_composites_label_the_visible_pixels(scenes):
     assert t["boxes"][0, :, 3, 5].tolist() == [20.0, 10.0, 60.0, 40.0]
 
 
+def test_varied_composites_are_repeatable_and_vary_more(scenes):
+    crops = [controlled_crops(scenes["truck"].video, 0, 3), controlled_crops(scenes["car"].video, 1, 3)]
+
+    def draw(seed: int, variation: Variation | None) -> list[Sample]:
+        rng = np.random.default_rng(seed)
+        pool = BackgroundPool([], rng, n_textures=2, texture_px=128)
+        return [composite(crops, pool, rng, (160, 120), variation=variation) for _ in range(40)]
+
+    a, b = draw(5, Variation()), draw(5, Variation())
+    for x, y in zip(a, b, strict=True):  # one seed, one set of images: training is repeatable
+        assert np.array_equal(x.image, y.image) and np.array_equal(x.boxes, y.boxes)
+        assert np.array_equal(x.classes, y.classes) and np.array_equal(x.ignore, y.ignore)
+    basic = draw(5, None)
+
+    def stats(samples: list[Sample]) -> tuple[float, int]:
+        """Share of boxes under a tenth of the image width; images with touching boxes."""
+        sides = np.concatenate([s.boxes[:, 2:].max(axis=1) for s in samples])
+        touching = sum(float(pairwise_iou(s.boxes, s.boxes)[np.triu_indices(len(s.boxes), 1)].max(
+            initial=0.0)) > 0 for s in samples)
+        return float(np.mean(sides < 16)), touching
+
+    for s in a:
+        assert s.image.shape == (120, 160, 3) and s.ignore.shape == (120, 160)
+        assert ((s.boxes[:, :2] >= -0.5) & (s.boxes[:, :2] + s.boxes[:, 2:] <= [160.5, 120.5])).all()
+    small_varied, _ = stats(a)
+    small_basic, _ = stats(basic)
+    # Far, small objects: the basic set has them only where a border or occluder cuts one.
+    assert small_varied > 0.2 and small_varied > 2 * small_basic
+    # Objects pushed over one another, where small objects placed at random seldom touch.
+    assert stats(draw(5, Variation(overlap=1.0)))[1] > stats(draw(5, Variation(overlap=0.0)))[1]
+
+
 def test_every_object_weighs_the_same_in_the_box_loss():
     # A wide side view covers many cells, an end-on view a few; each must still count once,
     # or the boxes regress towards the class's mean shape.
@@ -154,6 +186,18 @@ def test_training_writes_an_onnx_model_and_resumes(trained, scenes, tmp_path):
     shutil.copytree(trained, other)
     res = train_detector([("car", scenes["car"].video)], other, TrainOptions(**{**FAST, "steps": 2}))
     assert res.steps == 2 and (other / "names.txt").read_text().split() == ["car"]
+
+
+def test_a_seed_trains_the_same_detector_twice(scenes, tmp_path):
+    videos = [("truck", scenes["truck"].video), ("car", scenes["car"].video)]
+    runs = []
+    for name in ("a", "b"):
+        train_detector(videos, tmp_path / name, TrainOptions(**{**FAST, "steps": 2}))
+        runs.append(np.loadtxt(tmp_path / name / "loss.csv", delimiter=",", skiprows=1)[:, 1:5])
+    assert np.array_equal(runs[0], runs[1])  # loss, heatmap, box, lr of every step
+    assert TrainOptions().augment == "varied"
+    info = json.loads((tmp_path / "a" / "train.json").read_text())
+    assert info["options"]["augment"] == "varied"
 
 
 def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, tmp_path):

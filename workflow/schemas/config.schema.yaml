@@ -98,6 +98,15 @@ properties:
         minimum: 1
         description: 'objects pasted per composite image (1..N) (stage default: 3)'
         x-flag: --max-objects
+      augment:
+        enum:
+        - basic
+        - varied
+        description: 'training composites: ``basic`` (earlier versions'' composites: objects 15-65 % of
+          the image width at random places) or ``varied`` (objects from far and small to half the frame,
+          tilted as from another camera elevation, textured occluders, objects over one another, small
+          and end-on views drawn more often: subscene.detect.augment.Variation) (stage default: varied)'
+        x-flag: --augment
       mot_fraction:
         type: number
         minimum: 0.0

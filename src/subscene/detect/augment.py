@@ -10,6 +10,14 @@ blur, noise and JPEG compression over the whole image. A box is the tight box of
 *visible* pixels, as in the generator's ground truth; an object hidden below
 ``min_visible`` of its pixels is dropped from the labels and its remaining pixels are marked
 "ignore" so the network is neither taught nor punished there.
+
+:class:`Variation` (``train-detector --augment varied``) widens what the composites show, for
+scenes unlike the demo's: object sizes from a small far object to half the frame (small sizes
+drawn more often), views scaled as one object (an end-on view stays as small as it is beside
+the side views instead of being blown up to the same size), a homography that tilts the object
+as a higher or lower camera would, textured occluders over part of an object, objects pushed
+against and over one another, and the thin or small views a detector misses drawn more often.
+Each is one OpenCV call on the small resized crop, never a per-pixel loop.
 """
 
 from __future__ import annotations
@@ -33,6 +41,30 @@ class Sample:
     boxes: np.ndarray
     classes: np.ndarray
     ignore: np.ndarray
+
+
+@dataclass(frozen=True)
+class Variation:
+    """How much wider than the demo's the composites vary (see the module doc)."""
+
+    scale: tuple[float, float] = (0.07, 0.55)
+    """the object's longer side as a share of the image width, drawn log-uniformly"""
+    small: float = 0.3
+    """share of objects drawn from the lowest fifth of ``scale`` (far, small objects)"""
+    as_object: float = 0.5
+    """share of objects whose size is that of their widest view, so that a thin or end-on
+    view is as much smaller than the side views as it is on the turntable"""
+    hard_views: float = 2.0
+    """extra weight of a class's smallest, thinnest views when a view is drawn (0: uniform)"""
+    tilt: float = 0.5
+    """share of objects tilted by a homography (foreshortened and keystoned like a view from
+    another elevation)"""
+    occlude: float = 0.5
+    """share of objects with an occluder over part of them"""
+    overlap: float = 0.4
+    """share of second and third objects pushed against or over one already placed"""
+    border: float = 0.2
+    """share of objects allowed to hang out of the image"""
 
 
 class BackgroundPool:
@@ -97,10 +129,14 @@ def _jitter(img: np.ndarray, rng: np.random.Generator, lo: float, hi: float, shi
 
 
 def _occluder(rng: np.random.Generator, h: int, w: int, box: tuple[int, int, int, int],
-              textures: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """A pole, rectangle or blob over part of ``box``: (mask bool [h, w], colour image)."""
+              textures: list[np.ndarray], polygons: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """A pole, rectangle or blob over part of ``box``: (mask bool [h, w], colour image);
+    ``polygons``: or, half the time, a textured polygon covering one side of the box."""
     left, top, bw, bh = box
     mask = np.zeros((h, w), np.uint8)
+    if polygons and rng.random() < 0.5:
+        _side_polygon(mask, rng, box)
+        return mask.astype(bool), _random_view(textures[int(rng.integers(len(textures)))], rng, w, h)
     kind = rng.random()
     if kind < 0.5:  # a pole through the whole image height, like the demo's pillar
         pw = max(2, int(bw * rng.uniform(0.08, 0.4)))
@@ -123,6 +159,24 @@ def _occluder(rng: np.random.Generator, h: int, w: int, box: tuple[int, int, int
     return mask.astype(bool), colour
 
 
+def _side_polygon(mask: np.ndarray, rng: np.random.Generator, box: tuple[int, int, int, int]) -> None:
+    """A quadrilateral in from one side of ``box`` over 20-55 % of it (a box or a wall's edge
+    in front of the object), its inner edge slanted."""
+    left, top, bw, bh = box
+    f = rng.uniform(0.2, 0.55, 2)
+    side = int(rng.integers(4))
+    far = 4 * max(bw, bh)  # the occluder reaches well past the object on its own side
+    if side < 2:  # from the left or the right
+        xa, xb = left + f * bw if side == 0 else left + (1 - f) * bw
+        edge = -far if side == 0 else far
+        pts = [(xa, top - far), (xb, top + bh + far), (xb + edge, top + bh + far), (xa + edge, top - far)]
+    else:  # from above or below
+        ya, yb = top + f * bh if side == 2 else top + (1 - f) * bh
+        edge = -far if side == 2 else far
+        pts = [(left - far, ya), (left + bw + far, yb), (left + bw + far, yb + edge), (left - far, ya + edge)]
+    cv2.fillConvexPoly(mask, np.round(np.array(pts)).astype(np.int32), 1)
+
+
 def _place(crop: Crop, rng: np.random.Generator, w: int, h: int, scale_range: tuple[float, float]
            ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """Resized, maybe flipped crop and mask, its top-left corner (may hang out of the image)
@@ -141,6 +195,71 @@ def _place(crop: Crop, rng: np.random.Generator, w: int, h: int, scale_range: tu
     out = 0.5 if rng.random() < 0.15 else 0.0
     x = int(rng.uniform(-out * nw, w - nw + out * nw)) if w > nw else int(rng.uniform(w - nw, 0))
     y = int(rng.uniform(-out * nh, h - nh + out * nh)) if h > nh else int(rng.uniform(h - nh, 0))
+    return rgb, mask, x, y, s * crop.frame_scale
+
+
+def _draw_view(group: Sequence[Crop], rng: np.random.Generator, weight: float
+               ) -> tuple[Crop, float]:
+    """A view of one object, its small and thin views ``weight`` times more likely at most,
+    and the object's longest side over all its views (source-frame pixels)."""
+    sides = np.array([max(c.mask.shape) / c.frame_scale for c in group])
+    thin = np.array([min(c.mask.shape) / max(c.mask.shape) for c in group])
+    largest = float(sides.max())
+    hard = 0.5 * ((1 - sides / largest) + (1 - thin))
+    p = 1 + weight * hard
+    i = int(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"))
+    return group[min(i, len(group) - 1)], largest
+
+
+def _tilt(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generator
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The crop seen from another elevation, roughly: squashed or stretched vertically, its top
+    edge narrower or wider than its bottom, one side a little lower (one homography)."""
+    h, w = mask.shape
+    fy, key, drop = rng.uniform(0.7, 1.25), rng.uniform(-0.15, 0.15) * w, rng.uniform(-0.1, 0.1) * h
+    src = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32)
+    dst = np.array([[key, drop], [w - key, -drop], [w, h * fy - drop], [0, h * fy + drop]], np.float32)
+    dst -= dst.min(axis=0)
+    size = (max(2, int(np.ceil(dst[:, 0].max()))), max(2, int(np.ceil(dst[:, 1].max()))))
+    m = cv2.getPerspectiveTransform(src, dst)
+    both = cv2.warpPerspective(np.dstack([rgb, mask]), m, size, flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return np.ascontiguousarray(both[:, :, :3]), np.ascontiguousarray(both[:, :, 3])
+
+
+def _place_varied(group: Sequence[Crop], rng: np.random.Generator, w: int, h: int, var: Variation,
+                  placed: list[tuple[int, int, int, int]]
+                  ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
+    """:func:`_place` under a :class:`Variation`; ``placed``: boxes (x, y, w, h) of the objects
+    already pasted, which this one may be pushed against."""
+    crop, largest = _draw_view(group, rng, var.hard_views)
+    lo, hi = np.log(var.scale[0]), np.log(var.scale[1])
+    top = lo + (hi - lo) * (0.2 if rng.random() < var.small else 1.0)
+    side = float(np.exp(rng.uniform(lo, top))) * w
+    ch, cw = crop.mask.shape
+    s = (side / largest / crop.frame_scale if rng.random() < var.as_object else side / max(cw, ch))
+    s = max(s, 6.0 / max(cw, ch))  # never below a few pixels: nothing left to learn
+    size = (max(2, round(cw * s)), max(2, round(ch * s)))
+    # Video frames reach the network through a linear resize (the onnx letterbox), which
+    # aliases where it shrinks a lot; the area filter is the clean case.
+    interp = cv2.INTER_LINEAR if s >= 1 or rng.random() < 0.3 else cv2.INTER_AREA
+    rgb = cv2.resize(crop.rgb, size, interpolation=interp)
+    mask = cv2.resize(crop.mask, size, interpolation=cv2.INTER_LINEAR)
+    if rng.random() < 0.5:
+        rgb, mask = rgb[:, ::-1], mask[:, ::-1]
+    if rng.random() < var.tilt:
+        rgb, mask = _tilt(rgb, mask, rng)
+    rgb = _jitter(rgb, rng, 0.7, 1.3, 25)
+    nh, nw = mask.shape
+    if placed and rng.random() < var.overlap:
+        ax, ay, aw, ah = placed[int(rng.integers(len(placed)))]
+        angle, reach = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 0.9)
+        x = int(ax + aw / 2 + np.cos(angle) * reach * (aw + nw) / 2 - nw / 2)
+        y = int(ay + ah / 2 + np.sin(angle) * reach * (ah + nh) / 2 - nh / 2)
+    else:
+        out = 0.5 if rng.random() < var.border else 0.0
+        x = int(rng.uniform(-out * nw, w - nw + out * nw)) if w > nw else int(rng.uniform(w - nw, 0))
+        y = int(rng.uniform(-out * nh, h - nh + out * nh)) if h > nh else int(rng.uniform(h - nh, 0))
     return rgb, mask, x, y, s * crop.frame_scale
 
 
@@ -175,8 +294,9 @@ def letterbox_into(img: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, 
 def composite(crops_by_class: Sequence[Sequence[Crop]], backgrounds: BackgroundPool,
               rng: np.random.Generator, size: tuple[int, int],
               scale_range: tuple[float, float] = (0.15, 0.65), max_objects: int = 3,
-              min_visible: float = 0.3) -> Sample:
-    """A fresh training image of ``size`` (w, h) with its labels (see the module doc)."""
+              min_visible: float = 0.3, variation: Variation | None = None) -> Sample:
+    """A fresh training image of ``size`` (w, h) with its labels (see the module doc);
+    ``variation`` replaces ``scale_range`` and today's placement by its wider one."""
     tw, th = size
     # A wide frame letterboxed into the input, as a 16:9 video reaches the network.
     wide = rng.random() < 0.3
@@ -186,23 +306,29 @@ def composite(crops_by_class: Sequence[Sequence[Crop]], backgrounds: BackgroundP
     n = int(rng.integers(1, max_objects + 1))
     classes, full = [], []
     present = [c for c in range(len(crops_by_class)) if crops_by_class[c]]
+    placed: list[tuple[int, int, int, int]] = []
     for k in range(1, n + 1):
         c = present[int(rng.integers(len(present)))]
         group = crops_by_class[c]
-        rgb, mask, x, y, px_per_frame_px = _place(group[int(rng.integers(len(group)))], rng, w, h,
-                                                  scale_range)
+        if variation is None:
+            rgb, mask, x, y, px_per_frame_px = _place(group[int(rng.integers(len(group)))], rng,
+                                                      w, h, scale_range)
+        else:
+            rgb, mask, x, y, px_per_frame_px = _place_varied(group, rng, w, h, variation, placed)
+            placed.append((x, y, mask.shape[1], mask.shape[0]))
         if rng.random() < 0.5:
             _turntable(canvas, owner, rng, x, y, mask.shape[1], mask.shape[0],
                        _widest(group) * px_per_frame_px)
         _paste(canvas, owner, rgb, mask, x, y, k)
         classes.append(c)
         full.append(int((mask > 127).sum()))
+    p_occlude = 0.35 if variation is None else variation.occlude
     for k in range(1, n + 1):
-        if rng.random() < 0.35:
+        if rng.random() < p_occlude:
             box = mask_box((owner == k).astype(np.uint8))
             if box is None:
                 continue
-            occ, colour = _occluder(rng, h, w, box, backgrounds.textures)
+            occ, colour = _occluder(rng, h, w, box, backgrounds.textures, variation is not None)
             canvas[occ] = colour[occ]
             owner[occ] = 0
     canvas = _finish(canvas, rng)

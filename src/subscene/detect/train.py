@@ -35,7 +35,7 @@ from subscene.core.atomic import atomic_path
 from subscene.core.backbone import bundled_weights
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.options import add_options, from_args, opt, validate
-from subscene.detect.augment import BackgroundPool, Sample, composite, frame_sample
+from subscene.detect.augment import BackgroundPool, Sample, Variation, composite, frame_sample
 from subscene.detect.labels import (
     Crop,
     LabelledFrame,
@@ -70,6 +70,11 @@ class TrainOptions:
     """use every N-th frame of each training video"""
     max_objects: int = opt(3, min=1)
     """objects pasted per composite image (1..N)"""
+    augment: str = opt("varied", choices=("basic", "varied"))
+    """training composites: ``basic`` (earlier versions' composites: objects 15-65 % of the
+    image width at random places) or ``varied`` (objects from far and small to half the
+    frame, tilted as from another camera elevation, textured occluders, objects over one
+    another, small and end-on views drawn more often: subscene.detect.augment.Variation)"""
     mot_fraction: float = opt(0.3, min=0.0, max=1.0)
     """share of images that are MOT-labelled frames, when --mot sources are given"""
     head_width: int = opt(64, min=8)
@@ -369,6 +374,7 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
         torch.set_rng_state(ck["torch_rng"])
         logger.info("train-detector: resuming %s at step %d (%.0f s trained)", ckpt_path, step, seconds)
     pool = BackgroundPool(src.backgrounds, np.random.default_rng([opts.seed, 1]))
+    variation = Variation() if opts.augment == "varied" else None
     for line in src.described:
         logger.info("train-detector: %s", line)
     logger.info("train-detector: classes %s, input %dx%d, batch %d, up to %d steps / %.0f s",
@@ -394,7 +400,8 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
             if src.frames and (not any(src.crops) or rng.random() < opts.mot_fraction):
                 samples.append(frame_sample(src.frames[int(rng.integers(len(src.frames)))], pool, rng, size))
             else:
-                samples.append(composite(src.crops, pool, rng, size, max_objects=opts.max_objects))
+                samples.append(composite(src.crops, pool, rng, size, max_objects=opts.max_objects,
+                                         variation=variation))
         targets = make_targets(samples, n_classes, size)
         logits, ltrb = model(to_tensor([s.image for s in samples]))
         l_heat = focal_loss(logits, targets["heat"], targets["valid"])
