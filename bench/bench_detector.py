@@ -21,6 +21,7 @@ ignored, and so are detections whose longer side is more than 1.25x outside the 
 
     .venv/bin/python bench/bench_detector.py --model /work/det/detector --heldout tuning \
         --scenes /tmp/heldout_small --no-speed --out /tmp/baseline_tuning.json
+    .venv/bin/python bench/bench_detector.py --compare /tmp/baseline_tuning.json /tmp/candidate_tuning.json
 """
 
 from __future__ import annotations
@@ -186,6 +187,9 @@ def _input_scale(root: Path) -> float:
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--compare"]:  # bench_detector.py --compare A.json B.json ...
+        print(compare([Path(p) for p in sys.argv[2:]]))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", type=Path, required=True, help="train-detector output folder")
     ap.add_argument("--scenes", type=Path, default=Path("/tmp/bench_detector"))
@@ -228,6 +232,28 @@ def main() -> None:
         result["speed"] = speed(args.model, args.scenes, args.speed_frames, args.threads)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(markdown(result))
+
+
+def compare(paths: list[Path]) -> str:
+    """Side by side: AP50 per scene and class, then per class and size, of several reports."""
+    rs = [json.loads(p.read_text()) for p in paths]
+    heads = [p.stem for p in paths]
+    lines = ["| scene | class | gt boxes | " + " | ".join(f"AP50 {h}" for h in heads) + " |",
+             "|---|---|---|" + "---|" * len(rs)]
+    for name, r0 in rs[0]["scenes"].items():
+        for c, n in r0["n_gt"].items():
+            cells = [f"{r['scenes'].get(name, {}).get('ap50', {}).get(c, float('nan')):.3f}" for r in rs]
+            lines.append(f"| {name} | {c} | {n} | " + " | ".join(cells) + " |")
+    if all("by_size" in r for r in rs):
+        bins = list(rs[0]["by_size"])
+        lines += ["", "| class | " + " | ".join(f"{b} px: " + " / ".join(heads) for b in bins) + " |",
+                  "|---|" + "---|" * len(bins)]
+        for c in SUBJECTS:
+            cells = [" / ".join(f"{r['by_size'][b][c]:.3f}" if c in r["by_size"][b] else "–"
+                                for r in rs) + f" ({rs[0]['by_size'][b]['n_gt'].get(c, 0)})"
+                     for b in bins]
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown(result: dict) -> str:

@@ -192,10 +192,11 @@ def test_a_seed_trains_the_same_detector_twice(scenes, tmp_path):
     videos = [("truck", scenes["truck"].video), ("car", scenes["car"].video)]
     runs = []
     for name in ("a", "b"):
-        train_detector(videos, tmp_path / name, TrainOptions(**{**FAST, "steps": 2}))
+        train_detector(videos, tmp_path / name, TrainOptions(**{**FAST, "steps": 2,
+                                                                "augment": "varied"}))
         runs.append(np.loadtxt(tmp_path / name / "loss.csv", delimiter=",", skiprows=1)[:, 1:5])
     assert np.array_equal(runs[0], runs[1])  # loss, heatmap, box, lr of every step
-    assert TrainOptions().augment == "varied"
+    assert TrainOptions().augment == "basic"  # varied is opt-in until it wins on held-out scenes
     info = json.loads((tmp_path / "a" / "train.json").read_text())
     assert info["options"]["augment"] == "varied"
 

@@ -105,7 +105,7 @@ properties:
         description: 'training composites: ``basic`` (earlier versions'' composites: objects 15-65 % of
           the image width at random places) or ``varied`` (objects from far and small to half the frame,
           tilted as from another camera elevation, textured occluders, objects over one another, small
-          and end-on views drawn more often: subscene.detect.augment.Variation) (stage default: varied)'
+          and end-on views drawn more often: subscene.detect.augment.Variation) (stage default: basic)'
         x-flag: --augment
       mot_fraction:
         type: number

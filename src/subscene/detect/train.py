@@ -70,7 +70,7 @@ class TrainOptions:
     """use every N-th frame of each training video"""
     max_objects: int = opt(3, min=1)
     """objects pasted per composite image (1..N)"""
-    augment: str = opt("varied", choices=("basic", "varied"))
+    augment: str = opt("basic", choices=("basic", "varied"))
     """training composites: ``basic`` (earlier versions' composites: objects 15-65 % of the
     image width at random places) or ``varied`` (objects from far and small to half the
     frame, tilted as from another camera elevation, textured occluders, objects over one
@@ -322,6 +322,8 @@ def _fingerprint(opts: TrainOptions, src: Sources) -> dict:
     """What a resumed run must share with the checkpoint (the budget may grow)."""
     keep = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opts).items()
             if k not in ("steps", "time_limit", "threads", "checkpoint_every", "resume")}
+    if keep.get("augment") == "basic":  # checkpoints from before the option resume as before
+        del keep["augment"]
     return {"options": keep, "classes": src.classes, "sources": src.described}
 
 
