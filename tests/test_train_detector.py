@@ -286,5 +286,5 @@ def test_workflow_trains_once_from_the_controlled_videos(tmp_path):
     assert "--controlled truck=results/synth/truck_controlled/video.mp4" in train_cmd
     assert "uncontrolled" not in train_cmd and "multi" not in train_cmd
     detects = [ln for ln in out.splitlines() if "subscene detect" in ln]
-    assert len(detects) == 3 and all("--backend trained" in ln and "--model results/detector" in ln
+    assert len(detects) == 3 and all("--backend=trained" in ln and "--model=results/detector" in ln
                                      for ln in detects)
