@@ -304,7 +304,7 @@ def test_bad_options_raise_config_errors(scene, tmp_path):
     with pytest.raises(ConfigError, match="engine"):
         ReconstructOptions(engine="magic")
     with pytest.raises(ConfigError, match="threads"):
-        ReconstructOptions(threads=0)
+        ReconstructOptions(threads=-1)
     if not pycolmap.has_cuda:
         with pytest.raises(ConfigError, match="CUDA"):
             reconstruct(scene / "images", tmp_path / "r", ReconstructOptions(dense="cuda"))

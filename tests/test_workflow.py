@@ -259,7 +259,8 @@ def test_values_with_spaces_and_quotes_reach_the_stage_as_one_argument(workdir: 
     res = _smk(workdir, "-n", "-p", "results/own/detections.txt")
     line = next(ln for ln in res.stdout.splitlines() if " detect " in ln)
     args = shlex.split(line.split(">")[0])
-    assert str(video) in args and "cell phone,object" in args
+    # stage_args attaches every value to its flag: one argument, spaces and all
+    assert str(video) in args and "--classes=cell phone,object" in args
     _smk(workdir, "results/own/detections.txt")
     assert (workdir / "results/own/detections.txt").is_file()
     assert not list(workdir.rglob("PWNED"))
