@@ -337,6 +337,57 @@ def _checkpoint(out: Path, model: Detector, optim: torch.optim.Optimizer, step: 
     _save_curve(out, history)
 
 
+def _resume(ckpt_path: Path, resume: bool, fingerprint: dict, model: Detector, optim,
+            rng: np.random.Generator) -> tuple[int, float, list[dict]]:
+    """(step, seconds, loss history) to go on from: the checkpoint's, restoring the model, the
+    optimiser and both random states, when ``resume`` finds one of this model; else a start."""
+    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if (
+        resume and ckpt_path.is_file()) else None
+    if ck is not None and ck.get("fingerprint") != fingerprint:
+        # Other sources or options: the checkpoint belongs to another model.
+        logger.warning("train-detector: %s was trained on other sources or options; starting "
+                       "afresh", ckpt_path)
+        ck = None
+    if ck is None:
+        return 0, 0.0, []
+    model.load_state_dict(ck["model"])
+    optim.load_state_dict(ck["optim"])
+    step, seconds, history = int(ck["step"]), float(ck["seconds"]), list(ck["history"])
+    rng.bit_generator.state = ck["rng"]
+    torch.set_rng_state(ck["torch_rng"])
+    logger.info("train-detector: resuming %s at step %d (%.0f s trained)", ckpt_path, step, seconds)
+    return step, seconds, history
+
+
+def _batch(src: Sources, pool: BackgroundPool, rng: np.random.Generator, size: tuple[int, int],
+           opts: TrainOptions, variation) -> list:
+    """One step's images: composites of the controlled crops, and frames of the MOT sources
+    in ``opts.mot_fraction`` of them."""
+    samples = []
+    for _ in range(opts.batch):
+        if src.frames and (not any(src.crops) or rng.random() < opts.mot_fraction):
+            samples.append(frame_sample(src.frames[int(rng.integers(len(src.frames)))], pool, rng, size))
+        else:
+            samples.append(composite(src.crops, pool, rng, size, max_objects=opts.max_objects,
+                                     variation=variation))
+    return samples
+
+
+def _write_info(path: Path, src: Sources, opts: TrainOptions, step: int, seconds: float,
+                ips: float, cpu_seconds: float, history: list[dict]) -> None:
+    """train.json: what the detector learnt from, how long it took, the options."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps({
+            "classes": src.classes, "sources": src.described, "steps": step,
+            "seconds": round(seconds, 1), "images_per_s": round(ips, 2),
+            # CPU time of this session: on a shared machine wall time says little about cost.
+            "cpu_seconds_this_run": round(cpu_seconds, 1),
+            "final_loss": history[-1]["loss"] if history else None,
+            "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(opts).items()},
+            "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+        }, indent=1) + "\n")
+
+
 def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
                    opts: TrainOptions | None = None, mot: list[tuple[Path, Path, str]] | None = None,
                    backgrounds: list[Path] | None = None) -> TrainResult:
@@ -358,23 +409,9 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
     optim = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=opts.lr,
                               weight_decay=1e-4)
     rng = np.random.default_rng(opts.seed)
-    step, seconds, history = 0, 0.0, []
-    ckpt_path = out / CHECKPOINT_FILE
     fingerprint = _fingerprint(opts, src)
-    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if (
-        opts.resume and ckpt_path.is_file()) else None
-    if ck is not None and ck.get("fingerprint") != fingerprint:
-        # Other sources or options: the checkpoint belongs to another model.
-        logger.warning("train-detector: %s was trained on other sources or options; starting "
-                       "afresh", ckpt_path)
-        ck = None
-    if ck is not None:
-        model.load_state_dict(ck["model"])
-        optim.load_state_dict(ck["optim"])
-        step, seconds, history = int(ck["step"]), float(ck["seconds"]), list(ck["history"])
-        rng.bit_generator.state = ck["rng"]
-        torch.set_rng_state(ck["torch_rng"])
-        logger.info("train-detector: resuming %s at step %d (%.0f s trained)", ckpt_path, step, seconds)
+    step, seconds, history = _resume(out / CHECKPOINT_FILE, opts.resume, fingerprint, model,
+                                     optim, rng)
     pool = BackgroundPool(src.backgrounds, np.random.default_rng([opts.seed, 1]))
     variation = Variation() if opts.augment == "varied" else None
     for line in src.described:
@@ -397,13 +434,7 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
         lr = _lr(opts, step, frac)
         for g in optim.param_groups:
             g["lr"] = lr
-        samples = []
-        for _ in range(opts.batch):
-            if src.frames and (not any(src.crops) or rng.random() < opts.mot_fraction):
-                samples.append(frame_sample(src.frames[int(rng.integers(len(src.frames)))], pool, rng, size))
-            else:
-                samples.append(composite(src.crops, pool, rng, size, max_objects=opts.max_objects,
-                                         variation=variation))
+        samples = _batch(src, pool, rng, size, opts, variation)
         targets = make_targets(samples, n_classes, size)
         logits, ltrb = model(to_tensor([s.image for s in samples]))
         l_heat = focal_loss(logits, targets["heat"], targets["valid"])
@@ -433,16 +464,8 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
     with atomic_path(out / NAMES_FILE) as tmp:
         tmp.write_text("".join(c + "\n" for c in src.classes))
     ips = n_images / max(1e-6, time.perf_counter() - t_session) if n_images else 0.0
-    with atomic_path(out / "train.json") as tmp:
-        tmp.write_text(json.dumps({
-            "classes": src.classes, "sources": src.described, "steps": step,
-            "seconds": round(seconds, 1), "images_per_s": round(ips, 2),
-            # CPU time of this session: on a shared machine wall time says little about cost.
-            "cpu_seconds_this_run": round(time.process_time() - cpu0, 1),
-            "final_loss": history[-1]["loss"] if history else None,
-            "options": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(opts).items()},
-            "torch_threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
-        }, indent=1) + "\n")
+    _write_info(out / "train.json", src, opts, step, seconds, ips, time.process_time() - cpu0,
+                history)
     logger.info("train-detector: %d steps in %.0f s (%.1f images/s) -> %s", step, seconds, ips, model_path)
     return TrainResult(model_path, out / NAMES_FILE, tuple(src.classes), step, seconds, ips)
 
