@@ -13,6 +13,7 @@ import yaml
 
 from subscene.cli import build_parser
 from subscene.config_schema import SECTIONS, schema_text
+from subscene.core.options import field_default
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config" / "config.yaml"
@@ -34,10 +35,8 @@ def _defaults(section: str) -> dict[str, object]:
     out: dict[str, object] = {}
     for cls, prefix in classes:
         for f in dataclasses.fields(cls):
-            if f.default is not dataclasses.MISSING:
-                out[prefix + f.name] = f.default
-            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-                out[prefix + f.name] = f.default_factory()  # type: ignore[misc]
+            if (value := field_default(f)) is not dataclasses.MISSING:
+                out[prefix + f.name] = value
     return out
 
 

@@ -51,9 +51,9 @@ def test_sample_sheet_roles_are_the_vocabulary():
 
 
 def test_generated_kinds_and_record_words_come_from_the_vocabulary():
-    from subscene.report.record import ENGINES, SCENE_KINDS, VARIANTS
+    from subscene.report.record import ENGINES, SCENE_KINDS
     from subscene.synth.scenes import KINDS
 
     assert KINDS == vocab.SYNTH_KINDS and set(KINDS) <= set(vocab.ROLES)
     assert (ENGINES, SCENE_KINDS) == (vocab.ENGINES, vocab.ROLES)
-    assert set(VARIANTS) == set(vocab.VARIANTS) | {"reference"}
+    assert set(vocab.RECORD_VARIANTS) == set(vocab.VARIANTS) | {"reference"}

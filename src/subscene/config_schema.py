@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from subscene.core.atomic import atomic_path
-from subscene.core.options import config_properties, field_docs, opt
+from subscene.core.options import config_properties, field_default, field_docs, opt
 from subscene.core.vocab import ENGINES
 
 SCHEMA_PATH = Path("workflow") / "schemas" / "config.schema.yaml"
@@ -133,9 +133,7 @@ SECTIONS: dict[str, Section] = {
 def _workflow_properties(cls: type) -> dict[str, dict[str, Any]]:
     """Workflow keys: typed like stage keys but with a default (the rule files read them)."""
     props = config_properties(cls)
-    defaults = {f.name: (f.default if f.default is not dataclasses.MISSING
-                         else f.default_factory())  # type: ignore[misc]
-                for f in dataclasses.fields(cls)}
+    defaults = {f.name: field_default(f) for f in dataclasses.fields(cls)}
     docs = field_docs(cls)
     for key, spec in props.items():
         spec.pop("x-flag")

@@ -123,7 +123,8 @@ def _default_text(value: Any) -> str:
     return str(value)
 
 
-def _default(f: dataclasses.Field) -> Any:
+def field_default(f: dataclasses.Field) -> Any:
+    """A field's declared default (calling its factory), or ``dataclasses.MISSING``."""
     if f.default is not dataclasses.MISSING:
         return f.default
     if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
@@ -145,7 +146,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...
         if f.name in skip or not f.metadata.get("cli", True) or not f.init:
             continue
         tp, optional = _unwrap_optional(hints[f.name])
-        default = _default(f)
+        default = field_default(f)
         help_text = docs.get(f.name, "")
         choices = f.metadata.get("choices")
         if choices:
@@ -312,7 +313,7 @@ def config_properties(cls: type, prefix: str = "", skip: tuple[str, ...] = ()
             continue
         spec = _json_bounds(f, _json_type(hints[f.name]))
         doc = docs.get(f.name, "")
-        default = _default(f)
+        default = field_default(f)
         if default is not dataclasses.MISSING:
             doc += f" (stage default: {_default_text(default)})"
         props[prefix + f.name] = {**spec, "description": doc.strip(), "x-flag": flag_of(f, prefix)}

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -219,7 +219,7 @@ def _find_turntable(
         side = 1.0 if above >= below else -1.0
         one_sided = max(above, below) >= 0.9 * max(above + below, 1)
         ring = _ring_fraction(xyz, plane, inl, inside & (h * side > cut), 4 * spacing,
-                              thread_count(opt.threads))
+                              opt.threads)
         cand["ring_fraction"] = ring
         # a turntable reaches beyond the object's footprint; an object's flat bottom does not
         one_sided &= ring >= opt.min_ring_fraction
@@ -250,14 +250,16 @@ def clean_arrays(
 ) -> tuple[np.ndarray, dict]:
     """Boolean mask of the points to keep and the cleaning report (``rgb``: the points'
     colours, for the black step; without them that step is skipped)."""
+    # every step below hands this to scipy/Open3D as a worker count, so resolve 0 once
     opt = options or ReferenceOptions()
+    opt = replace(opt, threads=thread_count(opt.threads))
     n = len(xyz)
     keep = np.ones(n, dtype=bool)
     rep: dict = {"status": "ok", "reason": "", "units": opt.units, "n_input": int(n)}
     if n < 10:
         rep.update(status="NA", reason=f"cloud has {n} points", n_output=int(n))
         return keep, rep
-    spacing = point_spacing(xyz, seed=opt.seed, workers=thread_count(opt.threads))
+    spacing = point_spacing(xyz, seed=opt.seed, workers=opt.threads)
     rep["spacing"] = spacing
     if opt.dark_max > 0 and rgb is not None and len(rgb) == n:
         keep &= np.asarray(rgb).max(axis=1) > opt.dark_max
@@ -297,7 +299,7 @@ def clean_arrays(
         # eps from the DBSCAN core distance (k = min_points), so most surface points are core
         # points whatever the sampling: nearest-neighbour spacing fragments random samples
         eps = opt.cluster_eps or 1.5 * point_spacing(xyz[idx], k=opt.cluster_min_points,
-                                                     seed=opt.seed, workers=thread_count(opt.threads))
+                                                     seed=opt.seed, workers=opt.threads)
         labels = _body_clusters(xyz[idx], eps, opt)
         keep[idx[~labels]] = False
         rep.update(cluster_eps=eps, n_after_cluster=int(keep.sum()))
@@ -307,7 +309,7 @@ def clean_arrays(
     else:
         pts = xyz[keep]
         if opt.surface_k > 0 and len(pts) > opt.surface_k:
-            pts = project_to_surface(pts, opt.surface_k, workers=thread_count(opt.threads),
+            pts = project_to_surface(pts, opt.surface_k, workers=opt.threads,
                                      voxel=opt.surface_voxel * spacing)
         rep["dimensions"] = dimensions(pts, up)
         rep["dimensions"].update(surface_k=opt.surface_k, surface_voxel=opt.surface_voxel)
@@ -342,7 +344,7 @@ def _body_clusters(xyz: np.ndarray, eps: float, opt: ReferenceOptions) -> np.nda
     tree = cKDTree(main)
     for label in others:
         part = labels == label
-        gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=thread_count(opt.threads))
+        gap, _ = tree.query(xyz[part], k=1, distance_upper_bound=reach, workers=opt.threads)
         if np.isfinite(gap).any():
             keep |= part
     return keep

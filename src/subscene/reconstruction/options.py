@@ -77,8 +77,11 @@ class DensifyOptions:
 
     def cutout(self) -> CutoutOptions:
         """How stereo, the outline check and the keypoints at the cut read a cut-out view."""
-        return CutoutOptions(self.black_threshold, self.mask_erode_px, self.occluder_margin_px,
-                             self.carve_margin_px, self.max_image_size, self.threads)
+        return CutoutOptions(black_threshold=self.black_threshold,
+                             mask_erode_px=self.mask_erode_px,
+                             occluder_margin_px=self.occluder_margin_px,
+                             carve_margin_px=self.carve_margin_px,
+                             max_image_size=self.max_image_size, threads=self.threads)
 
 
 MATCHERS = ("auto", "exhaustive", "sequential")

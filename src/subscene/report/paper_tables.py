@@ -15,8 +15,9 @@ from typing import Any
 import pandas as pd
 
 from subscene.core.groundtruth import PAPER_DIMENSION_SUBJECTS, SUBJECT_ORDER
+from subscene.core.vocab import RECORD_VARIANTS
 from subscene.report.markdown import NA
-from subscene.report.record import DIMENSIONS, INTRINSIC_KEYS, VARIANTS, integer, num
+from subscene.report.record import DIMENSIONS, INTRINSIC_KEYS, integer, num
 from subscene.report.records import (
     SCENE_ORDER,
     VARIANT_ORDER,
@@ -274,7 +275,7 @@ GT_ACCURACY_COLUMNS = ["video", "scene_kind", "subject", "variant", "engine", "m
 
 def gt_accuracy(frame: pd.DataFrame, engines: Sequence[str]) -> pd.DataFrame:
     """Beyond the paper: every cloud against the generator's true mesh, with the scale check."""
-    sub = sort_paper_order(frame[frame["variant"].isin(VARIANTS)],
+    sub = sort_paper_order(frame[frame["variant"].isin(RECORD_VARIANTS)],
                            ["scene_kind", "subject", "variant", "engine"], engines)
     return sub[GT_ACCURACY_COLUMNS]
 

@@ -33,7 +33,7 @@ from subscene.core.vocab import ENGINES, RECORD_VARIANTS, SCENE_KINDS
 logger = logging.getLogger(__name__)
 
 RECORD_SCHEMA = "subscene.record/1"
-VARIANTS = RECORD_VARIANTS
+
 # Stages in pipeline order: the record's reason is the first of these that failed.
 STAGES = ("reconstruct", "cameras", "scale", "evaluate_ref", "evaluate_gt", "clean", "dimensions")
 INTRINSIC_KEYS = ("f", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2")
@@ -47,7 +47,7 @@ class RecordOptions:
     """video name (the sample sheet's `video`)"""
     object: str = opt(metavar="ID")
     """object folder of the cloud, e.g. id1 ('reference' for a reference cloud)"""
-    variant: str = opt(choices=VARIANTS)
+    variant: str = opt(choices=RECORD_VARIANTS)
     """which cloud of the object"""
     engine: str = opt(choices=ENGINES)
     """reconstruction engine"""

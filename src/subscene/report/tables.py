@@ -21,9 +21,9 @@ import pandas as pd
 
 from subscene.core.atomic import atomic_path
 from subscene.core.options import add_options, from_args, opt, validate
+from subscene.core.vocab import RECORD_VARIANTS
 from subscene.report import layouts, orbits, paper_tables
 from subscene.report.markdown import NA, Section
-from subscene.report.record import VARIANTS
 from subscene.report.records import Record, engines_of, load_record, read_id_table, records_frame
 
 logger = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ class TablesOptions:
     subject is used when it has no cloud"""
     cameras_subject: str = "truck"
     """Figure 11 subject (camera positions); another subject is used when it has no cloud"""
-    camera_variants: tuple[str, ...] = opt(("controlled", "reference"), choices=VARIANTS)
+    camera_variants: tuple[str, ...] = opt(("controlled", "reference"), choices=RECORD_VARIANTS)
     """variants tried in order for Table 10 and Figure 11"""
 
     def __post_init__(self) -> None:
