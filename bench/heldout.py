@@ -6,7 +6,8 @@
 
 Renders each scene of the half at small sizes (multi 480x270, the others 320x240; 180 and 60
 frames) with ``subscene synth``, detects it with the trained detector (``--backend trained
---model FOLDER``) or the ``motion`` backend, and reports per scene: AP50 per class, the class
+--model FOLDER``, with the default workflow's ``detect`` settings of :data:`DETECT_KEYS`, e.g.
+its ``scales``) or the ``motion`` backend, and reports per scene: AP50 per class, the class
 confusions and missed boxes (:mod:`subscene.detect.ap`, as bench/bench_detector.py does; the
 motion backend's boxes have no class, so its AP is class-agnostic, "object"), and the median
 ground-truth box size √(w·h) in pixels per class. Multi scenes are then tracked with Deep SORT
@@ -71,12 +72,28 @@ def render(scene: Scene, work: Path) -> Path:
     return folder
 
 
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "config.yaml"
+# detect keys of the default workflow's config that the benchmark runs with, as `make run` does
+DETECT_KEYS = ("score", "nms", "scales", "small_side")
+
+
+def workflow_detect_options() -> dict:
+    """The default workflow's settings of :data:`DETECT_KEYS` (those it sets)."""
+    import yaml
+
+    section = yaml.safe_load(CONFIG.read_text())["detect"]
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in section.items()
+            if k in DETECT_KEYS and v is not None}
+
+
 def detector_tag(backend: str, model: Path | None) -> str:
-    """Cache folder of a backend: a trained model's folder is keyed by its weights."""
+    """Cache folder of a backend: a trained model's folder is keyed by its weights and by the
+    workflow's detect settings."""
     if backend != "trained":
         return backend
     digest = hashlib.sha1((model / "model.onnx").read_bytes()).hexdigest()[:10]
-    return f"trained-{digest}"
+    settings = json.dumps(workflow_detect_options(), sort_keys=True).encode()
+    return f"trained-{digest}-{hashlib.sha1(settings).hexdigest()[:6]}"
 
 
 def detect(folder: Path, backend: str, model: Path | None) -> Path:
@@ -84,7 +101,7 @@ def detect(folder: Path, backend: str, model: Path | None) -> Path:
 
     det = folder / detector_tag(backend, model) / "detections.txt"
     if not det.is_file():
-        extra = {"model": model} if backend == "trained" else {}
+        extra = {"model": model, **workflow_detect_options()} if backend == "trained" else {}
         run_detect(folder / "video.mp4", det, DetectOptions(backend=backend, **extra))
     return det
 

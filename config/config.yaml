@@ -36,6 +36,9 @@ detect:
   classes: []          # class names or ids to keep (coco-ssd, tf-zoo, onnx); empty = all
   score: null         # null = the backend's default (0.5 COCO models, 0.25 onnx, 0 motion)
   nms: 0.5
+  scales: [1, 1.5, 2]  # demo: the trained network also on the frame enlarged 1.5x and 2x, for small objects
+                       # (stage default 1 only; chosen on the held-out benchmark's tuning half, docs/heldout.md)
+  small_side: 0.25     # the largest box (share of the input width at scale 1) an enlarged pass keeps
   stride: 1
 
 track:
@@ -47,8 +50,12 @@ track:
   appearance: true     # MobileNetV2 embeddings; false = SORT-like IoU/motion only
 
 merge:
+  mode: predict        # demo: handoff's pairs scored where the ended ID would be, an appearance gate, and
+                       # joins on appearance across absences up to reid_gap frames (stage default handoff;
+                       # paper = the paper's literal rule); chosen on the held-out tuning half
   gaps: [0, 1, 2, 5, 10]
   iou: 0.5
+  reid_gap: 60
 
 objects:
   min_frames: 50       # IDs seen in fewer frames are listed in objects.csv but not reconstructed

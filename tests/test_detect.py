@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import motmetrics as mm
@@ -180,6 +181,40 @@ def test_onnx_yolov8_layout_and_names(wide_video, tmp_path):
     row = df.iloc[0]
     assert np.allclose([row.left, row.top, row.width, row.height], [48, 40, 32, 16], atol=0.01)
     assert row.label == "truck" and row.conf == pytest.approx(0.6, abs=1e-4)
+
+
+def test_onnx_scales_add_an_enlarged_pass_for_small_boxes_only(wide_video, tmp_path):
+    # The constant head gives the same input-pixel boxes at every input size, so each pass
+    # maps them to other frame boxes: a large one (0.625 of the 64 px input) and a small one.
+    raw = np.zeros((1, 20, 5 + 1), np.float32)
+    raw[0, 0] = [32, 32, 40, 40, 0.9, 1.0]
+    raw[0, 1] = [10, 20, 4, 4, 0.9, 1.0]
+    model = constant_detector_onnx(tmp_path / "free.onnx", raw, input_hw=None)
+    opts = DetectOptions(backend="onnx", model=model, input_size=(64, 64), min_size=1)
+
+    def boxes(**kw) -> list[list[float]]:
+        df = check_well_formed(run_detect(wide_video, tmp_path / "det.txt", replace(opts, **kw)).detections)
+        first = df[df["frame"] == df["frame"].min()]
+        return sorted(first[["left", "top", "width", "height"]].round(2).values.tolist())
+
+    one = boxes()
+    assert one == [[16, 20, 8, 8], [24, 8, 80, 80]]  # letterbox 0.5, bars of 8 px
+    # at 2x (a 128x128 input, letterbox 1) the large box would be 0.31 of the scale-1 input:
+    # over small_side, dropped; the small one is kept beside the scale-1 boxes
+    assert boxes(scales=(1.0, 2.0)) == sorted([*one, [8, 2, 4, 4]])
+    assert len(boxes(scales=(1.0, 2.0), small_side=0.5)) == 4
+
+
+def test_onnx_scales_need_a_free_input_and_scale_one(wide_video, tmp_path):
+    fixed = constant_detector_onnx(tmp_path / "m.onnx", np.zeros((1, 20, 8), np.float32))
+    with pytest.raises(ConfigError, match="free input size"):
+        run_detect(wide_video, tmp_path / "det.txt", DetectOptions(
+            backend="onnx", model=fixed, scales=(1.0, 1.5)))
+    for bad in ((1.5,), (0.5, 1.0)):
+        with pytest.raises(ConfigError, match="--scales"):
+            run_detect(wide_video, tmp_path / "det.txt", DetectOptions(
+                backend="onnx", model=fixed, scales=bad))
+    assert not (tmp_path / "det.txt").exists()
 
 
 def test_onnx_rejects_input_size_that_contradicts_model(wide_video, tmp_path):

@@ -494,3 +494,63 @@ def test_merge_tracks_reads_the_embeddings_sidecar(tmp_path, caplog) -> None:
     (tmp_path / "bad.npz").write_text("not an npz")
     with pytest.raises(InputError, match="bad.npz"):
         merge_tracks(tracks, tmp_path / "merged.txt", PREDICT, embeddings=tmp_path / "bad.npz")
+
+
+# --- predict mode's last pass: joins on appearance across long absences -------------------------
+
+def absent_pair(absence: int = 30) -> pd.DataFrame:
+    """4 leaves the view at frame 30 on the right; 9 comes back on the left ``absence`` frames
+    later (beyond every gap, and nowhere near where 4 was or would be)."""
+    return frame_of(track(4, range(1, 31), x0=100, vx=10),
+                    track(9, range(30 + absence, 60 + absence), x0=-900, vx=10))
+
+
+ALIKE = embeddings_of([1, 0, 0], [0.97, 0.2, 0])  # cosine distance 0.02
+CLASSES = {4: "car", 9: "car"}
+
+
+def test_an_object_back_after_a_long_absence_joins_on_appearance() -> None:
+    df = absent_pair()
+    assert final_ids(merge_dataframe(df, replace(PREDICT, reid_gap=0), embeddings=ALIKE,
+                                     classes=CLASSES)[0]) == {4, 9}
+    merged, log = merge_dataframe(df, PREDICT, embeddings=ALIKE, classes=CLASSES)
+    assert final_ids(merged) == {4} and len(merged) == len(df)
+    assert log[["old_id", "new_id", "gap", "frame"]].values.tolist() == [[9, 4, 30, 60]]
+    assert np.isnan(log["iou"].iloc[0])  # joined on appearance: no overlap was scored
+    # handoff and paper never join on appearance
+    for mode in ("handoff", "paper"):
+        assert final_ids(merge_dataframe(df, replace(PREDICT, mode=mode), embeddings=ALIKE,
+                                         classes=CLASSES)[0]) == {4, 9}
+
+
+@pytest.mark.parametrize("case", ["unlike", "other class", "too long", "shared frame", "no embeddings"])
+def test_appearance_joins_only_alike_same_class_ids_that_never_meet(case: str) -> None:
+    df, emb, classes = absent_pair(), ALIKE, CLASSES
+    if case == "unlike":
+        emb = embeddings_of([1, 0, 0], [0.7, 0.7, 0])  # distance 0.29 > 0.22
+    elif case == "other class":
+        classes = {4: "car", 9: "truck"}
+    elif case == "too long":
+        df = absent_pair(absence=61)
+    elif case == "shared frame":
+        # 9 is seen once while 4 is still there: two objects, whatever they look like
+        df = pd.concat([df, frame_of(track(9, [20], x0=-900))], ignore_index=True)
+    elif case == "no embeddings":
+        emb = None
+    merged, log = merge_dataframe(df, PREDICT, embeddings=emb, classes=classes)
+    assert final_ids(merged) == {4, 9} and log.empty
+
+
+def test_appearance_joins_the_closest_successor_and_chains_absences() -> None:
+    # 4 leaves; 9 and 7 (a look-alike of another object) both start later: 9 looks more like
+    # 4. Then 9 leaves and 5 comes back as 9's continuation.
+    df = frame_of(track(4, range(1, 31), x0=100), track(9, range(60, 91), x0=-900),
+                  track(7, range(50, 121), x0=-300, y=300), track(5, range(120, 150), x0=-900))
+    vectors = np.array([[1, 0, 0], [0.95, 0.3, 0], [0.9, 0.42, 0], [0.95, 0.3, 0.05]], np.float32)
+    vectors /= np.linalg.norm(vectors, axis=1, keepdims=True)
+    emb = TrackEmbeddings(np.array([4, 9, 7, 5]), vectors, vectors)
+    classes = dict.fromkeys((4, 9, 7, 5), "truck")
+    merged, log = merge_dataframe(df, PREDICT, embeddings=emb, classes=classes)
+    assert final_ids(merged) == {4, 7}
+    assert sorted(log[["old_id", "new_id"]].values.tolist()) == [[5, 4], [9, 4]]
+    assert not merged.duplicated(["frame", "id"]).any()

@@ -210,12 +210,18 @@ def test_trained_backend_runs_the_export_through_the_onnx_path(trained, scenes, 
     assert res.n_frames == 12 and len(det) == res.n_detections > 0
     labels = set((out.parent / "det.labels.csv").read_text().split()[1:])
     assert {ln.split(",")[2] for ln in labels} <= {"truck", "car"}
-    # The same file through the generic onnx backend gives the same boxes.
+    # The same file through the generic onnx backend gives the same boxes; its input size is
+    # free, so that backend is told the size it was trained at (trained reads train.json).
+    size = json.loads((trained / "train.json").read_text())["options"]["input_size"]
     out2 = tmp_path / "det2.txt"
     run_detect(scenes["unc"].video, out2,
-               DetectOptions(backend="onnx", model=trained / "model.onnx",
+               DetectOptions(backend="onnx", model=trained / "model.onnx", input_size=tuple(size),
                              names=trained / "names.txt", score=0.0, max_detections=3))
     assert out2.read_text() == out.read_text()
+    # ... so it also runs on the frame enlarged (detect --scales)
+    res = run_detect(scenes["unc"].video, tmp_path / "det3.txt",
+                     DetectOptions(backend="trained", model=trained, score=0.0, scales=(1.0, 2.0)))
+    assert res.n_frames == 12 and res.n_detections > 0
     with pytest.raises(InputError, match="train-detector"):
         run_detect(scenes["unc"].video, tmp_path / "x.txt",
                    DetectOptions(backend="trained", model=tmp_path / "missing"))

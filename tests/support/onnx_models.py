@@ -29,10 +29,13 @@ def _pb_bytes(field: int, payload: bytes | str) -> bytes:
     return _varint((field << 3) | 2) + _varint(len(payload)) + payload
 
 
-def constant_detector_onnx(path: Path, raw: np.ndarray, input_hw: tuple[int, int] = (64, 64)) -> Path:
-    """ONNX model (opset 13) with an image input whose output is ``raw`` + 0 x mean(image)."""
-    def value_info(name: str, shape: list[int]) -> bytes:
-        dims = b"".join(_pb_bytes(1, _pb_int(1, d)) for d in shape)
+def constant_detector_onnx(path: Path, raw: np.ndarray, input_hw: tuple[int, int] | None = (64, 64)
+                           ) -> Path:
+    """ONNX model (opset 13) with an image input whose output is ``raw`` + 0 x mean(image);
+    ``input_hw`` None: the input's height and width are free (named dimensions)."""
+    def value_info(name: str, shape: list[int | str]) -> bytes:
+        dims = b"".join(_pb_bytes(1, _pb_bytes(2, d) if isinstance(d, str) else _pb_int(1, d))
+                        for d in shape)
         return _pb_bytes(1, name) + _pb_bytes(2, _pb_bytes(1, _pb_int(1, 1) + _pb_bytes(2, dims)))
 
     def tensor(name: str, arr: np.ndarray) -> bytes:
@@ -50,7 +53,7 @@ def constant_detector_onnx(path: Path, raw: np.ndarray, input_hw: tuple[int, int
              + _pb_bytes(1, node("Add", ["raw", "z"], ["out"]))
              + _pb_bytes(2, "constant_detector")
              + _pb_bytes(5, tensor("raw", raw)) + _pb_bytes(5, tensor("zero", np.zeros((), np.float32)))
-             + _pb_bytes(11, value_info("images", [1, 3, *input_hw]))
+             + _pb_bytes(11, value_info("images", [1, 3, *(input_hw or ("height", "width"))]))
              + _pb_bytes(12, value_info("out", list(raw.shape))))
     path.write_bytes(_pb_int(1, 8) + _pb_bytes(8, _pb_bytes(1, "") + _pb_int(2, 13)) + _pb_bytes(7, graph))
     return path

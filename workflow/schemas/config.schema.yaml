@@ -240,6 +240,24 @@ properties:
         description: 'network input width x height (none: the model''s own; tf-zoo 300x300) (stage default:
           none)'
         x-flag: --input-size
+      scales:
+        type:
+        - array
+        - string
+        items:
+          type: number
+        minItems: 1
+        description: 'onnx/trained: run the network at these multiples of its input size and merge the
+          boxes by NMS; a pass above 1 keeps only boxes under ``small_side`` (objects too small for the
+          model''s own size; e.g. 1,1.5) (stage default: 1.0)'
+        x-flag: --scales
+      small_side:
+        type: number
+        maximum: 1.0
+        exclusiveMinimum: 0.0
+        description: 'onnx/trained: the longest box side, as a share of the input width at scale 1, that
+          an enlarged pass of --scales keeps (stage default: 0.25)'
+        x-flag: --small-side
       onnx_layout:
         enum:
         - auto
@@ -401,6 +419,20 @@ properties:
         description: 'predict mode: cosine distance between A''s last and B''s first mean appearance embeddings
           (the tracks'' .embeddings.npz sidecar) above which they never merge (stage default: 0.3)'
         x-flag: --max-appearance-distance
+      reid_gap:
+        type: integer
+        minimum: 0
+        description: 'predict mode: after the gap passes, join an ID that ends with one of the same class
+          that starts up to this many frames later on appearance alone, never two that share a frame (an
+          object out of view for longer than the largest gap; 0: off) (stage default: 60)'
+        x-flag: --reid-gap
+      reid_distance:
+        type: number
+        minimum: 0.0
+        maximum: 2.0
+        description: 'predict mode: the largest cosine distance between A''s last and B''s first mean
+          embedding that reid_gap joins (stage default: 0.22)'
+        x-flag: --reid-distance
       extra:
         type: string
         description: further options of the stage as one shell-like string, e.g. "--mode paper" (every

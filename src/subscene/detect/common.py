@@ -89,6 +89,13 @@ class DetectOptions:
     """keep at most this many boxes per frame (highest scores)"""
     input_size: tuple[int, int] | None = opt(None, parse=parse_size, metavar="WxH")
     """network input width x height (none: the model's own; tf-zoo 300x300)"""
+    scales: tuple[float, ...] = opt((1.0,), min_items=1, metavar="S1,S2")
+    """onnx/trained: run the network at these multiples of its input size and merge the
+    boxes by NMS; a pass above 1 keeps only boxes under ``small_side`` (objects too small for
+    the model's own size; e.g. 1,1.5)"""
+    small_side: float = opt(0.25, gt=0.0, max=1.0)
+    """onnx/trained: the longest box side, as a share of the input width at scale 1, that an
+    enlarged pass of --scales keeps"""
     onnx_layout: str = opt("auto", choices=ONNX_LAYOUTS)
     """onnx output layout: auto, yolov5 ([1,N,5+C], objectness) or yolov8 ([1,4+C,N])"""
     motion_threshold: float = 18.0
@@ -112,6 +119,9 @@ class DetectOptions:
             raise ConfigError(f"--max-detections must be >= 1, got {self.max_detections}")
         if self.onnx_layout not in ONNX_LAYOUTS:
             raise ConfigError(f"--onnx-layout must be auto, yolov5 or yolov8, got {self.onnx_layout!r}")
+        if 1.0 not in self.scales or any(s < 1.0 for s in self.scales):
+            raise ConfigError(f"--scales must hold 1 (the model's own input size) and nothing "
+                              f"below it, got {','.join(map(str, self.scales))}")
         if self.motion_gap < 0:
             raise ConfigError(f"--motion-gap must be >= 0 (0 = automatic), got {self.motion_gap}")
 

@@ -12,6 +12,7 @@ letterboxed to the input size (aspect kept, grey padding), as those exports were
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -100,16 +101,48 @@ class OnnxBackend(Backend):
         elif static[0] and static[1]:
             self.size = (static[1], static[0])
         else:
-            self.size = (640, 640)
-            logger.info("%s has a dynamic input size; using 640x640 (set --input-size)", model)
+            self.size = self.free_input_size(model)
+        self.fixed = bool(static[0] and static[1])
+        if self.fixed and any(s != 1.0 for s in opts.scales):
+            raise ConfigError(f"--scales {','.join(map(str, opts.scales))} needs a model with a free "
+                              f"input size; {model} takes only {self.size[0]}x{self.size[1]}: "
+                              "export it with dynamic height and width (subscene train-detector "
+                              "does), or pass --scales 1")
         self.names = read_names(opts.names)
+
+    def free_input_size(self, model: Path) -> tuple[int, int]:
+        """The scale-1 input of a model without a fixed one (when --input-size is not given)."""
+        logger.info("%s has a dynamic input size; using 640x640 (set --input-size)", model)
+        return (640, 640)
 
     def label(self, c: int) -> str:
         names = self.names if self.names is not None else COCO80
         return names[c] if 0 <= c < len(names) else f"class{c}"
 
     def detect(self, bgr: np.ndarray) -> FrameDetections:
-        img, scale, px, py = letterbox(bgr, self.size)
+        h, w = bgr.shape[:2]
+        base_fit = min(self.size[0] / w, self.size[1] / h)
+        parts = []
+        for s in self.opts.scales:
+            boxes, scores, cls = self._pass(bgr, scaled_size(self.size, s))
+            if s > 1.0:
+                # The enlarged pass is there for the objects too small for the model's own size
+                # (SNIP's valid range): its view of a large object is cut off or split.
+                longer = np.maximum(boxes[:, 2], boxes[:, 3]) * base_fit
+                keep = longer <= self.opts.small_side * self.size[0]
+                boxes, scores, cls = boxes[keep], scores[keep], cls[keep]
+            parts.append((boxes, scores, cls))
+        boxes = np.concatenate([p[0] for p in parts]).reshape(-1, 4)
+        scores = np.concatenate([p[1] for p in parts])
+        cls = np.concatenate([p[2] for p in parts])
+        # postprocess's class-wise NMS merges what several passes found of one object
+        return FrameDetections(boxes, scores.astype(float), cls.astype(int),
+                               [self.label(int(c)) for c in cls])
+
+    def _pass(self, bgr: np.ndarray, size: tuple[int, int]
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The network on ``bgr`` letterboxed into ``size``: frame-pixel boxes, scores, classes."""
+        img, scale, px, py = letterbox(bgr, size)
         x = np.ascontiguousarray(img[:, :, ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
         out = self.session.run(None, {self.input_name: x})[0]
         xywh, scores, cls = decode_yolo(out, self.opts.onnx_layout)
@@ -118,12 +151,18 @@ class OnnxBackend(Backend):
         keep = scores >= min(thr, 0.999)
         xywh, scores, cls = xywh[keep].astype(float), scores[keep], cls[keep]
         if len(xywh) and float(np.abs(xywh).max()) <= 1.5:
-            xywh = xywh * np.array([self.size[0], self.size[1], self.size[0], self.size[1]])
+            xywh = xywh * np.array([size[0], size[1], size[0], size[1]])
         left = (xywh[:, 0] - xywh[:, 2] / 2 - px) / scale
         top = (xywh[:, 1] - xywh[:, 3] / 2 - py) / scale
         boxes = np.stack([left, top, xywh[:, 2] / scale, xywh[:, 3] / scale], 1).reshape(-1, 4)
-        return FrameDetections(boxes, scores.astype(float), cls.astype(int),
-                               [self.label(int(c)) for c in cls])
+        return boxes, scores, cls
+
+
+def scaled_size(size: tuple[int, int], s: float) -> tuple[int, int]:
+    """``size`` enlarged by ``s``, in whole stride-32 steps (the backbone's coarsest grid)."""
+    if s == 1.0:
+        return size
+    return (max(32, round(size[0] * s / 32) * 32), max(32, round(size[1] * s / 32) * 32))
 
 
 class TrainedBackend(OnnxBackend):
@@ -156,3 +195,16 @@ class TrainedBackend(OnnxBackend):
             raise InputError(f"class names of the trained detector not found: {names} "
                              "(train-detector writes names.txt beside model.onnx; or pass --names)")
         super().__init__(replace(opts, model=model, names=Path(names), onnx_layout="yolov8"))
+
+    def free_input_size(self, model: Path) -> tuple[int, int]:
+        """The input size it was trained at, from the train.json beside it."""
+        from subscene.detect.train import INFO_FILE
+
+        info = model.parent / INFO_FILE
+        try:
+            w, h = json.loads(info.read_text())["options"]["input_size"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise InputError(f"{model} has a free input size and {info} does not say what it was "
+                             "trained at: pass --input-size WxH (train-detector's --input-size)"
+                             ) from None
+        return int(w), int(h)

@@ -48,6 +48,7 @@ from subscene.detect.net import MEAN, STD, STRIDE, Detector, ExportWrapper, cell
 logger = logging.getLogger(__name__)
 
 MODEL_FILE, NAMES_FILE, CHECKPOINT_FILE = "model.onnx", "names.txt", "checkpoint.pt"
+INFO_FILE = "train.json"
 
 
 @dataclass(frozen=True)
@@ -464,7 +465,7 @@ def train_detector(controlled: list[tuple[str, Path]], out: str | Path,
     with atomic_path(out / NAMES_FILE) as tmp:
         tmp.write_text("".join(c + "\n" for c in src.classes))
     ips = n_images / max(1e-6, time.perf_counter() - t_session) if n_images else 0.0
-    _write_info(out / "train.json", src, opts, step, seconds, ips, time.process_time() - cpu0,
+    _write_info(out / INFO_FILE, src, opts, step, seconds, ips, time.process_time() - cpu0,
                 history)
     logger.info("train-detector: %d steps in %.0f s (%.1f images/s) -> %s", step, seconds, ips, model_path)
     return TrainResult(model_path, out / NAMES_FILE, tuple(src.classes), step, seconds, ips)
@@ -479,8 +480,11 @@ def export_onnx(model: Detector, path: Path, size: tuple[int, int]) -> Path:
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
         # The TorchScript exporter: the dynamo one needs onnxscript, not in our pins.
+        # A free input size: `detect --scales` runs the same network on enlarged frames too.
         torch.onnx.export(wrapper, (x,), str(tmp), dynamo=False, opset_version=17,
-                          input_names=["images"], output_names=["output0"])
+                          input_names=["images"], output_names=["output0"],
+                          dynamic_axes={"images": {2: "height", 3: "width"},
+                                        "output0": {2: "cells"}})
         sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
         got = sess.run(None, {"images": x.numpy()})[0]
         with torch.inference_mode():

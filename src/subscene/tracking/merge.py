@@ -23,7 +23,8 @@ For each gap ``g`` of ``MergeOptions.gaps``, in the order given:
   with any of those last boxes (an object that stopped, or turned back). With the appearance sidecar of ``subscene track``
   (:mod:`subscene.tracking.appearance`) a pair whose mean embeddings (``A``'s last, ``B``'s
   first detections) are further apart than ``max_appearance_distance`` is never merged, and
-  on equal scores the closer appearance wins.
+  on equal scores the closer appearance wins; with ``reid_gap`` a last pass joins IDs of one
+  class across absences longer than any gap on appearance alone (:mod:`subscene.tracking.reid`).
   A gap inside one track (the ID itself comes back) is not a candidate: the ID is the same.
 - ``g = 0`` (duplicate detections of one object). Γ and Ω are empty at ``g = 0``, so gap 0
   means: two IDs that coexist in at least ``min_coexist_fraction`` of the shorter one's
@@ -59,10 +60,18 @@ import pandas as pd
 from subscene.core.atomic import atomic_path
 from subscene.core.errors import ConfigError, InputError
 from subscene.core.geometry import box_iou
-from subscene.core.mot import MOT_COLUMNS, labels_path, read_mot, read_track_labels, write_mot
+from subscene.core.mot import (
+    MOT_COLUMNS,
+    labels_path,
+    read_mot,
+    read_track_labels,
+    track_classes,
+    write_mot,
+)
 from subscene.core.options import add_options, from_args, opt, parse_list, validate
 from subscene.tracking.appearance import TrackEmbeddings, embeddings_path, read_embeddings
 from subscene.tracking.predict import predicted_ious
+from subscene.tracking.reid import join_on_appearance
 
 logger = logging.getLogger(__name__)
 
@@ -92,6 +101,13 @@ class MergeOptions:
     max_appearance_distance: float = opt(0.3, min=0.0, max=2.0)
     """predict mode: cosine distance between A's last and B's first mean appearance
     embeddings (the tracks' .embeddings.npz sidecar) above which they never merge"""
+    reid_gap: int = opt(60, min=0)
+    """predict mode: after the gap passes, join an ID that ends with one of the same class
+    that starts up to this many frames later on appearance alone, never two that share a
+    frame (an object out of view for longer than the largest gap; 0: off)"""
+    reid_distance: float = opt(0.22, min=0.0, max=2.0)
+    """predict mode: the largest cosine distance between A's last and B's first mean
+    embedding that reid_gap joins"""
 
     def __post_init__(self) -> None:
         if not self.gaps:
@@ -386,11 +402,14 @@ def _check_tracks(df: pd.DataFrame, source: str) -> None:
 
 
 def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
-                    source: str = "tracks", embeddings: TrackEmbeddings | None = None
+                    source: str = "tracks", embeddings: TrackEmbeddings | None = None,
+                    classes: dict[int, str] | None = None
                     ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Pure version of the correction: tracks (MOT columns) -> (merged tracks, merge log).
 
-    ``embeddings`` (per input track ID) gate predict mode's joins; other modes ignore them."""
+    ``embeddings`` (per input track ID) gate predict mode's joins and, with ``classes`` (the
+    detector's class per input track ID), its joins across long absences
+    (:mod:`subscene.tracking.reid`); other modes ignore both."""
     options = options or MergeOptions()
     missing = [c for c in ("frame", "id", "left", "top", "width", "height") if c not in df]
     if missing:
@@ -409,6 +428,11 @@ def merge_dataframe(df: pd.DataFrame, options: MergeOptions | None = None,
         before = len(st.rows)
         _run_gap(st, g, options, merges)
         logger.info("gap %d: %d -> %d IDs", g, before, len(st.rows))
+    if options.mode == "predict" and options.reid_gap:
+        before = len(st.rows)
+        join_on_appearance(st, classes or {}, options, merges)
+        logger.info("appearance across up to %d frames: %d -> %d IDs", options.reid_gap,
+                    before, len(st.rows))
 
     keep_rows = sorted(row for rows in st.rows.values() for row in rows.values())
     new_id = {row: root for root, rows in st.rows.items() for row in rows.values()}
@@ -464,7 +488,7 @@ def merge_tracks(tracks: str | Path, out: str | Path, options: MergeOptions | No
     appearance = None
     if options.mode == "predict":
         appearance = read_embeddings(embeddings or embeddings_path(tracks))
-    merged, log_df = merge_dataframe(df, options, str(tracks), appearance)
+    merged, log_df = merge_dataframe(df, options, str(tracks), appearance, track_classes(tracks))
     labels_df = _merge_labels(tracks, merged, log_df)  # fail before writing
     write_mot(merged, out)
     written_log = labels = None
