@@ -55,7 +55,8 @@ FIELDS = (["half", "scene", "kind", "objects", "scene_seed", "texture_seed", "op
           + [f"ap50_{c}" for c in CLASSES] + [f"size_px_{c}" for c in CLASSES]
           + ["confusions", "missed", "gt_objects", "lost_runs", "ids_before", "ids_after",
              "ids_pass", "coverage_min", "coverage", "coverage_pass", "idf1", "hota", "mota",
-             "best_peer", "best_peer_hota", "hota_pass"])
+             "best_peer", "best_peer_hota", "hota_pass", "joins", "joins_on_appearance",
+             "joins_across_objects"])
 
 
 def render(scene: Scene, work: Path) -> Path:
@@ -148,6 +149,7 @@ def lost_runs(gt_dir: Path, n_frames: int) -> list[int]:
 def tracking(folder: Path, det: Path) -> list[dict]:
     """Deep SORT, Deep SORT + merge per mode and the peers on the same detections."""
     from subscene.core.groundtruth import object_names, read_gt_boxes
+    from subscene.core.matching import assign_ids
     from subscene.core.mot import read_mot
     from subscene.tracking.gantt import OTHER, id_table
     from subscene.tracking.merge import MODES, MergeOptions, merge_tracks
@@ -158,14 +160,17 @@ def tracking(folder: Path, det: Path) -> list[dict]:
     ours, _ = bench_trackers.deep_sort(video, det, work, reuse=True)
     raw = ours["DeepSORT"][0]
     runs = {("DeepSORT", ""): raw}
+    joins = {}
     for mode in MODES:
         out = work / f"merged-{mode}.txt"
-        runs[("DeepSORT+merge", mode)] = merge_tracks(raw, out, MergeOptions(mode=mode),
-                                                      work / f"merges-{mode}.csv").tracks
+        res = merge_tracks(raw, out, MergeOptions(mode=mode), work / f"merges-{mode}.csv")
+        runs[("DeepSORT+merge", mode)] = res.tracks
+        joins[mode] = res.log
     for label, (path, _) in bench_trackers.peers(video, det, work).items():
         runs[(label, "")] = path
     gt, names = read_gt_boxes(gt_dir), object_names(gt_dir)
     before = read_mot(raw)
+    owner = assign_ids(before, gt)  # Deep SORT's ID -> the true object it follows, or None
     rows = []
     for (tracker, mode), path in runs.items():
         m = compute_metrics(gt_dir, path)
@@ -179,13 +184,27 @@ def tracking(folder: Path, det: Path) -> list[dict]:
                      "coverage_min": min(cover.values()),
                      "coverage": "; ".join(f"{names.get(i, i)}({i}) {v:.2f}"
                                            for i, v in cover.items()),
-                     **{k: float(m[k]) for k in ("idf1", "hota", "mota")}})
+                     **{k: float(m[k]) for k in ("idf1", "hota", "mota")},
+                     **(join_counts(joins[mode], owner) if mode else {})})
     peers = [r for r in rows if r["tracker"] not in ("DeepSORT", "DeepSORT+merge")]
     best = max(peers, key=lambda r: r["hota"]) if peers else None
     for r in rows:
         r["best_peer"] = best["tracker"] if best else ""
         r["best_peer_hota"] = best["hota"] if best else math.nan
     return rows
+
+
+def join_counts(log: Path, owner: dict[int, int | None]) -> dict[str, int]:
+    """Joins of a merge log, those made on appearance alone (no IoU), and those that put two
+    true objects under one ID (both input IDs follow a true object, not the same one)."""
+    import pandas as pd
+
+    df = pd.read_csv(log)
+    pairs = [(owner.get(int(a)), owner.get(int(b))) for a, b in zip(df["old_id"], df["new_id"],
+                                                                   strict=True)]
+    return {"joins": len(df), "joins_on_appearance": int(df["iou"].isna().sum()),
+            "joins_across_objects": sum(a is not None and b is not None and a != b
+                                        for a, b in pairs)}
 
 
 def scene_rows(scene: Scene, backend: str, model: Path | None, work: Path) -> list[dict]:
@@ -258,15 +277,18 @@ def markdown(rows: list[dict], halves: list[str], backend: str, model: Path | No
         multi = [r for r in own if r["tracker"] == "DeepSORT+merge"]
         if not multi:
             continue
-        lines += ["", "| multi scene | merge mode | IDs before → after (objects) | coverage per "
-                      "object | IDF1 | HOTA | best peer (HOTA) | IDs | coverage ≥ 90 % | "
-                      "HOTA ≥ peer |", "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "| multi scene | merge mode | IDs before → after (objects) | joins (on "
+                      "appearance; across two objects) | coverage per object | IDF1 | HOTA | "
+                      "best peer (HOTA) | IDs | coverage ≥ 90 % | HOTA ≥ peer |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in multi:
             lines.append(
                 f"| {r['scene']} ({r['options']}) | {r['merge_mode']} | {r['ids_before']} → "
-                f"{r['ids_after']} ({r['gt_objects']}) | {r['coverage']} | {r['idf1']:.3f} | "
-                f"{r['hota']:.3f} | {r['best_peer']} ({r['best_peer_hota']:.3f}) | "
-                f"{r['ids_pass']} | {r['coverage_pass']} | {r['hota_pass']} |")
+                f"{r['ids_after']} ({r['gt_objects']}) | {r['joins']} "
+                f"({r['joins_on_appearance']}; {r['joins_across_objects']}) | {r['coverage']} | "
+                f"{r['idf1']:.3f} | {r['hota']:.3f} | {r['best_peer']} "
+                f"({r['best_peer_hota']:.3f}) | {r['ids_pass']} | {r['coverage_pass']} | "
+                f"{r['hota_pass']} |")
         lines += ["", summary(own)]
     lines += ["", "### AP50 per class in detail (bench/bench_detector.py's table)", ""]
     scenes_q = {r["scene"]: r["_quality"] for r in rows if r["tracker"] in ("", "DeepSORT")}
@@ -283,7 +305,8 @@ def summary(rows: list[dict]) -> str:
         ok = {k: sum(r[k].startswith("pass") for r in mm) for k in
               ("ids_pass", "coverage_pass", "hota_pass")}
         parts.append(f"merge {mode}: IDs {ok['ids_pass']}/{len(mm)}, coverage "
-                     f"{ok['coverage_pass']}/{len(mm)}, HOTA ≥ best peer {ok['hota_pass']}/{len(mm)}")
+                     f"{ok['coverage_pass']}/{len(mm)}, HOTA ≥ best peer {ok['hota_pass']}/{len(mm)}"
+                     f", joins across two objects {sum(r['joins_across_objects'] for r in mm)}")
     return "Checks passed: " + "; ".join(parts) + "."
 
 
