@@ -215,4 +215,7 @@ def test_track_and_merge_defaults_are_the_configs():
                                "max_cosine_distance": d.max_cosine_distance,
                                "nn_budget": d.nn_budget, "appearance": d.appearance}
     m = MergeOptions()
-    assert config["merge"] == {"gaps": list(m.gaps), "iou": m.iou}
+    # the demo runs predict (chosen on the held-out benchmark's tuning half, docs/track.md);
+    # every other key is the stage's own
+    assert config["merge"] == {"mode": "predict", "gaps": list(m.gaps), "iou": m.iou,
+                               "reid_gap": m.reid_gap}
