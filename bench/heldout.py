@@ -78,6 +78,7 @@ CONFIG = Path(__file__).resolve().parent.parent / "config" / "config.yaml"
 DETECT_KEYS = ("score", "nms", "scales", "small_side")
 
 
+@functools.cache
 def workflow_detect_options() -> dict:
     """The default workflow's settings of :data:`DETECT_KEYS` (those it sets)."""
     import yaml
@@ -149,7 +150,6 @@ def lost_runs(gt_dir: Path, n_frames: int) -> list[int]:
 def tracking(folder: Path, det: Path) -> list[dict]:
     """Deep SORT, Deep SORT + merge per mode and the peers on the same detections."""
     from subscene.core.groundtruth import object_names, read_gt_boxes
-    from subscene.core.matching import assign_ids
     from subscene.core.mot import read_mot
     from subscene.tracking.gantt import OTHER, id_table
     from subscene.tracking.merge import MODES, MergeOptions, merge_tracks
@@ -170,7 +170,6 @@ def tracking(folder: Path, det: Path) -> list[dict]:
         runs[(label, "")] = path
     gt, names = read_gt_boxes(gt_dir), object_names(gt_dir)
     before = read_mot(raw)
-    owner = assign_ids(before, gt)  # Deep SORT's ID -> the true object it follows, or None
     rows = []
     for (tracker, mode), path in runs.items():
         m = compute_metrics(gt_dir, path)
@@ -185,7 +184,7 @@ def tracking(folder: Path, det: Path) -> list[dict]:
                      "coverage": "; ".join(f"{names.get(i, i)}({i}) {v:.2f}"
                                            for i, v in cover.items()),
                      **{k: float(m[k]) for k in ("idf1", "hota", "mota")},
-                     **(join_counts(joins[mode], owner) if mode else {})})
+                     **(join_counts(joins[mode], before, gt) if mode else {})})
     peers = [r for r in rows if r["tracker"] not in ("DeepSORT", "DeepSORT+merge")]
     best = max(peers, key=lambda r: r["hota"]) if peers else None
     for r in rows:
@@ -194,17 +193,14 @@ def tracking(folder: Path, det: Path) -> list[dict]:
     return rows
 
 
-def join_counts(log: Path, owner: dict[int, int | None]) -> dict[str, int]:
+def join_counts(log: Path, before, gt) -> dict[str, int]:
     """Joins of a merge log, those made on appearance alone (no IoU), and those that put two
-    true objects under one ID (both input IDs follow a true object, not the same one)."""
+    true objects under one ID (bench_trackers' count)."""
     import pandas as pd
 
     df = pd.read_csv(log)
-    pairs = [(owner.get(int(a)), owner.get(int(b))) for a, b in zip(df["old_id"], df["new_id"],
-                                                                   strict=True)]
     return {"joins": len(df), "joins_on_appearance": int(df["iou"].isna().sum()),
-            "joins_across_objects": sum(a is not None and b is not None and a != b
-                                        for a, b in pairs)}
+            "joins_across_objects": bench_trackers.crossed_joins(before, df, gt)}
 
 
 def scene_rows(scene: Scene, backend: str, model: Path | None, work: Path) -> list[dict]:

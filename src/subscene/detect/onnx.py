@@ -102,8 +102,7 @@ class OnnxBackend(Backend):
             self.size = (static[1], static[0])
         else:
             self.size = self.free_input_size(model)
-        self.fixed = bool(static[0] and static[1])
-        if self.fixed and any(s != 1.0 for s in opts.scales):
+        if static[0] and static[1] and any(s != 1.0 for s in opts.scales):
             raise ConfigError(f"--scales {','.join(map(str, opts.scales))} needs a model with a free "
                               f"input size; {model} takes only {self.size[0]}x{self.size[1]}: "
                               "export it with dynamic height and width (subscene train-detector "

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 def _end_and_start(st: _State, root: int) -> tuple[int, int, int, int]:
     """First frame, last frame, and the input IDs that own the root's first and last box."""
     frames = st.rows[root]
-    first, last = min(frames), max(frames)
+    first, last = min(frames), st.last[root]
     return first, last, int(st.ids[frames[first]]), int(st.ids[frames[last]])
 
 
@@ -54,10 +54,10 @@ def join_on_appearance(st: _State, classes: dict[int, str], opts: MergeOptions,
                        merges: list[tuple[int, int, int, int, float]]) -> None:
     """Join the closest pair, then look again, until none is left; log each join with its
     frame gap and ``iou`` NaN (no overlap was scored)."""
-    if st.embeddings is None or opts.reid_gap == 0:
+    if st.embeddings is None:
         return
     while cands := reid_candidates(st, classes, opts):
         _, a, b, frame = cands[0]
-        gap = frame - max(st.rows[a])
+        gap = frame - st.last[a]
         keep, drop = st.union(a, b)
         merges.append((drop, keep, gap, frame, float("nan")))
