@@ -5,6 +5,10 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 CORES ?= 2
+# pytest-xdist workers for `make test`: most tests use one core, and the Slurm test mostly waits
+# on its jobs, so two workers keep both cores of a 2-core machine busy (tests/conftest.py
+# starts the longest files first). TEST_WORKERS=0 runs the suite in one process.
+TEST_WORKERS ?= 2
 # opencv-doc ships real footage (box.mp4) that tests/test_real_footage.py runs end to end.
 APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1 opencv-doc
 # Only the tests need these: tests/test_slurm.py runs the workflow on a one-node Slurm
@@ -50,7 +54,7 @@ dryrun: install
 
 test: install slurm-packages
 	$(BIN)/ruff check src tests bench
-	$(BIN)/python -m pytest -x --durations=15
+	$(BIN)/python -m pytest -x --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
 bench: install
 	$(BIN)/python bench/bench_detect_track.py

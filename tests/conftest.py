@@ -8,6 +8,20 @@ import pandas as pd
 import pytest
 from support.scenes import make_scene
 
+# `make test` runs the suite on two pytest-xdist workers, each taking a whole file at a time in
+# collection order (`--dist loadfile`, so module fixtures are built once). A long file
+# collected last would leave one worker running it alone at the end, so the files that take
+# minutes go first, the longest first (the last fresh-clone run's durations); the rest keep
+# their alphabetical order.
+LONG_FILES = ["test_slurm.py", "test_real_footage.py", "test_workflow.py", "test_reconstruct.py",
+              "test_multi_tracking.py"]
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    # sort is stable: the tests of a file, and the other files, keep their order
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
 
 @pytest.fixture(scope="session")
 def wall_scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]:
