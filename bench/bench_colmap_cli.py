@@ -262,6 +262,10 @@ def build_setup(args: argparse.Namespace, work: Path, exe: str) -> Setup:
         unaligned.insert(0, "descriptor matching: pycolmap 4 matches on the CPU with faiss "
                          "(its default, matching.sift.cpu_brute_force_matcher false); "
                          "COLMAP 3.8 by brute force")
+    if variant.cut:
+        unaligned.append("cut-out views: subscene takes the observations of keypoints at the "
+                         "cut out of the model (--cut-margin, see docs/reconstruct.md) and "
+                         "adjusts it again, so it keeps fewer points; COLMAP keeps them")
 
     def flags(command: str, table: dict[str, str], extra: dict[str, str]) -> list[str]:
         known = colmap_options(exe, command)
