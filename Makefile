@@ -7,8 +7,9 @@ BIN := $(VENV)/bin
 CORES ?= 2
 # pytest-xdist workers for `make test`: most tests use one core, so a second worker fills the
 # other core while the Slurm test runs (tests/conftest.py starts the longest files first).
-# On a 2-core machine the suite took 0.80-0.90x the time of one process (two fresh-clone runs
-# against one, one session): the Slurm test's own jobs keep much of the machine busy. TEST_WORKERS=0 runs the suite in one process.
+# On a 2-core machine three fresh-clone runs took 0.80x, 0.90x and 1.06x the time of one
+# process (one session): no reliable gain there, since the Slurm test's jobs and the end-to-end
+# tests already keep both cores busy; machines with more cores gain more. TEST_WORKERS=0 runs the suite in one process.
 TEST_WORKERS ?= 2
 # opencv-doc ships real footage (box.mp4) that tests/test_real_footage.py runs end to end.
 APT_PACKAGES := libusb-1.0-0 libegl1 libgl1 libgl1-mesa-dri libgomp1 opencv-doc
